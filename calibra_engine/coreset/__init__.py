@@ -1,0 +1,1 @@
+"""Coreset selection: episode features, quality filter, greedy farthest-point permutation."""

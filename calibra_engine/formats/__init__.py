@@ -1,0 +1,1 @@
+"""Format adapters: each turns one on-disk layout into an EpisodeBatch."""

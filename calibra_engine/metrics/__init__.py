@@ -1,0 +1,1 @@
+"""Metric kernels: pure functions over EpisodeBatch columns and offsets."""

@@ -1,0 +1,81 @@
+"""Dataset-level robust scales that make per-episode metrics unit-free and length-unbiased."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.metrics._segments import step_diff
+
+__all__ = ["DatasetScales", "dataset_scales", "nominal_dt_s"]
+
+
+@dataclass(frozen=True)
+class DatasetScales:
+    """Robust per-dimension scales measured once over a whole dataset.
+
+    Per-episode metrics divide by these instead of by the episode's own statistics, so
+    an episode's score does not depend on how long it is, and raw servo ticks and radians
+    become comparable. Watch mode passes the scales of the dataset so far.
+
+    Attributes
+    ----------
+    nominal_dt_s : float
+        1 / fps_hz when declared, else the median step interval.
+    action_step : ndarray of shape (n_action_dims,)
+        Median |a_t - a_{t-1}| per dimension over moving steps (|Δa| > 0); 1.0 for a
+        dimension that never moves.
+    action_range : ndarray of shape (n_action_dims,)
+        Interquartile range of each action dimension; falls back to the full range, then 1.0.
+    state_step, state_range : ndarray of shape (n_state_dims,) or None
+        The same for ``state``.
+    """
+
+    nominal_dt_s: float
+    action_step: NDArray[np.float64]
+    action_range: NDArray[np.float64]
+    state_step: NDArray[np.float64] | None = None
+    state_range: NDArray[np.float64] | None = None
+
+
+def _step_scale(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:
+    steps = np.abs(step_diff(values, offsets))
+    steps[~np.isfinite(steps)] = np.nan
+    steps[steps == 0] = np.nan
+    with np.errstate(all="ignore"):
+        scale = np.nanmedian(steps, axis=0) if steps.shape[0] else np.full(values.shape[1], np.nan)
+    return np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+
+
+def _range_scale(values: NDArray) -> NDArray[np.float64]:
+    clean = np.where(np.isfinite(values), values, np.nan).astype(np.float64)
+    with np.errstate(all="ignore"):
+        q25, q75 = np.nanpercentile(clean, [25, 75], axis=0)
+        full = np.nanmax(clean, axis=0) - np.nanmin(clean, axis=0)
+    iqr = q75 - q25
+    out = np.where(np.isfinite(iqr) & (iqr > 0), iqr, full)
+    return np.where(np.isfinite(out) & (out > 0), out, 1.0)
+
+
+def nominal_dt_s(batch: EpisodeBatch) -> float:
+    """Nominal step interval: 1 / fps_hz if declared, else the median positive Δt."""
+    if batch.fps_hz:
+        return 1.0 / float(batch.fps_hz)
+    dt = step_diff(batch.timestamp_s, batch.offsets)
+    dt = dt[np.isfinite(dt) & (dt > 0)]
+    return float(np.median(dt)) if dt.size else 1.0
+
+
+def dataset_scales(batch: EpisodeBatch) -> DatasetScales:
+    """Measure :class:`DatasetScales` over every episode of ``batch``."""
+    has_state = batch.state is not None
+    return DatasetScales(
+        nominal_dt_s=nominal_dt_s(batch),
+        action_step=_step_scale(batch.action, batch.offsets),
+        action_range=_range_scale(batch.action),
+        state_step=_step_scale(batch.state, batch.offsets) if has_state else None,
+        state_range=_range_scale(batch.state) if has_state else None,
+    )

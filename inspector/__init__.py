@@ -1,0 +1,1 @@
+"""calibra inspector: viser control panel and Rerun streaming (depends on calibra_engine)."""

@@ -1,0 +1,1 @@
+"""Rerun blueprints, one function per view set."""
