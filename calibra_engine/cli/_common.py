@@ -1,0 +1,78 @@
+"""Options and helpers shared by several sub-commands (dataset loading, output writing)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.errors import CalibraError
+
+__all__ = ["add_dataset_arguments", "load_with_progress", "write_text_atomic"]
+
+FORMATS = ("auto", "lerobot", "hdf5", "mcap", "rlds")
+
+
+def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
+    """PATH, --format, --action-key, --state-key."""
+    parser.add_argument("path", metavar="PATH", help="dataset directory or file")
+    parser.add_argument(
+        "--format",
+        choices=FORMATS,
+        default="auto",
+        help="dataset format (default: detect from the files)",
+    )
+    parser.add_argument(
+        "--action-key", help="column/key/topic holding the actions (default: auto: action, actions)"
+    )
+    parser.add_argument(
+        "--state-key",
+        help="column/key/topic holding the state (default: auto: observation.state, state)",
+    )
+
+
+def load_with_progress(args: argparse.Namespace, *, quiet: bool = False) -> EpisodeBatch:
+    """Load the dataset named by ``args`` with a progress bar on stderr (if it is a terminal)."""
+    from calibra_engine.formats.detect import load_dataset
+
+    show = not quiet and sys.stderr.isatty()
+    if not show:
+        return load_dataset(
+            args.path, format=args.format, action_key=args.action_key, state_key=args.state_key
+        )
+    from rich.progress import Progress
+
+    with Progress(transient=True) as progress:
+        task = progress.add_task("loading", total=None)
+
+        def report(done: int, total: int) -> None:
+            progress.update(task, completed=done, total=total)
+
+        return load_dataset(
+            args.path,
+            format=args.format,
+            action_key=args.action_key,
+            state_key=args.state_key,
+            progress=report,
+        )
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temporary file in the same directory and a rename."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    except OSError as err:
+        raise CalibraError(f"cannot write {path}: {err.strerror}") from err
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise CalibraError(f"cannot write {path}: {err.strerror}") from err
+    return path

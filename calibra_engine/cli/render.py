@@ -1,0 +1,59 @@
+"""Terminal rendering of reports with rich (tables, colours when stdout is a terminal)."""
+
+from __future__ import annotations
+
+import math
+
+from calibra_engine.report import DiagnosticReport, worst_episodes
+
+__all__ = ["print_audit"]
+
+_VERDICT_STYLE = {"PASS": "green", "WARN": "yellow", "FAIL": "bold red"}
+
+
+def _fmt(value: float | None) -> str:
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    return f"{value:.4g}"
+
+
+def print_audit(report: DiagnosticReport, *, n_worst: int = 10) -> None:
+    """Print the audit summary: dataset facts, metrics per axis with CIs, worst episodes."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(highlight=False)
+    d = report.dataset
+    console.print(
+        f"[bold]{d['path']}[/bold]  {d['format']} {d.get('version') or ''}  "
+        f"{d['episodes']} episodes, {d['steps']} steps, "
+        f"fps {_fmt(d.get('fps_hz'))}{' (synthesized timestamps)' if d.get('timestamps_synthesized') else ''}"
+    )
+    for warning in d.get("warnings", []):
+        console.print(f"[yellow]warning:[/yellow] {warning}")
+    table = Table(title="dataset metrics (mean over episodes, 95% bootstrap CI over episodes)")
+    for column in ("axis", "metric", "value", "95% CI", "unit"):
+        table.add_column(column, justify="right" if column in ("value", "95% CI") else "left")
+    for name, m in sorted(report.metrics.items(), key=lambda kv: (kv[1].axis, kv[0])):
+        ci = f"[{_fmt(m.ci95[0])}, {_fmt(m.ci95[1])}]"
+        table.add_row(m.axis, name, _fmt(m.value), ci, m.unit)
+    console.print(table)
+    counts = report.verdict_counts()
+    console.print(
+        "verdicts: " + "  ".join(f"[{_VERDICT_STYLE[v]}]{v} {n}[/]" for v, n in counts.items())
+    )
+    flags = report.flag_counts()
+    if flags:
+        console.print("flags: " + ", ".join(f"{k} ×{n}" for k, n in flags.items()))
+    worst = worst_episodes(report, n_worst)
+    if worst:
+        table = Table(title=f"worst {len(worst)} episodes")
+        table.add_column("episode", justify="right")
+        table.add_column("verdict")
+        table.add_column("reasons")
+        for e in worst:
+            reasons = "\n".join(f"{f.kind}: {f.message}" for f in e.flags)
+            table.add_row(
+                str(e.episode_index), f"[{_VERDICT_STYLE[e.verdict]}]{e.verdict}[/]", reasons
+            )
+        console.print(table)

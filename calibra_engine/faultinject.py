@@ -1,0 +1,177 @@
+"""Fault injection: the faults users hit, reproduced on one episode's arrays (for demos and tests).
+
+Each function takes one episode (``action`` of shape (n_steps, d) and ``timestamp_s`` of
+shape (n_steps,)) and returns new arrays plus the affected step range; inputs are never
+modified. Magnitudes are relative to ``scale`` (per-dimension typical range), so the same
+injector works on radians and on raw servo ticks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "FAULT_KINDS",
+    "Injected",
+    "inject",
+]
+
+FAULT_KINDS = (
+    "jerk_spikes",
+    "dropped_frames",
+    "timestamp_jitter",
+    "frozen_block",
+    "zeroed_block",
+    "near_duplicate",
+    "exact_duplicate",
+    "truncation",
+    "nan_values",
+    "dead_dimension",
+)
+
+
+@dataclass(frozen=True)
+class Injected:
+    """An injected episode: new arrays and where the fault is (start, stop steps)."""
+
+    action: NDArray[np.float32]
+    timestamp_s: NDArray[np.float64]
+    steps: tuple[int, int]
+    kind: str
+
+
+def _jerk_spikes(a, t, rng, scale, twin):
+    n = a.shape[0]
+    n_spikes = 3
+    rows = rng.choice(np.arange(5, n - 5), size=n_spikes, replace=False)
+    dims = rng.integers(0, a.shape[1], size=n_spikes)
+    signs = rng.choice([-1.0, 1.0], size=n_spikes)
+    a = a.copy()
+    a[rows, dims] += (signs * 0.5 * scale[dims]).astype(a.dtype)
+    return a, t, (int(rows.min()), int(rows.max()) + 1)
+
+
+def _dropped_frames(a, t, rng, scale, twin):
+    n = a.shape[0]
+    n_drop = int(rng.integers(5, 16))
+    start = int(rng.integers(n // 4, n - n // 4 - n_drop))
+    keep = np.r_[0:start, start + n_drop : n]
+    return a[keep], t[keep], (start - 1, start + 1)
+
+
+def _timestamp_jitter(a, t, rng, scale, twin):
+    dt = np.median(np.diff(t))
+    steps = np.clip(dt + rng.normal(0.0, 0.3 * dt, size=t.size - 1), 0.05 * dt, None)
+    jittered = t[0] + np.concatenate([[0.0], np.cumsum(steps)])
+    return a, jittered, (0, a.shape[0])
+
+
+def _block(n: int, rng: np.random.Generator, low: float, high: float) -> tuple[int, int]:
+    length = max(2, round(n * rng.uniform(low, high)))
+    start = int(rng.integers(n // 10, n - length - n // 10 + 1))
+    return start, start + length
+
+
+def _frozen_block(a, t, rng, scale, twin):
+    start, stop = _block(a.shape[0], rng, 0.2, 0.4)
+    a = a.copy()
+    a[start:stop] = a[start]
+    return a, t, (start, stop)
+
+
+def _zeroed_block(a, t, rng, scale, twin):
+    start, stop = _block(a.shape[0], rng, 0.1, 0.2)
+    a = a.copy()
+    a[start:stop] = 0.0
+    return a, t, (start, stop)
+
+
+def _near_duplicate(a, t, rng, scale, twin):
+    noise = rng.normal(0.0, 0.002, size=twin.shape) * scale
+    return (twin + noise).astype(np.float32), t[: twin.shape[0]], (0, twin.shape[0])
+
+
+def _exact_duplicate(a, t, rng, scale, twin):
+    return twin.copy(), t[: twin.shape[0]], (0, twin.shape[0])
+
+
+def _truncation(a, t, rng, scale, twin):
+    n_keep = max(3, round(a.shape[0] * rng.uniform(0.15, 0.25)))
+    return a[:n_keep], t[:n_keep], (n_keep - 1, n_keep)
+
+
+def _nan_values(a, t, rng, scale, twin):
+    a = a.copy()
+    rows = rng.choice(a.shape[0], size=3, replace=False)
+    a[rows, rng.integers(0, a.shape[1], size=3)] = np.nan
+    return a, t, (int(rows.min()), int(rows.max()) + 1)
+
+
+def _dead_dimension(a, t, rng, scale, twin):
+    moving = np.flatnonzero(np.ptp(a, axis=0) > 0)
+    dim = int(rng.choice(moving)) if moving.size else 0
+    a = a.copy()
+    a[:, dim] = a[0, dim]
+    return a, t, (0, a.shape[0])
+
+
+_INJECTORS = {
+    "jerk_spikes": _jerk_spikes,
+    "dropped_frames": _dropped_frames,
+    "timestamp_jitter": _timestamp_jitter,
+    "frozen_block": _frozen_block,
+    "zeroed_block": _zeroed_block,
+    "near_duplicate": _near_duplicate,
+    "exact_duplicate": _exact_duplicate,
+    "truncation": _truncation,
+    "nan_values": _nan_values,
+    "dead_dimension": _dead_dimension,
+}
+
+
+def inject(
+    kind: str,
+    action: NDArray,
+    timestamp_s: NDArray[np.float64],
+    *,
+    scale: NDArray[np.float64],
+    rng: np.random.Generator | int = 0,
+    twin: NDArray | None = None,
+) -> Injected:
+    """Inject one fault of ``kind`` into one episode.
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`FAULT_KINDS`.
+    action : ndarray of shape (n_steps, d)
+    timestamp_s : ndarray of shape (n_steps,)
+    scale : ndarray of shape (d,)
+        Typical per-dimension range (e.g. the dataset's interquartile range); spikes are
+        0.5 of it, near-duplicate noise 0.2% of it.
+    rng : Generator or int, default=0
+    twin : ndarray of shape (m, d), optional
+        The episode to copy for ``near_duplicate`` / ``exact_duplicate``.
+
+    Returns
+    -------
+    Injected
+    """
+    if kind not in _INJECTORS:
+        raise ValueError(f"unknown fault kind '{kind}'; expected one of {', '.join(FAULT_KINDS)}")
+    if kind in ("near_duplicate", "exact_duplicate") and twin is None:
+        raise ValueError(f"fault kind '{kind}' needs the twin episode to copy")
+    rng = np.random.default_rng(rng)
+    action = np.asarray(action, dtype=np.float32)
+    timestamp_s = np.asarray(timestamp_s, dtype=np.float64)
+    scale = np.asarray(scale, dtype=np.float64)
+    if kind in ("near_duplicate", "exact_duplicate") and timestamp_s.size < len(twin):
+        dt = float(np.median(np.diff(timestamp_s))) if timestamp_s.size > 1 else 1 / 30
+        timestamp_s = timestamp_s[0] + dt * np.arange(len(twin))
+    new_action, new_time, steps = _INJECTORS[kind](action, timestamp_s, rng, scale, twin)
+    return Injected(
+        np.asarray(new_action, np.float32), np.asarray(new_time, np.float64), steps, kind
+    )

@@ -1,0 +1,224 @@
+"""DiagnosticReport: the audit result as data, serialised to versioned JSON, Markdown and CSV."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "DiagnosticReport",
+    "EpisodeResult",
+    "Flag",
+    "MetricSummary",
+    "worst_episodes",
+]
+
+SCHEMA_VERSION = "1.0"
+VERDICT_RANK = {"PASS": 0, "WARN": 1, "FAIL": 2}
+
+
+def _number(value: float | None) -> float | None:
+    """JSON-safe float: NaN/inf become null."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+@dataclass(frozen=True)
+class Flag:
+    """One finding in one episode, citing the claim (threshold) it comes from.
+
+    ``steps`` is ``(start_step, stop_step)`` within the episode (stop exclusive), or None
+    when the finding concerns the whole episode.
+    """
+
+    kind: str
+    episode_index: int
+    severity: str
+    value: float
+    threshold: float | None
+    claim: str
+    message: str
+    steps: tuple[tuple[int, int], ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (``frames`` holds the step ranges, LeRobot's word for steps)."""
+        return {
+            "kind": self.kind,
+            "severity": self.severity,
+            "frames": [list(r) for r in self.steps],
+            "value": _number(self.value),
+            "threshold": _number(self.threshold),
+            "claim": self.claim,
+            "message": self.message,
+        }
+
+
+@dataclass(frozen=True)
+class MetricSummary:
+    """A dataset-level value: mean over episodes with a 95% bootstrap CI over episodes."""
+
+    name: str
+    value: float
+    ci95: tuple[float, float]
+    unit: str
+    axis: str
+    description: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        return {
+            "value": _number(self.value),
+            "ci95": [_number(self.ci95[0]), _number(self.ci95[1])],
+            "unit": self.unit,
+            "axis": self.axis,
+            "description": self.description,
+        }
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """Verdict of one episode with its flags."""
+
+    episode_index: int
+    length: int
+    verdict: str
+    flags: tuple[Flag, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        return {
+            "episode_index": self.episode_index,
+            "length": self.length,
+            "verdict": self.verdict,
+            "flags": [f.to_dict() for f in self.flags],
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class DiagnosticReport:
+    """Everything ``calibra audit`` found.
+
+    Attributes
+    ----------
+    dataset : mapping
+        format, path, version, episodes, steps, fps_hz, action/state dims and names,
+        timestamps_synthesized, warnings.
+    metrics : mapping of str to MetricSummary
+    episodes : sequence of EpisodeResult, in episode-position order
+    per_episode : mapping of str to ndarray of shape (n_episodes,)
+        Every per-episode metric value (the inspector and coreset read these).
+    seed : int
+        Seed of the bootstrap resampling.
+    """
+
+    dataset: Mapping[str, Any]
+    metrics: Mapping[str, MetricSummary]
+    episodes: Sequence[EpisodeResult]
+    per_episode: Mapping[str, NDArray[np.float64]] = field(default_factory=dict)
+    seed: int = 0
+    claims_used: Sequence[str] = ()
+    calibra_version: str = ""
+
+    @property
+    def verdicts(self) -> NDArray[np.str_]:
+        """Verdict per episode position."""
+        return np.array([e.verdict for e in self.episodes])
+
+    def verdict_counts(self) -> dict[str, int]:
+        """Number of PASS / WARN / FAIL episodes."""
+        counts = Counter(e.verdict for e in self.episodes)
+        return {v: counts.get(v, 0) for v in ("PASS", "WARN", "FAIL")}
+
+    def flag_counts(self) -> dict[str, int]:
+        """Number of episodes carrying each flag kind, most common first."""
+        counts = Counter(kind for e in self.episodes for kind in {f.kind for f in e.flags})
+        return dict(counts.most_common())
+
+    def to_dict(self) -> dict[str, Any]:
+        """The versioned JSON document (schema in docs/report-schema.md)."""
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "calibra_version": self.calibra_version,
+            "seed": self.seed,
+            "dataset": dict(self.dataset),
+            "summary": {"verdicts": self.verdict_counts(), "flags": self.flag_counts()},
+            "metrics": {name: m.to_dict() for name, m in self.metrics.items()},
+            "claims_used": list(self.claims_used),
+            "episodes": [e.to_dict() for e in self.episodes],
+        }
+
+    def to_json(self, *, indent: int | None = 2) -> str:
+        """JSON text of :meth:`to_dict`."""
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    def episodes_csv(self) -> str:
+        """One row per episode: index, length, verdict, flag kinds, then every per-episode metric."""
+        names = sorted(self.per_episode)
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(["episode_index", "length", "verdict", "flags", *names])
+        for position, episode in enumerate(self.episodes):
+            values = [_number(self.per_episode[n][position]) for n in names]
+            kinds = ";".join(sorted({f.kind for f in episode.flags}))
+            writer.writerow(
+                [episode.episode_index, episode.length, episode.verdict, kinds]
+                + ["" if v is None else f"{v:.6g}" for v in values]
+            )
+        return out.getvalue()
+
+    def to_markdown(self, *, n_worst: int = 10) -> str:
+        """A Markdown summary: dataset facts, metrics with CIs, worst episodes with reasons."""
+        d = self.dataset
+        counts = self.verdict_counts()
+        lines = [
+            f"# calibra audit: {d.get('path', '')}",
+            "",
+            f"- format: {d.get('format')} {d.get('version') or ''}".rstrip(),
+            f"- episodes: {d.get('episodes')}, steps: {d.get('steps')}, fps: {d.get('fps_hz')}",
+            f"- verdicts: PASS {counts['PASS']}, WARN {counts['WARN']}, FAIL {counts['FAIL']}",
+        ]
+        lines += [f"- warning: {w}" for w in d.get("warnings", [])]
+        lines += ["", "| axis | metric | value | 95% CI | unit |", "|---|---|---|---|---|"]
+        for name, m in self.metrics.items():
+            lines.append(
+                f"| {m.axis} | {name} | {_fmt(m.value)} | "
+                f"[{_fmt(m.ci95[0])}, {_fmt(m.ci95[1])}] | {m.unit} |"
+            )
+        worst = worst_episodes(self, n_worst)
+        if worst:
+            lines += [
+                "",
+                "## Worst episodes",
+                "",
+                "| episode | verdict | reasons |",
+                "|---|---|---|",
+            ]
+            for e in worst:
+                reasons = "; ".join(f"{f.kind}: {f.message}" for f in e.flags)
+                lines.append(f"| {e.episode_index} | {e.verdict} | {reasons} |")
+        return "\n".join(lines) + "\n"
+
+
+def _fmt(value: float) -> str:
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    return f"{value:.4g}"
+
+
+def worst_episodes(report: DiagnosticReport, n: int) -> list[EpisodeResult]:
+    """Flagged episodes, FAIL before WARN, most flags first."""
+    flagged = [e for e in report.episodes if e.verdict != "PASS"]
+    flagged.sort(key=lambda e: (-VERDICT_RANK[e.verdict], -len(e.flags), e.episode_index))
+    return flagged[:n]
