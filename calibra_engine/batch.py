@@ -273,5 +273,6 @@ def concat_batches(batches: Sequence[EpisodeBatch]) -> EpisodeBatch:
             else None
         ),
         extras={k: np.concatenate([b.extras[k] for b in batches]) for k in sorted(common_extras)},
+        timestamps_synthesized=all(b.timestamps_synthesized for b in batches),
         warnings=tuple(w for b in batches for w in b.warnings),
     )

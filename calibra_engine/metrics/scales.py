@@ -41,30 +41,38 @@ class DatasetScales:
     state_range: NDArray[np.float64] | None = None
 
 
+def _finite_median(values: NDArray[np.float64]) -> float:
+    values = values[np.isfinite(values)]
+    return float(np.median(values)) if values.size else np.nan
+
+
 def _step_scale(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:
-    steps = np.abs(step_diff(values, offsets))
-    steps[~np.isfinite(steps)] = np.nan
-    steps[steps == 0] = np.nan
     with np.errstate(all="ignore"):
-        scale = np.nanmedian(steps, axis=0) if steps.shape[0] else np.full(values.shape[1], np.nan)
+        steps = np.abs(step_diff(values, offsets))
+    steps[steps == 0] = np.nan  # quantized signals stand still often; scale the moving steps
+    scale = np.array([_finite_median(steps[:, d]) for d in range(values.shape[1])])
     return np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
 
 
+def _range_one(values: NDArray) -> float:
+    values = values[np.isfinite(values)].astype(np.float64)
+    if values.size == 0:
+        return 1.0
+    q25, q75 = np.percentile(values, [25, 75])
+    spread = q75 - q25 if q75 > q25 else float(values.max() - values.min())
+    return spread if np.isfinite(spread) and spread > 0 else 1.0
+
+
 def _range_scale(values: NDArray) -> NDArray[np.float64]:
-    clean = np.where(np.isfinite(values), values, np.nan).astype(np.float64)
-    with np.errstate(all="ignore"):
-        q25, q75 = np.nanpercentile(clean, [25, 75], axis=0)
-        full = np.nanmax(clean, axis=0) - np.nanmin(clean, axis=0)
-    iqr = q75 - q25
-    out = np.where(np.isfinite(iqr) & (iqr > 0), iqr, full)
-    return np.where(np.isfinite(out) & (out > 0), out, 1.0)
+    return np.array([_range_one(values[:, d]) for d in range(values.shape[1])])
 
 
 def nominal_dt_s(batch: EpisodeBatch) -> float:
     """Nominal step interval: 1 / fps_hz if declared, else the median positive Δt."""
     if batch.fps_hz:
         return 1.0 / float(batch.fps_hz)
-    dt = step_diff(batch.timestamp_s, batch.offsets)
+    with np.errstate(all="ignore"):
+        dt = step_diff(batch.timestamp_s, batch.offsets)
     dt = dt[np.isfinite(dt) & (dt > 0)]
     return float(np.median(dt)) if dt.size else 1.0
 

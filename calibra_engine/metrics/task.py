@@ -1,0 +1,419 @@
+"""Task structure: gripper contact and grasps, short/truncated episodes, idle start and end."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.errors import OptionError, SchemaError
+from calibra_engine.metrics._segments import (
+    StepRanges,
+    boolean_runs,
+    segment_count,
+    step_diff,
+)
+from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+
+__all__ = [
+    "GripperEvents",
+    "GripperScale",
+    "IdleSegments",
+    "Truncation",
+    "episode_length_flags",
+    "gripper_channel",
+    "gripper_events",
+    "gripper_scale",
+    "idle_segments",
+    "truncated",
+]
+
+OPEN_LEVEL, CLOSED_LEVEL = 0.4, 0.6  # hysteresis band on the [0, 1] closedness
+
+
+def _measured_scales(batch: EpisodeBatch) -> DatasetScales:
+    """``dataset_scales`` with its ±inf / all-NaN RuntimeWarnings silenced (scales.py bug)."""
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+        warnings.filterwarnings("ignore", "All-NaN slice encountered", RuntimeWarning)
+        return dataset_scales(batch)
+
+
+# -- gripper ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GripperScale:
+    """Dataset-level normalization of the gripper channel.
+
+    Attributes
+    ----------
+    low, high : float
+        5th and 95th percentile of the channel (its units).
+    closed_is_high : bool
+        True when the channel spends less time above the midpoint; that side is "closed".
+    """
+
+    low: float
+    high: float
+    closed_is_high: bool
+
+
+@dataclass(frozen=True)
+class GripperEvents:
+    """Gripper contact and grasp events per episode (NaN everywhere without a gripper).
+
+    Attributes
+    ----------
+    contact_density : ndarray of shape (n_episodes,), float64
+        Fraction of finite steps with closedness > 0.5.
+    grasp_event_rate : ndarray of shape (n_episodes,), float64
+        Open→closed transitions (with hysteresis) per second, seconds = n_steps · nominal Δt.
+    n_grasp_events : ndarray of shape (n_episodes,), int64 (-1 without a gripper)
+    closed : StepRanges
+        Runs of steps in the (hysteresis) closed state.
+    has_gripper : bool
+    gripper_name : str or None
+        ``extras:<key>`` or the action dim name used.
+    """
+
+    contact_density: NDArray[np.float64]
+    grasp_event_rate: NDArray[np.float64]
+    n_grasp_events: NDArray[np.int64]
+    closed: StepRanges
+    has_gripper: bool
+    gripper_name: str | None
+
+
+def gripper_channel(
+    batch: EpisodeBatch, *, gripper: str | int | None = None
+) -> tuple[NDArray[np.float64] | None, str | None]:
+    """The gripper column ``(n_steps,)`` and its name, or ``(None, None)``.
+
+    ``gripper``: None auto-detects (``extras["gripper"]``, else the first action dim whose
+    name contains "gripper", case-insensitive); a str names an ``extras`` key or action dim;
+    an int is an action dim index.
+
+    Raises
+    ------
+    SchemaError
+        An explicitly named channel does not exist.
+    """
+    names = [n.lower() for n in batch.action_names]
+    if gripper is None:
+        if "gripper" in batch.extras:
+            return _finite(batch.extras["gripper"][:, 0]), "extras:gripper"
+        hits = [i for i, name in enumerate(names) if "gripper" in name]
+        if not hits:
+            return None, None
+        gripper = hits[0]
+    if isinstance(gripper, str):
+        if gripper in batch.extras:
+            return _finite(batch.extras[gripper][:, 0]), f"extras:{gripper}"
+        if gripper.lower() not in names:
+            raise SchemaError(
+                f"expected gripper channel '{gripper}' in extras or action names; found "
+                f"extras {sorted(batch.extras)} and action names {list(batch.action_names)}"
+            )
+        gripper = names.index(gripper.lower())
+    if not 0 <= gripper < batch.action.shape[1]:
+        raise SchemaError(
+            f"expected gripper action dim in 0..{batch.action.shape[1] - 1}; found {gripper}"
+        )
+    return _finite(batch.action[:, gripper]), batch.action_names[gripper]
+
+
+def _finite(values: NDArray) -> NDArray[np.float64]:
+    out = values.astype(np.float64)
+    out[~np.isfinite(out)] = np.nan
+    return out
+
+
+def gripper_scale(values: NDArray[np.float64]) -> GripperScale:
+    """Measure :class:`GripperScale` on a gripper column (all steps of the dataset so far)."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return GripperScale(0.0, 1.0, True)
+    low, high = (float(q) for q in np.percentile(finite, [5, 95]))
+    if high <= low:
+        low, high = float(finite.min()), float(finite.max())
+    high = high if high > low else low + 1.0
+    above = np.mean(finite > 0.5 * (low + high))
+    return GripperScale(low, high, closed_is_high=bool(above <= 0.5))
+
+
+def _hysteresis_closed(closedness: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Schmitt trigger per step: closed at ≥ 0.6, open at ≤ 0.4, else the last decisive state.
+
+    The first step of each episode is always decisive (closed if ≥ 0.5), so the forward fill
+    never carries state across an episode boundary.
+    """
+    with np.errstate(invalid="ignore"):
+        decisive = (closedness >= CLOSED_LEVEL) | (closedness <= OPEN_LEVEL)
+        state = closedness >= CLOSED_LEVEL
+        starts = offsets[:-1]
+        decisive[starts] = True
+        state[starts] = closedness[starts] >= 0.5
+    last = np.maximum.accumulate(np.where(decisive, np.arange(closedness.size), 0))
+    return state[last]
+
+
+def gripper_events(
+    batch: EpisodeBatch,
+    *,
+    gripper: str | int | None = None,
+    scales: DatasetScales | None = None,
+    pooled: GripperScale | None = None,
+) -> GripperEvents:
+    """Contact density and grasp rate from the gripper channel.
+
+    The channel is mapped to a closedness in [0, 1] with the dataset 5th/95th percentiles,
+    oriented so that 1 is the side of the midpoint the gripper spends *less* time at (grippers
+    are open most of a demonstration; this also works for either sign convention). A grasp is
+    an open→closed transition of a 0.4/0.6 hysteresis trigger (no chatter from sensor noise).
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+        Episodes to score.
+    gripper : str, int or None, default=None
+        Channel choice, see :func:`gripper_channel`.
+    scales : DatasetScales or None, default=None
+        ``nominal_dt_s`` for the per-second rate; measured on ``batch`` when None.
+    pooled : GripperScale or None, default=None
+        Channel normalization; measured on ``batch`` when None (pass it in watch mode).
+
+    Returns
+    -------
+    GripperEvents
+
+    References
+    ----------
+    Contact density / grasp events as task-structure descriptors: Belkhale et al. (2023),
+    "Data Quality in Imitation Learning", NeurIPS (state diversity and action consistency).
+    """
+    values, name = gripper_channel(batch, gripper=gripper)
+    n_episodes = batch.n_episodes
+    if values is None:
+        nan = np.full(n_episodes, np.nan)
+        return GripperEvents(
+            nan, nan.copy(), np.full(n_episodes, -1), StepRanges.empty(), False, None
+        )
+    scales = _measured_scales(batch) if scales is None else scales
+    pooled = gripper_scale(values) if pooled is None else pooled
+    closedness = np.clip((values - pooled.low) / (pooled.high - pooled.low), 0.0, 1.0)
+    closedness = closedness if pooled.closed_is_high else 1.0 - closedness
+    offsets = batch.offsets
+    finite = np.isfinite(closedness)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        density = segment_count(closedness > 0.5, offsets) / segment_count(finite, offsets)
+    closed = _hysteresis_closed(closedness, offsets)
+    onset = np.zeros_like(closed)
+    onset[1:] = closed[1:] & ~closed[:-1]
+    onset[offsets[:-1]] = False
+    n_events = segment_count(onset, offsets)
+    duration_s = batch.lengths * scales.nominal_dt_s
+    return GripperEvents(
+        contact_density=density,
+        grasp_event_rate=n_events / duration_s,
+        n_grasp_events=n_events,
+        closed=boolean_runs(closed, offsets),
+        has_gripper=True,
+        gripper_name=name,
+    )
+
+
+# -- episode length and truncation ------------------------------------------------------------
+def episode_length_flags(
+    lengths: NDArray[np.integer],
+) -> tuple[NDArray[np.bool_], float]:
+    """Short episodes: length < Q1 − 1.5·IQR of the lengths (Tukey's lower fence).
+
+    Parameters
+    ----------
+    lengths : ndarray of shape (n_episodes,)
+        Steps per episode.
+
+    Returns
+    -------
+    short : ndarray of shape (n_episodes,), bool
+    threshold : float
+        The fence, in steps.
+
+    References
+    ----------
+    Tukey (1977), Exploratory Data Analysis (1.5·IQR fences).
+    """
+    lengths = np.asarray(lengths, dtype=np.float64)
+    q1, q3 = np.percentile(lengths, [25, 75])
+    threshold = float(q1 - 1.5 * (q3 - q1))
+    return lengths < threshold, threshold
+
+
+@dataclass(frozen=True)
+class Truncation:
+    """Truncated episodes: short and ending far from the typical final state.
+
+    Attributes
+    ----------
+    truncated : ndarray of shape (n_episodes,), bool
+    final_distance : ndarray of shape (n_episodes,), float64
+        RMS over dims of (last step − reference final) / range; NaN if the last step is not
+        finite.
+    threshold : float
+        Distance fence (Q3 + 1.5·IQR of all finite final distances, unless given).
+    reference_final : ndarray of shape (d,)
+        Per-dim median of the episodes' last steps.
+    """
+
+    truncated: NDArray[np.bool_]
+    final_distance: NDArray[np.float64]
+    threshold: float
+    reference_final: NDArray[np.float64]
+
+
+def truncated(
+    batch: EpisodeBatch,
+    *,
+    short: NDArray[np.bool_],
+    scales: DatasetScales | None = None,
+    column: str = "action",
+    reference_final: NDArray[np.float64] | None = None,
+    distance_threshold: float | None = None,
+) -> Truncation:
+    """Flag short episodes whose last step is an outlier among final steps.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+        Episodes to score.
+    short : ndarray of shape (n_episodes,), bool
+        From :func:`episode_length_flags`.
+    scales : DatasetScales or None, default=None
+        Per-dim range scales; measured on ``batch`` when None.
+    column : {"action", "state"}, default="action"
+    reference_final : ndarray of shape (d,) or None, default=None
+        Typical final step; the per-dim median of the last steps of ``batch`` when None.
+    distance_threshold : float or None, default=None
+        Fence on ``final_distance``; Q3 + 1.5·IQR of the finite final distances when None.
+        Watch mode passes both from the dataset so far.
+
+    Returns
+    -------
+    Truncation
+
+    Raises
+    ------
+    SchemaError
+        ``column`` is "state" and the batch has none, or ``short`` has the wrong shape.
+    """
+    if np.shape(short) != (batch.n_episodes,):
+        raise SchemaError(f"short must have shape ({batch.n_episodes},); found {np.shape(short)}")
+    scales = _measured_scales(batch) if scales is None else scales
+    if column == "state" and (batch.state is None or scales.state_range is None):
+        raise SchemaError("expected a state column for truncation; the batch has none")
+    values = batch.action if column == "action" else batch.state
+    range_scale = scales.action_range if column == "action" else scales.state_range
+    last = _finite(values[batch.offsets[1:] - 1])
+    if reference_final is None:
+        reference_final = np.array([_finite_median(last[:, d]) for d in range(last.shape[1])])
+    distance = np.sqrt(np.mean(((last - reference_final) / range_scale) ** 2, axis=1))
+    if distance_threshold is None:
+        finite = distance[np.isfinite(distance)]
+        q1, q3 = np.percentile(finite, [25, 75]) if finite.size else (np.nan, np.nan)
+        distance_threshold = float(q3 + 1.5 * (q3 - q1))
+    with np.errstate(invalid="ignore"):
+        is_far = distance > distance_threshold
+    return Truncation(
+        np.asarray(short, bool) & is_far, distance, distance_threshold, reference_final
+    )
+
+
+def _finite_median(values: NDArray[np.float64]) -> float:
+    finite = values[np.isfinite(values)]
+    return float(np.median(finite)) if finite.size else np.nan
+
+
+# -- idle start / end -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class IdleSegments:
+    """Idle steps at the start and end of each episode, and the trim suggestion.
+
+    Attributes
+    ----------
+    idle_start_steps, idle_end_steps : ndarray of shape (n_episodes,), int64
+        Steps before the first / after the last moving interval that can be trimmed (the
+        step where motion starts / stops is kept). A never-moving episode has
+        idle_start_steps = n_steps and idle_end_steps = 0.
+    idle_start_s, idle_end_s : ndarray of shape (n_episodes,), float64
+        The same in seconds (steps × nominal Δt).
+    idle_start, idle_end : StepRanges
+        Trim ranges (only episodes with a non-zero idle span).
+    """
+
+    idle_start_steps: NDArray[np.int64]
+    idle_end_steps: NDArray[np.int64]
+    idle_start_s: NDArray[np.float64]
+    idle_end_s: NDArray[np.float64]
+    idle_start: StepRanges
+    idle_end: StepRanges
+
+
+def idle_segments(
+    batch: EpisodeBatch,
+    *,
+    scales: DatasetScales | None = None,
+    speed_threshold: float = 1.0,
+) -> IdleSegments:
+    """Idle (still) spans at the start and end of every episode.
+
+    Interval k (between steps k−1 and k) is *moving* when ‖Δa_k / action_step‖ ≥
+    ``speed_threshold``; non-finite intervals are not moving. Steps before the first moving
+    interval's start step, and after the last moving interval's end step, are idle.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+        Episodes to score.
+    scales : DatasetScales or None, default=None
+        ``action_step`` and ``nominal_dt_s``; measured on ``batch`` when None.
+    speed_threshold : float, default=1.0
+        In units of the pooled median step. On the shared real datasets 1.0 sits below the
+        5th percentile of moving teleop steps (G1: 4.3) and above sensor noise at rest
+        (SO-101: 0.0 median at rest).
+
+    Returns
+    -------
+    IdleSegments
+
+    Raises
+    ------
+    OptionError
+        ``speed_threshold`` is negative.
+    """
+    if speed_threshold < 0:
+        raise OptionError(f"speed_threshold must be ≥ 0; found {speed_threshold}")
+    scales = _measured_scales(batch) if scales is None else scales
+    offsets, lengths = batch.offsets, batch.lengths
+    step = step_diff(_finite(batch.action), offsets) / scales.action_step
+    speed = np.sqrt(np.sum(step**2, axis=1))
+    with np.errstate(invalid="ignore"):
+        moving = speed >= speed_threshold
+    step = batch.step_in_episode
+    first = np.minimum.reduceat(np.where(moving, step, np.iinfo(np.int64).max), offsets[:-1])
+    last = np.maximum.reduceat(np.where(moving, step, -1), offsets[:-1])
+    never = last < 0
+    idle_start = np.where(never, lengths, first - 1)
+    idle_end = np.where(never, 0, lengths - 1 - last)
+    positions = np.arange(batch.n_episodes, dtype=np.int64)
+    has_start, has_end = idle_start > 0, idle_end > 0
+    return IdleSegments(
+        idle_start_steps=idle_start,
+        idle_end_steps=idle_end,
+        idle_start_s=idle_start * scales.nominal_dt_s,
+        idle_end_s=idle_end * scales.nominal_dt_s,
+        idle_start=StepRanges(
+            positions[has_start], np.zeros(has_start.sum(), np.int64), idle_start[has_start]
+        ),
+        idle_end=StepRanges(positions[has_end], (lengths - idle_end)[has_end], lengths[has_end]),
+    )

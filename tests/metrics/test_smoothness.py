@@ -1,0 +1,278 @@
+"""Smoothness kernels: LDLJ goldens, jerk spikes, velocity discontinuities."""
+
+from __future__ import annotations
+
+import glob
+import itertools
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from calibra_engine.batch import EpisodeBatch, concat_batches, offsets_from_lengths
+from calibra_engine.errors import OptionError, SchemaError
+from calibra_engine.metrics.smoothness import (
+    jerk_spikes,
+    ldlj,
+    ldlj_segments,
+    ldlj_windowed,
+    smoothness_scales,
+    velocity_discontinuities,
+)
+from tests.conftest import shared_dataset
+from tests.strategies import batch_from_episodes, batch_scales, episode_batches
+
+LN_204_8 = -np.log(204.8)  # min-jerk: ∫(60−360τ+360τ²)² dτ = 720, v_peak = 1.875 → 720/1.875²
+
+
+def _gaussian_position() -> np.ndarray:
+    t = np.arange(-1, 1, 0.01)  # 200 samples at 100 Hz
+    return np.cumsum(np.exp(-5 * t**2)) * 0.01
+
+
+def _minimum_jerk(n_steps: int, amplitude: float = 1.0) -> np.ndarray:
+    tau = np.linspace(0.0, 1.0, n_steps)
+    return amplitude * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+
+
+def test_ldlj_of_gaussian_speed_profile():
+    # Balasubramanian et al. 2015 code on v = exp(−5t²), t ∈ [−1, 1) at 100 Hz:
+    # DLJ = −(T³/v_peak²) Σ (Δ²v/dt²)² dt with T = 200·0.01 = 2 → −335.75, LDLJ = −5.8164.
+    batch = batch_from_episodes([_gaussian_position()], fps_hz=100.0)
+    assert ldlj(batch)[0] == pytest.approx(-5.8164, abs=0.02)
+    assert ldlj(batch)[0] == pytest.approx(-np.log(335.75), abs=0.002)
+
+
+@given(st.floats(1e-3, 1e3), st.floats(1.0, 10.0))
+def test_ldlj_of_minimum_jerk_is_scale_free(amplitude, duration_s):
+    # float64 kernel: float32 rounding swamps Δ³x at 1 kHz (see ldlj_segments Notes).
+    n_steps = round(duration_s * 1000) + 1
+    x = _minimum_jerk(n_steps, amplitude)[:, None]
+    time_s = np.linspace(0.0, duration_s, n_steps)
+    value = ldlj_segments(x, time_s, np.array([0, n_steps]))[0]
+    # finite-difference edge loss is O(1/n): 0.007 at 1 s, smaller for longer reaches
+    assert value == pytest.approx(LN_204_8, abs=0.01)
+    scaled = ldlj_segments(x * 7.0, time_s * 3.0, np.array([0, n_steps]))[0]
+    assert scaled == pytest.approx(value, rel=1e-6)  # float64 Δ³ rounding at 10k steps
+
+
+def test_ldlj_is_amplitude_free_through_the_batch():
+    x = _gaussian_position()
+    small = ldlj(batch_from_episodes([x], fps_hz=100.0))[0]
+    big = ldlj(batch_from_episodes([x * 1000.0], fps_hz=100.0))[0]
+    assert big == pytest.approx(small, abs=1e-4)  # float32 rounding only
+
+
+def test_windowed_ldlj_scores_each_sub_movement():
+    # Three identical 2 s Gaussian-speed reaches back to back: every 2 s window is exactly
+    # the golden reach (offsets do not change derivatives), so the median is −5.816 while
+    # the whole-episode value falls with the number of sub-movements.
+    bell = _gaussian_position()
+    x = np.concatenate([bell, bell[-1] + bell, 2 * bell[-1] + bell])
+    batch = batch_from_episodes([x], fps_hz=100.0)
+    assert ldlj_windowed(batch, window_s=2.0)[0] == pytest.approx(-5.8164, abs=0.02)
+    assert ldlj(batch, window_s=2.0)[0] == ldlj_windowed(batch, window_s=2.0)[0]
+    assert ldlj(batch)[0] < -7.0
+
+
+def test_ldlj_needs_four_moving_steps():
+    batch = batch_from_episodes([np.arange(3.0), np.ones(10), np.arange(10.0) ** 2])
+    out = ldlj(batch)
+    assert np.isnan(out[0])  # 3 steps: no jerk sample
+    assert np.isnan(out[1])  # never moves: v_peak = 0
+    assert np.isfinite(out[2])
+
+
+def _reference_ldlj(values, time_s):
+    v = np.diff(values, axis=0) / np.diff(time_s)[:, None]
+    tv = 0.5 * (time_s[1:] + time_s[:-1])
+    a = np.diff(v, axis=0) / np.diff(tv)[:, None]
+    ta = 0.5 * (tv[1:] + tv[:-1])
+    j = np.diff(a, axis=0) / np.diff(ta)[:, None]
+    if len(j) == 0:
+        return np.nan
+    integral = np.sum(np.sum(j**2, axis=1) * np.diff(ta))
+    duration = len(values) * np.mean(np.diff(time_s))
+    peak = np.max(np.linalg.norm(v, axis=1))
+    return -np.log(duration**3 / peak**2 * integral)
+
+
+@given(episode_batches(min_length=4, max_length=80, jitter_rate=0.2))
+def test_ldlj_matches_reference_loop(batch):
+    scales = batch_scales(batch)
+    x = batch.action / scales.action_range
+    expected = [
+        _reference_ldlj(x[batch.episode_rows(e)], batch.timestamp_s[batch.episode_rows(e)])
+        for e in range(batch.n_episodes)
+    ]
+    np.testing.assert_allclose(ldlj(batch, scales=scales), expected, rtol=1e-9)
+
+
+@given(episode_batches(min_length=1, max_length=150))
+def test_windowed_ldlj_matches_reference_loop(batch):
+    scales = batch_scales(batch)
+    x = batch.action / scales.action_range
+    w = round(1.0 / scales.nominal_dt_s)  # 1 s windows = 30 steps
+    expected = []
+    for e in range(batch.n_episodes):
+        rows = batch.episode_rows(e)
+        n_windows = max(len(x[rows]) // w, 1)
+        bounds = [i * w for i in range(n_windows)] + [len(x[rows])]
+        values = [
+            _reference_ldlj(x[rows][lo:hi], batch.timestamp_s[rows][lo:hi])
+            for lo, hi in itertools.pairwise(bounds)
+        ]
+        values = [v for v in values if np.isfinite(v)]
+        expected.append(np.median(values) if values else np.nan)
+    got = ldlj_windowed(batch, scales=scales, window_s=1.0)
+    np.testing.assert_allclose(got, expected, rtol=1e-9)
+
+
+def _smooth(n_steps: int) -> np.ndarray:
+    phase = np.linspace(0.0, 1.0, n_steps)
+    return np.stack([np.sin(2 * np.pi * phase), 3 * np.cos(np.pi * phase)], axis=1)
+
+
+def test_isolated_impulse_is_one_spike_at_its_step():
+    clean = _smooth(200)
+    spiked = clean.copy()
+    spiked[120, 1] += 0.5  # ≈ 10× the dim's median step (0.047)
+    batch = batch_from_episodes([clean, spiked])
+    spikes = jerk_spikes(batch)
+    assert spikes.count.tolist() == [0, 1]
+    assert spikes.spikes.episode_position.tolist() == [1]
+    assert spikes.spikes.start_step.tolist() == [120]
+    assert spikes.spike_rows.tolist() == [200 + 120]
+    assert spikes.rate[1] == pytest.approx(1 / 200)
+
+
+@pytest.mark.parametrize("n_steps", [50, 100, 200])
+def test_smooth_motion_has_no_spikes_at_any_length(n_steps):
+    assert jerk_spikes(batch_from_episodes([_smooth(n_steps)])).count.tolist() == [0]
+
+
+def test_jittery_clock_does_not_create_spikes():
+    # Step units: the timestamps never enter the jerk, so the result is identical.
+    actions = _smooth(100)
+    rng = np.random.default_rng(1)
+    t = np.cumsum(np.abs(1 / 30 * (1 + 0.5 * rng.standard_normal(100))))
+    jittery = jerk_spikes(batch_from_episodes([actions], timestamps_s=[t]))
+    steady = jerk_spikes(batch_from_episodes([actions]))
+    np.testing.assert_array_equal(jittery.jerk_magnitude, steady.jerk_magnitude)
+
+
+def _reference_spikes(batch, pooled, threshold):
+    centres = []
+    for e in range(batch.n_episodes):
+        x = batch.action[batch.episode_rows(e)].astype(np.float64)
+        x[~np.isfinite(x)] = np.nan
+        hot = [False] * 3
+        for i in range(3, len(x)):
+            d3 = np.abs(x[i] - 3 * x[i - 1] + 3 * x[i - 2] - x[i - 3]) / pooled.jerk
+            hot.append(bool(np.any(d3[np.isfinite(d3)] > threshold)))
+        events, last_stop = [], -10
+        for i, h in enumerate(hot):
+            if not h:
+                continue
+            if i - last_stop > 2 or not events:
+                events.append([i, i + 1])
+            else:
+                events[-1][1] = i + 1
+            last_stop = i + 1
+        centres += [(e, min(max((lo + hi - 3) // 2, 0), len(x) - 1)) for lo, hi in events]
+    return centres
+
+
+@given(episode_batches(max_length=60, non_finite=True), st.floats(0.5, 3.0))
+def test_jerk_spikes_match_reference_loop(batch, threshold):
+    pooled = smoothness_scales(batch, scales=batch_scales(batch))
+    spikes = jerk_spikes(batch, pooled=pooled, threshold=threshold)
+    got = list(
+        zip(spikes.spikes.episode_position.tolist(), spikes.spikes.start_step.tolist(), strict=True)
+    )
+    assert got == _reference_spikes(batch, pooled, threshold)
+    np.testing.assert_array_equal(
+        spikes.count, np.bincount([e for e, _ in got], minlength=batch.n_episodes)
+    )
+
+
+def test_velocity_jump_is_flagged_and_smooth_motion_is_not():
+    # Ramp up 0.1/step to step 50, then down: v = +0.1 then −0.1, so Δv = 0.2 at step 51
+    # while the pooled fast speed (p95 of |v|) is 0.1 → jump 2 > 1. The sine's Δv ≈ 0.004.
+    x = np.concatenate([0.1 * np.arange(51), 5.0 - 0.1 * np.arange(1, 50)])
+    result = velocity_discontinuities(batch_from_episodes([x, _smooth(100)[:, 0]]))
+    assert result.count.tolist() == [1, 0]
+    assert (result.ranges.start_step[0], result.ranges.stop_step[0]) == (51, 52)
+    assert result.rate[0] == pytest.approx(1 / 98)  # 100 steps → 98 step pairs
+
+
+@given(episode_batches(max_length=50, non_finite=True), st.floats(0.05, 2.0))
+def test_velocity_discontinuities_match_reference_loop(batch, threshold):
+    pooled = smoothness_scales(batch, scales=batch_scales(batch))
+    result = velocity_discontinuities(batch, pooled=pooled, threshold=threshold)
+    for e in range(batch.n_episodes):
+        x = batch.action[batch.episode_rows(e)].astype(np.float64)
+        x[~np.isfinite(x)] = np.nan
+        v = np.diff(x, axis=0) / pooled.step
+        jump = np.linalg.norm(np.diff(v, axis=0), axis=1) / pooled.speed
+        finite = jump[np.isfinite(jump)]
+        assert result.count[e] == np.sum(finite > threshold)
+        if finite.size:
+            assert result.rate[e] == pytest.approx(np.mean(finite > threshold))
+        else:
+            assert np.isnan(result.rate[e])
+
+
+@given(
+    episode_batches(min_episodes=2, max_length=70, n_dims=3, non_finite=True),
+    episode_batches(max_length=70, n_dims=3),
+)
+def test_permutation_and_concatenation(a, b):
+    joined = concat_batches([a, b])
+    scales = batch_scales(joined)
+    pooled = smoothness_scales(joined, scales=scales)
+    kernels = {
+        "ldlj": lambda x: ldlj(x, scales=scales),
+        "ldlj_windowed": lambda x: ldlj_windowed(x, scales=scales, window_s=1.0),
+        "spikes": lambda x: jerk_spikes(x, pooled=pooled).rate,
+        "velocity": lambda x: velocity_discontinuities(x, pooled=pooled).rate,
+    }
+    order = np.random.default_rng(a.n_episodes).permutation(a.n_episodes)
+    for name, kernel in kernels.items():
+        expected = np.concatenate([kernel(a), kernel(b)])
+        np.testing.assert_array_equal(kernel(joined), expected, err_msg=name)
+        np.testing.assert_array_equal(kernel(a.select(order)), kernel(a)[order], err_msg=name)
+
+
+def test_options_and_columns_are_validated():
+    batch = batch_from_episodes([_smooth(20)])
+    with pytest.raises(OptionError, match="window_s must be > 0 seconds; found 0"):
+        ldlj_windowed(batch, window_s=0)
+    with pytest.raises(OptionError, match="threshold must be > 0; found -1"):
+        jerk_spikes(batch, threshold=-1)
+    with pytest.raises(SchemaError, match="expected a per-step column 'force'"):
+        ldlj(batch, column="force")
+
+
+@pytest.mark.real_data
+def test_real_g1_teleop_has_few_jerk_spikes():
+    root = shared_dataset("g1_inspire_lerobot")
+    files = sorted(glob.glob(str(root / "data" / "chunk-000" / "episode_*.parquet")))
+    columns = [pq.read_table(f, columns=["action"]).column(0).combine_chunks() for f in files]
+    actions = [c.flatten().to_numpy().reshape(len(c), -1) for c in columns]
+    lengths = [len(a) for a in actions]
+    batch = EpisodeBatch(
+        action=np.concatenate(actions),
+        state=None,
+        timestamp_s=np.concatenate([np.arange(n) / 30.0 for n in lengths]),
+        offsets=offsets_from_lengths(lengths),
+        episode_index=np.arange(len(files)),
+        fps_hz=30.0,
+        timestamps_synthesized=True,
+    )
+    spikes = jerk_spikes(batch)
+    # measured 0.15% events per step (100 episodes, 35,965 steps); clean ceiling 0.5%
+    assert spikes.rate.mean() < 0.005
+    assert spikes.count.sum() > 0  # fast hand closures do exceed 10× the bulk jerk
