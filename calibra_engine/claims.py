@@ -1,4 +1,4 @@
-"""Claim registry: load and validate the threshold claims and definitional checks in claims/."""
+"""Claim registry: load and validate the claims, checks and reference profiles in claims/."""
 
 from __future__ import annotations
 
@@ -13,12 +13,18 @@ from typing import Any
 from calibra_engine.errors import ClaimError
 
 __all__ = [
+    "PROFILE_SCHEMA_VERSION",
     "Check",
     "Claim",
     "ClaimSet",
+    "Profile",
     "claims_dir",
     "load_claims",
+    "load_profiles",
+    "profiles_dir",
 ]
+
+PROFILE_SCHEMA_VERSION = "1.0"
 
 _PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,6 +56,7 @@ class Claim:
     falsification: Mapping[str, Any]
     fail_threshold: float | None = None
     policy_penalties: Mapping[str, Any] = field(default_factory=dict)
+    parameters: Mapping[str, float] = field(default_factory=dict)
     path: str = ""
 
     def exceeds(self, value: float, threshold: float | None = None) -> bool:
@@ -99,6 +106,11 @@ class ClaimSet:
     def for_metric(self, metric: str) -> Claim | None:
         """The active claim that thresholds ``metric``, or None."""
         return next((c for c in self.claims if c.metric == metric), None)
+
+    def parameter(self, metric: str, name: str, default: float) -> float:
+        """Detector parameter ``name`` of the claim on ``metric`` (``default`` without one)."""
+        claim = self.for_metric(metric)
+        return float(claim.parameters.get(name, default)) if claim else default
 
 
 def _schema(directory: Path) -> dict[str, Any]:
@@ -190,3 +202,110 @@ def _load_claims_cached(directory: Path, include_retired: bool) -> ClaimSet:
             )
         seen[claim.metric] = claim.id
     return ClaimSet(tuple(claims), _load_checks(directory))
+
+
+def profiles_dir(directory: str | Path | None = None) -> Path:
+    """Directory of the reference profiles: ``<claims dir>/profiles``."""
+    return Path(directory or claims_dir()) / "profiles"
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A profiled reference dataset (``claims/profiles/<name>.json``, written by ``calibra profile``).
+
+    Attributes
+    ----------
+    name : str
+    dataset_class : str
+        ``real``, ``sim`` or ``scripted``.
+    control : str
+        ``position`` or ``velocity``.
+    data_fingerprint : str
+        ``sha256:<hex>`` of the loaded arrays; equal data gives equal fingerprints.
+    dataset : mapping
+        Dataset facts: ``n_episodes``, ``n_steps``, ``fps_hz``, ``timestamps_synthesized`` ...
+    metrics : mapping
+        Dataset-level metrics ``{name: {"value", "ci95", "unit", "axis"}}``.
+    claim_statistics : mapping
+        ``{claim_id: {"threshold", "flagged_episode_rate", "dataset_mean", "ci95_low",
+        "ci95_high", ...}}``: what each claim's falsification rule reads.
+    """
+
+    name: str
+    dataset_class: str
+    control: str
+    data_fingerprint: str
+    dataset: Mapping[str, Any]
+    metrics: Mapping[str, Any]
+    claim_statistics: Mapping[str, Mapping[str, Any]]
+    calibra_version: str
+    source: Mapping[str, Any]
+    path: str = ""
+
+    def facts(self) -> dict[str, Any]:
+        """Facts a falsification rule's ``applies_if`` may test."""
+        return {
+            "dataset_class": self.dataset_class,
+            "control": self.control,
+            "timestamps_synthesized": self.dataset.get("timestamps_synthesized"),
+            "n_episodes": self.dataset.get("n_episodes", 0),
+        }
+
+
+_PROFILE_FIELDS = {
+    "schema_version": str,
+    "name": str,
+    "dataset_class": str,
+    "control": str,
+    "data_fingerprint": str,
+    "calibra_version": str,
+    "source": dict,
+    "dataset": dict,
+    "metrics": dict,
+    "claim_statistics": dict,
+}
+
+
+def _profile_from_document(document: Any, path: Path) -> Profile:
+    if not isinstance(document, dict):
+        raise ClaimError(f"{path.name}: expected a JSON object, found {type(document).__name__}")
+    for key, kind in _PROFILE_FIELDS.items():
+        if not isinstance(document.get(key), kind):
+            found = type(document[key]).__name__ if key in document else "nothing"
+            raise ClaimError(
+                f"{path.name}: field '{key}': expected {kind.__name__}, found {found}", path=path
+            )
+    if document["schema_version"] != PROFILE_SCHEMA_VERSION:
+        raise ClaimError(
+            f"{path.name}: field 'schema_version': expected '{PROFILE_SCHEMA_VERSION}', "
+            f"found '{document['schema_version']}'",
+            path=path,
+        )
+    if document["dataset_class"] not in ("real", "sim", "scripted"):
+        raise ClaimError(
+            f"{path.name}: field 'dataset_class': expected real, sim or scripted, "
+            f"found '{document['dataset_class']}'",
+            path=path,
+        )
+    fields = {k: document[k] for k in _PROFILE_FIELDS if k != "schema_version"}
+    return Profile(**fields, path=str(path))
+
+
+def load_profiles(directory: str | Path | None = None) -> tuple[Profile, ...]:
+    """Load every ``*.json`` reference profile in ``directory`` (default :func:`profiles_dir`).
+
+    Returns
+    -------
+    tuple of Profile
+        Sorted by name; empty when the directory does not exist.
+
+    Raises
+    ------
+    ClaimError
+        A profile is not valid JSON or lacks a field (the message names file and field).
+    """
+    directory = Path(directory) if directory is not None else profiles_dir()
+    if not directory.is_dir():
+        return ()
+    profiles = [_profile_from_document(_read_json(p), p) for p in sorted(directory.glob("*.json"))]
+    return tuple(sorted(profiles, key=lambda p: p.name))

@@ -13,7 +13,9 @@ __all__ = ["build_parser", "main"]
 
 EXIT_OK, EXIT_CLAIMS_FAILED, EXIT_USER_ERROR = 0, 1, 2
 
-_COMMAND_MODULES = ("audit",)
+# every module in this package that defines ``register(commands)`` is a sub-command;
+# this tuple fixes the order in --help (modules not listed follow alphabetically)
+_COMMAND_ORDER = ("audit", "prune", "inspect", "watch", "predict", "profile", "claims")
 
 DESCRIPTION = """\
 calibra tells you what is wrong with a robot demonstration dataset before you train on it,
@@ -35,6 +37,15 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USER_ERROR)
 
 
+def _command_modules() -> list[str]:
+    import pkgutil
+
+    found = [m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_")]
+    found = [m for m in found if m not in ("render", "__main__")]
+    ordered = [m for m in _COMMAND_ORDER if m in found]
+    return ordered + sorted(m for m in found if m not in ordered)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``calibra`` argument parser with every sub-command registered."""
     import importlib
@@ -49,8 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--debug", action="store_true", help="show full tracebacks for errors (for bug reports)"
     )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in _COMMAND_MODULES:
-        importlib.import_module(f"calibra_engine.cli.{name}").register(commands)
+    for name in _command_modules():
+        module = importlib.import_module(f"calibra_engine.cli.{name}")
+        if hasattr(module, "register"):
+            module.register(commands)
     return parser
 
 

@@ -1,0 +1,134 @@
+"""The audit: load → per-episode metrics → claim flags and verdicts → dataset metrics with CIs."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from calibra_engine import __version__
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.claims import ClaimSet, load_claims
+from calibra_engine.dataset_metrics import summarize_episode_values
+from calibra_engine.episode_metrics import (
+    AuditReference,
+    EpisodeMetrics,
+    compute_episode_metrics,
+    measure_reference,
+)
+from calibra_engine.errors import OptionError
+from calibra_engine.report import DiagnosticReport
+from calibra_engine.verdicts import episode_verdicts
+
+__all__ = ["AuditReference", "audit_batch", "audit_path", "dataset_facts", "measure_reference"]
+
+
+def dataset_facts(batch: EpisodeBatch) -> dict:
+    """The ``dataset`` block of a report: source, sizes, rate, names, load warnings."""
+    return {
+        "format": batch.source.format,
+        "path": batch.source.path,
+        "version": batch.source.version,
+        "episodes": batch.n_episodes,
+        "steps": batch.n_steps,
+        "fps_hz": batch.fps_hz,
+        "timestamps_synthesized": batch.timestamps_synthesized,
+        "action_dims": int(batch.action.shape[1]),
+        "state_dims": None if batch.state is None else int(batch.state.shape[1]),
+        "action_names": list(batch.action_names),
+        "state_names": list(batch.state_names) if batch.state is not None else [],
+        "warnings": list(batch.warnings),
+    }
+
+
+def _derived_values(metrics: EpisodeMetrics, verdicts: np.ndarray) -> dict[str, np.ndarray]:
+    values = dict(metrics.values)
+    values["is_duplicate"] = (metrics.duplicate_of >= 0).astype(np.float64)
+    values["has_non_finite"] = (values["n_non_finite_steps"] > 0).astype(np.float64)
+    values["is_flagged"] = (verdicts != "PASS").astype(np.float64)
+    return values
+
+
+def audit_batch(
+    batch: EpisodeBatch,
+    *,
+    claims: ClaimSet | None = None,
+    reference: AuditReference | None = None,
+    rng: int = 0,
+    n_resamples: int = 1000,
+    dataset_metrics: bool = True,
+) -> DiagnosticReport:
+    """Audit every episode of ``batch``.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    claims : ClaimSet or None, default=None
+        Thresholds; the registry in ``claims/`` when None.
+    reference : AuditReference or None, default=None
+        Dataset scales and fences to score against; measured on ``batch`` when None
+        (``calibra watch`` passes the dataset recorded so far).
+    rng : int, default=0
+        Seed of the bootstrap.
+    n_resamples : int, default=1000
+        Bootstrap resamples over episodes.
+    dataset_metrics : bool, default=True
+        Compute the dataset-level means with CIs (off for single-episode scoring).
+
+    Returns
+    -------
+    DiagnosticReport
+
+    Raises
+    ------
+    OptionError
+        ``n_resamples`` < 10.
+    """
+    if dataset_metrics and n_resamples < 10:
+        raise OptionError(f"n_resamples must be at least 10; got {n_resamples}")
+    claims = load_claims() if claims is None else claims
+    metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
+    episodes = episode_verdicts(batch, metrics, claims)
+    verdicts = np.array([e.verdict for e in episodes])
+    values = _derived_values(metrics, verdicts)
+    summaries = {}
+    if dataset_metrics:
+        summaries = summarize_episode_values(values, n_resamples=n_resamples, rng=rng)
+        summaries.update(coverage_summaries(batch, n_resamples=n_resamples, rng=rng))
+    return DiagnosticReport(
+        dataset=dataset_facts(batch),
+        metrics=summaries,
+        episodes=episodes,
+        per_episode=values,
+        seed=rng,
+        claims_used=[c.id for c in claims.claims] + [c.id for c in claims.checks],
+        calibra_version=__version__,
+    )
+
+
+def coverage_summaries(batch: EpisodeBatch, *, n_resamples: int, rng: int) -> dict:
+    """Entropy and PCA coverage metrics with bootstrap CIs (empty until coverage lands)."""
+    try:
+        from calibra_engine.metrics import coverage  # noqa: F401
+    except ImportError:
+        return {}
+    return {}
+
+
+def audit_path(
+    path: str | Path,
+    *,
+    format: str = "auto",
+    action_key: str | None = None,
+    state_key: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    **options: object,
+) -> DiagnosticReport:
+    """Load the dataset at ``path`` and audit it (``options`` go to :func:`audit_batch`)."""
+    from calibra_engine.formats import load_dataset
+
+    batch = load_dataset(
+        path, format=format, action_key=action_key, state_key=state_key, progress=progress
+    )
+    return audit_batch(batch, **options)

@@ -1,0 +1,126 @@
+"""Dataset-level metrics: means of per-episode values with 95% bootstrap CIs over episodes."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine.report import MetricSummary
+
+__all__ = ["DATASET_METRICS", "bootstrap_weights", "summarize_episode_values"]
+
+# name -> (per-episode source, unit, axis, description)
+DATASET_METRICS: dict[str, tuple[str, str, str, str]] = {
+    "jitter_cv": ("jitter_cv", "ratio", "temporal", "std(dt)/mean(dt) of regular intervals"),
+    "dropout_rate": ("dropout_rate", "rate", "temporal", "intervals longer than 2x nominal"),
+    "n_missing_steps": ("n_missing_steps", "steps", "temporal", "steps lost in gaps, per episode"),
+    "ldlj": ("ldlj", "", "smoothness", "log dimensionless jerk, median over 2 s windows"),
+    "jerk_spike_rate": ("jerk_spike_rate", "rate", "smoothness", "jerk-spike events per step"),
+    "velocity_discontinuity_rate": (
+        "velocity_discontinuity_rate",
+        "rate",
+        "smoothness",
+        "steps with a velocity jump beyond the pooled threshold",
+    ),
+    "novelty": ("novelty", "ratio", "coverage", "nearest-episode distance / median distance"),
+    "length": ("length", "steps", "task", "steps per episode"),
+    "duration_s": ("duration_s", "s", "task", "episode duration"),
+    "contact_density": ("contact_density", "rate", "task", "steps with the gripper closed"),
+    "grasp_event_rate": ("grasp_event_rate", "Hz", "task", "open-to-closed transitions per s"),
+    "idle_rate": ("idle_rate", "rate", "task", "idle steps at the start or end / length"),
+    "short_episode_rate": ("short_episode", "rate", "task", "episodes below Q1 - 1.5 IQR"),
+    "truncated_rate": ("truncated", "rate", "task", "short episodes ending far from the usual end"),
+    "frozen_rate": ("frozen_rate", "rate", "faults", "steps inside frozen action blocks"),
+    "zeroed_rate": ("zeroed_rate", "rate", "faults", "steps inside all-zero action blocks"),
+    "duplicate_rate": ("is_duplicate", "rate", "faults", "episodes that copy an earlier one"),
+    "non_finite_episode_rate": ("has_non_finite", "rate", "faults", "episodes with NaN/inf"),
+    "flagged_rate": ("is_flagged", "rate", "faults", "episodes with verdict WARN or FAIL"),
+}
+
+_MAX_WEIGHT_ENTRIES = 4_000_000  # resample-count block size: 32 MB of int64
+
+
+def bootstrap_weights(
+    n_episodes: int, *, n_resamples: int, rng: np.random.Generator
+) -> Iterator[NDArray[np.float64]]:
+    """Blocks of resample counts, shape (block, n_episodes), rows summing to n_episodes.
+
+    Each row counts how often each episode is drawn in one resample with replacement;
+    blocks bound the memory at ~32 MB whatever the number of episodes.
+    """
+    block = max(1, min(n_resamples, _MAX_WEIGHT_ENTRIES // max(n_episodes, 1)))
+    done = 0
+    while done < n_resamples:
+        size = min(block, n_resamples - done)
+        draws = rng.integers(0, n_episodes, size=(size, n_episodes))
+        draws += np.arange(size)[:, None] * n_episodes
+        counts = np.bincount(draws.ravel(), minlength=size * n_episodes)
+        yield counts.reshape(size, n_episodes).astype(np.float64)
+        done += size
+
+
+def _bootstrap_means(
+    table: NDArray[np.float64], *, n_resamples: int, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Percentile 95% CI of the NaN-excluding mean of every column of ``table``."""
+    valid = np.isfinite(table)
+    filled = np.where(valid, table, 0.0)
+    means = []
+    for weights in bootstrap_weights(table.shape[0], n_resamples=n_resamples, rng=rng):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means.append((weights @ filled) / (weights @ valid))
+    resampled = np.concatenate(means)
+    with np.errstate(invalid="ignore"):
+        low = np.array([_finite_percentile(resampled[:, k], 2.5) for k in range(table.shape[1])])
+        high = np.array([_finite_percentile(resampled[:, k], 97.5) for k in range(table.shape[1])])
+    return low, high
+
+
+def _finite_percentile(values: NDArray[np.float64], q: float) -> float:
+    values = values[np.isfinite(values)]
+    return float(np.percentile(values, q)) if values.size else np.nan
+
+
+def summarize_episode_values(
+    values: Mapping[str, NDArray[np.float64]],
+    *,
+    n_resamples: int = 1000,
+    rng: np.random.Generator | int = 0,
+) -> dict[str, MetricSummary]:
+    """Mean over episodes with a 95% percentile bootstrap CI for each of DATASET_METRICS.
+
+    Episodes (never steps) are resampled: one block of resample counts is applied to all
+    metrics at once as a matrix product. NaN values (e.g. LDLJ of a 2-step episode) are
+    excluded from that metric's mean.
+
+    Parameters
+    ----------
+    values : mapping of str to ndarray of shape (n_episodes,)
+        Per-episode values (must hold every source named in DATASET_METRICS that exists).
+    n_resamples : int, default=1000
+    rng : Generator or int, default=0
+
+    Returns
+    -------
+    dict of str to MetricSummary
+    """
+    rng = np.random.default_rng(rng)
+    names = [n for n, (source, *_) in DATASET_METRICS.items() if source in values]
+    table = np.column_stack([values[DATASET_METRICS[n][0]] for n in names]).astype(np.float64)
+    table[np.isinf(table)] = np.nan
+    estimate = np.array([_nanmean(table[:, k]) for k in range(table.shape[1])])
+    low, high = _bootstrap_means(table, n_resamples=n_resamples, rng=rng)
+    out = {}
+    for k, name in enumerate(names):
+        _, unit, axis, description = DATASET_METRICS[name]
+        out[name] = MetricSummary(
+            name, float(estimate[k]), (float(low[k]), float(high[k])), unit, axis, description
+        )
+    return out
+
+
+def _nanmean(values: NDArray[np.float64]) -> float:
+    values = values[np.isfinite(values)]
+    return float(values.mean()) if values.size else np.nan

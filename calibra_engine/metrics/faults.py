@@ -1,0 +1,456 @@
+"""Fault detectors: non-finite values, frozen and zeroed blocks, dead dimensions, duplicates.
+
+Every detector runs on all episodes at once (flat columns plus ``offsets``) and returns a
+frozen dataclass of per-episode arrays, with :class:`StepRanges` for the located faults.
+Thresholds are relative to :class:`DatasetScales`, so raw servo ticks and radians are treated
+alike. Timestamps going backwards are reported by the temporal metrics, not here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.errors import OptionError
+from calibra_engine.metrics._segments import (
+    StepRanges,
+    boolean_runs,
+    segment_count,
+    segment_max,
+)
+from calibra_engine.metrics.fingerprint import (
+    column_range,
+    column_step,
+    column_values,
+    content_hash,
+    nearest_other,
+    neighbors_within,
+    trajectory_fingerprint,
+)
+from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+
+__all__ = [
+    "DeadDimensions",
+    "Duplicates",
+    "FrozenBlocks",
+    "NonFinite",
+    "ZeroedBlocks",
+    "dead_dimensions",
+    "duplicate_episodes",
+    "frozen_blocks",
+    "non_finite",
+    "zeroed_blocks",
+]
+
+
+@dataclass(frozen=True)
+class NonFinite:
+    """Steps holding NaN or inf in ``action`` or ``state``.
+
+    Attributes
+    ----------
+    n_non_finite_steps : ndarray of shape (n_episodes,), int64
+    non_finite_rate : ndarray of shape (n_episodes,)
+        ``n_non_finite_steps`` / episode length, in [0, 1].
+    ranges : StepRanges
+        Maximal runs of non-finite steps.
+    """
+
+    n_non_finite_steps: NDArray[np.int64]
+    non_finite_rate: NDArray[np.float64]
+    ranges: StepRanges
+
+
+@dataclass(frozen=True)
+class FrozenBlocks:
+    """Mid-episode runs of exactly repeated action vectors.
+
+    Attributes
+    ----------
+    frozen_rate : ndarray of shape (n_episodes,)
+        Fraction of the episode's steps inside flagged frozen blocks, in [0, 1].
+    n_frozen_steps : ndarray of shape (n_episodes,), int64
+    ranges : StepRanges
+        The flagged blocks; every step in ``start_step:stop_step`` holds the same vector.
+    """
+
+    frozen_rate: NDArray[np.float64]
+    n_frozen_steps: NDArray[np.int64]
+    ranges: StepRanges
+
+
+@dataclass(frozen=True)
+class ZeroedBlocks:
+    """Runs of steps whose whole action vector is zero.
+
+    Attributes
+    ----------
+    zeroed_rate : ndarray of shape (n_episodes,)
+        Fraction of the episode's steps inside flagged zeroed blocks, in [0, 1].
+    n_zeroed_steps : ndarray of shape (n_episodes,), int64
+    ranges : StepRanges
+    """
+
+    zeroed_rate: NDArray[np.float64]
+    n_zeroed_steps: NDArray[np.int64]
+    ranges: StepRanges
+
+
+@dataclass(frozen=True)
+class DeadDimensions:
+    """Dimensions that never change, per episode and dataset-wide.
+
+    Attributes
+    ----------
+    is_constant : ndarray of shape (n_episodes, d), bool
+        The dimension takes one finite value over the whole episode (at least 2 finite
+        steps; shorter episodes are never constant).
+    is_dead : ndarray of shape (n_episodes, d), bool
+        Flagged: constant in this episode, not dead dataset-wide, and moving in at least
+        ``moving_rate_min`` of the other episodes.
+    n_dead_dims : ndarray of shape (n_episodes,), int64
+        Row sums of ``is_dead``.
+    dataset_dead : ndarray of shape (d,), bool
+        One finite value over the whole dataset: normalizing by its spread divides by zero.
+    moving_rate : ndarray of shape (d,)
+        Fraction of episodes (with at least 2 finite steps) in which the dimension moves.
+    """
+
+    is_constant: NDArray[np.bool_]
+    is_dead: NDArray[np.bool_]
+    n_dead_dims: NDArray[np.int64]
+    dataset_dead: NDArray[np.bool_]
+    moving_rate: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Duplicates:
+    """Exact and near-duplicate episodes; only the later episode of a pair is flagged.
+
+    Attributes
+    ----------
+    duplicate_of : ndarray of shape (n_episodes,), int64
+        Episode position of the earlier twin, or -1.
+    is_exact_duplicate : ndarray of shape (n_episodes,), bool
+        Bit-identical action array (and length) to ``duplicate_of``.
+    nearest_distance : ndarray of shape (n_episodes,)
+        RMS distance to the nearest other episode in fingerprint space, in units of the
+        dataset range scale; NaN where the fingerprint is non-finite.
+    nearest_position : ndarray of shape (n_episodes,), int64
+        Position of that episode, or -1.
+    near_threshold : float
+        The ``nearest_distance`` at or below which a later episode counts as a duplicate.
+    """
+
+    duplicate_of: NDArray[np.int64]
+    is_exact_duplicate: NDArray[np.bool_]
+    nearest_distance: NDArray[np.float64]
+    nearest_position: NDArray[np.int64]
+    near_threshold: float
+
+    @property
+    def is_near_duplicate(self) -> NDArray[np.bool_]:
+        """Flagged as a duplicate without being bit-identical, shape (n_episodes,)."""
+        return (self.duplicate_of >= 0) & ~self.is_exact_duplicate
+
+
+def _rate(n_flagged: NDArray[np.int64], batch: EpisodeBatch) -> NDArray[np.float64]:
+    return n_flagged / batch.lengths.astype(np.float64)
+
+
+def _ranges_count(ranges: StepRanges, n_episodes: int) -> NDArray[np.int64]:
+    return np.bincount(
+        ranges.episode_position, weights=ranges.n_steps, minlength=n_episodes
+    ).astype(np.int64)
+
+
+def non_finite(batch: EpisodeBatch) -> NonFinite:
+    """Count and locate steps whose action or state holds NaN or ±inf.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+
+    Returns
+    -------
+    NonFinite
+        Per-episode counts, rates and the runs of non-finite steps.
+    """
+    bad = ~np.isfinite(batch.action).all(axis=1)
+    if batch.state is not None:
+        bad |= ~np.isfinite(batch.state).all(axis=1)
+    n_bad = segment_count(bad, batch.offsets)
+    return NonFinite(n_bad, _rate(n_bad, batch), boolean_runs(bad, batch.offsets))
+
+
+def _long_runs(
+    ranges: StepRanges,
+    lengths: NDArray[np.int64],
+    *,
+    min_steps: int,
+    min_fraction: float,
+) -> NDArray[np.bool_]:
+    """Runs at least ``max(min_steps, ceil(min_fraction * episode length))`` long."""
+    needed = np.maximum(min_steps, np.ceil(min_fraction * lengths[ranges.episode_position]))
+    return ranges.n_steps >= needed
+
+
+def _check_run_options(min_steps: int, min_fraction: float) -> None:
+    if min_steps < 1:
+        raise OptionError(f"min_steps must be at least 1; found {min_steps}")
+    if not 0.0 <= min_fraction <= 1.0:
+        raise OptionError(f"min_fraction must be in [0, 1]; found {min_fraction}")
+
+
+def frozen_blocks(
+    batch: EpisodeBatch,
+    *,
+    column: str = "action",
+    scales: DatasetScales | None = None,
+    min_steps: int = 10,
+    min_fraction: float = 0.1,
+    tolerance: float = 1e-6,
+    include_edges: bool = False,
+) -> FrozenBlocks:
+    """Mid-episode blocks where the whole command vector repeats exactly for a long run.
+
+    Step ``t`` repeats step ``t - 1`` when ``|a_t[d] - a_{t-1}[d]| <= tolerance *
+    scales.action_step[d]`` for every dimension ``d``. A maximal block of ``k``
+    identical steps is flagged when ``k >= max(min_steps, ceil(min_fraction * L))`` for an
+    episode of ``L`` steps and (unless ``include_edges``) it neither starts at the first nor
+    ends at the last step: a robot resting at the start or end is *idle*, reported by the
+    task-structure metrics.
+
+    The two-part threshold limits length bias: the step floor keeps short episodes from
+    being flagged for a brief pause, the fraction keeps long episodes from being flagged
+    for pauses that are short relative to the episode. On the shared real datasets (LeRobot
+    SO-101, Piper, Unitree G1), clean mid-episode pauses of quantized servo commands last at
+    most 11 steps, at most 5% of an episode; a 20–40% block is flagged at 50, 100 and 200
+    steps.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    column : str, default="action"
+        Per-step column of shape (n_steps, d).
+    scales : DatasetScales or None, default=None
+        Measured on ``batch`` when None.
+    min_steps : int, default=10
+        Minimum block length in steps.
+    min_fraction : float, default=0.1
+        Minimum block length as a fraction of the episode length.
+    tolerance : float, default=1e-6
+        Largest change counted as a repeat, in units of the dataset's median step size.
+    include_edges : bool, default=False
+        Also flag blocks touching the first or last step.
+
+    Returns
+    -------
+    FrozenBlocks
+
+    Raises
+    ------
+    OptionError
+        ``min_steps`` < 1 or ``min_fraction`` outside [0, 1].
+    """
+    _check_run_options(min_steps, min_fraction)
+    values = column_values(batch, column)
+    scales = dataset_scales(batch) if scales is None else scales
+    limit = tolerance * column_step(scales, column, values.shape[1])
+    repeats = np.zeros(batch.n_steps, dtype=bool)
+    with np.errstate(invalid="ignore", over="ignore"):
+        change = np.abs(np.diff(values, axis=0).astype(np.float64))
+        repeats[1:] = (change <= limit).all(axis=1)  # NaN never counts as a repeat
+    repeats[batch.offsets[:-1]] = False
+    runs = boolean_runs(repeats, batch.offsets)
+    blocks = StepRanges(runs.episode_position, runs.start_step - 1, runs.stop_step)
+    keep = _long_runs(blocks, batch.lengths, min_steps=min_steps, min_fraction=min_fraction)
+    if not include_edges:
+        episode_length = batch.lengths[blocks.episode_position]
+        keep &= (blocks.start_step > 0) & (blocks.stop_step < episode_length)
+    blocks = blocks.where(keep)
+    n_frozen = _ranges_count(blocks, batch.n_episodes)
+    return FrozenBlocks(_rate(n_frozen, batch), n_frozen, blocks)
+
+
+def zeroed_blocks(
+    batch: EpisodeBatch,
+    *,
+    column: str = "action",
+    scales: DatasetScales | None = None,
+    min_steps: int = 5,
+    min_fraction: float = 0.0,
+    tolerance: float = 1e-6,
+) -> ZeroedBlocks:
+    """Runs of steps where every dimension is zero, anywhere in the episode.
+
+    A step is zeroed when ``|a_t[d]| <= tolerance * scales.action_range[d]`` for every
+    dimension. Requiring *all* dimensions keeps datasets where 0 is an ordinary value of
+    some dimensions (grippers, delta actions) clean; a run of ``k`` zeroed steps is flagged
+    when ``k >= max(min_steps, ceil(min_fraction * L))``. Unlike frozen blocks, zeroed runs
+    at the start or end are flagged too: an all-zero command is not a resting pose.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    column : str, default="action"
+    scales : DatasetScales or None, default=None
+    min_steps : int, default=5
+    min_fraction : float, default=0.0
+    tolerance : float, default=1e-6
+        Largest magnitude counted as zero, in units of the dataset's interquartile range.
+
+    Returns
+    -------
+    ZeroedBlocks
+
+    Raises
+    ------
+    OptionError
+        ``min_steps`` < 1 or ``min_fraction`` outside [0, 1].
+    """
+    _check_run_options(min_steps, min_fraction)
+    values = column_values(batch, column)
+    scales = dataset_scales(batch) if scales is None else scales
+    limit = tolerance * column_range(scales, column, values.shape[1])
+    with np.errstate(invalid="ignore"):
+        zeroed = (np.abs(values.astype(np.float64)) <= limit).all(axis=1)
+    runs = boolean_runs(zeroed, batch.offsets)
+    runs = runs.where(
+        _long_runs(runs, batch.lengths, min_steps=min_steps, min_fraction=min_fraction)
+    )
+    n_zeroed = _ranges_count(runs, batch.n_episodes)
+    return ZeroedBlocks(_rate(n_zeroed, batch), n_zeroed, runs)
+
+
+def dead_dimensions(
+    batch: EpisodeBatch,
+    *,
+    column: str = "action",
+    moving_rate_min: float = 0.9,
+) -> DeadDimensions:
+    """Dimensions with zero variance within an episode or over the whole dataset.
+
+    A dimension that is static in most episodes (a gripper never used in 70% of the
+    demonstrations) is normal; a dimension that moves in nearly every other episode but is
+    exactly constant in this one points at a disconnected sensor or a dropped channel. An
+    episode's dimension is flagged when it is constant there, not dead dataset-wide, and
+    moves in at least ``moving_rate_min`` of the *other* episodes.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    column : str, default="action"
+    moving_rate_min : float, default=0.9
+        Required fraction of other episodes in which the dimension moves.
+
+    Returns
+    -------
+    DeadDimensions
+        Non-finite values are ignored; episodes with fewer than 2 finite values in a
+        dimension count neither as constant nor as moving there.
+    """
+    values = column_values(batch, column).astype(np.float64)
+    values[~np.isfinite(values)] = np.nan
+    n_finite = segment_count(~np.isnan(values), batch.offsets)
+    high = segment_max(values, batch.offsets)
+    low = -segment_max(-values, batch.offsets)
+    eligible = n_finite >= 2
+    is_constant = eligible & (high == low)
+    moving = eligible & (high > low)
+    overall_high = np.where(np.isnan(high), -np.inf, high).max(axis=0)
+    overall_low = np.where(np.isnan(low), np.inf, low).min(axis=0)
+    dataset_dead = np.isfinite(overall_high) & (overall_high == overall_low)
+    n_moving = moving.sum(axis=0)
+    n_eligible = eligible.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        moving_rate = np.where(n_eligible > 0, n_moving / np.maximum(n_eligible, 1), np.nan)
+        others_rate = (n_moving[None, :] - moving) / (n_eligible[None, :] - eligible)
+    is_dead = is_constant & ~dataset_dead[None, :] & (others_rate >= moving_rate_min)
+    return DeadDimensions(
+        is_constant, is_dead, is_dead.sum(axis=1).astype(np.int64), dataset_dead, moving_rate
+    )
+
+
+def _exact_twins(batch: EpisodeBatch, column: str) -> NDArray[np.int64]:
+    """Earliest bit-identical earlier episode of every episode, or -1 (hash, then verify)."""
+    hashes = content_hash(batch, column=column)
+    positions = np.arange(batch.n_episodes)
+    order = np.lexsort((positions, batch.lengths, hashes))
+    key_changes = np.ones(order.size, dtype=bool)
+    key_changes[1:] = (np.diff(hashes[order]) != 0) | (np.diff(batch.lengths[order]) != 0)
+    first = order[np.flatnonzero(key_changes)[np.cumsum(key_changes) - 1]]
+    twin = np.full(batch.n_episodes, -1, dtype=np.int64)
+    twin[order] = np.where(first != order, first, -1)
+    candidates = np.flatnonzero(twin >= 0)
+    if candidates.size == 0:
+        return twin
+    bits = (column_values(batch, column) + np.float32(0)).view(np.uint32)  # -0.0 == 0.0
+    lengths = batch.lengths[candidates]
+    within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    rows = np.repeat(batch.offsets[candidates], lengths) + within
+    twin_rows = np.repeat(batch.offsets[twin[candidates]], lengths) + within
+    mismatch = (bits[rows] != bits[twin_rows]).any(axis=1)
+    starts = np.cumsum(lengths) - lengths
+    confirmed = np.add.reduceat(mismatch.astype(np.int64), starts) == 0
+    twin[candidates[~confirmed]] = -1  # a 64-bit hash collision: not a duplicate
+    return twin
+
+
+def duplicate_episodes(
+    batch: EpisodeBatch,
+    *,
+    column: str = "action",
+    scales: DatasetScales | None = None,
+    near_threshold: float = 0.03,
+    n_points: int = 32,
+) -> Duplicates:
+    """Exact duplicates (bit-identical) and near-duplicates (nearly the same trajectory).
+
+    Exact duplicates come from a 64-bit content hash per episode, confirmed element by
+    element. Near-duplicates compare :func:`trajectory_fingerprint` rows: the nearest
+    other episode's Euclidean distance divided by sqrt(n_features) (an RMS difference in
+    units of the dataset range scale). A later episode whose nearest earlier neighbour
+    (among its 8 nearest) lies within ``near_threshold`` is flagged. Calibration: a copy
+    with 1% Gaussian noise per step (σ = 0.01 × range) lies at 0.008, with 2% at 0.016;
+    distinct episodes of the shared real LeRobot datasets (Unitree G1, Piper, SO-101
+    single and bimanual) lie at 0.18 or more, so 0.03 leaves a 6× margin.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    column : str, default="action"
+    scales : DatasetScales or None, default=None
+    near_threshold : float, default=0.03
+        Largest RMS fingerprint distance counted as a duplicate, in range-scale units.
+    n_points : int, default=32
+        Fingerprint samples per episode.
+
+    Returns
+    -------
+    Duplicates
+    """
+    if near_threshold < 0:
+        raise OptionError(f"near_threshold must be >= 0; found {near_threshold}")
+    exact_twin = _exact_twins(batch, column)
+    fingerprints = trajectory_fingerprint(batch, n_points=n_points, column=column, scales=scales)
+    scale = np.sqrt(fingerprints.shape[1])
+    nearest_distance, nearest_position = nearest_other(fingerprints)
+    distance, position = neighbors_within(fingerprints, near_threshold * scale)
+    closer = distance[:, 0] < nearest_distance  # the exact search can beat the approximate one
+    nearest_distance = np.where(closer, distance[:, 0], nearest_distance) / scale
+    nearest_position = np.where(closer, position[:, 0], nearest_position)
+    close = (position >= 0) & (position < np.arange(batch.n_episodes)[:, None])
+    has_near = close.any(axis=1)
+    near_twin = np.where(has_near, position[np.arange(batch.n_episodes), close.argmax(axis=1)], -1)
+    is_exact = exact_twin >= 0
+    return Duplicates(
+        duplicate_of=np.where(is_exact, exact_twin, near_twin).astype(np.int64),
+        is_exact_duplicate=is_exact,
+        nearest_distance=nearest_distance,
+        nearest_position=nearest_position,
+        near_threshold=float(near_threshold),
+    )
