@@ -108,23 +108,21 @@ def _resize_state(
     return state[:n_steps]
 
 
+def _lerp(values: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(target, source, values[:, d]) for d in range(values.shape[1])], 1)
+
+
 def resample_episodes(batch: EpisodeBatch, positions: np.ndarray, n_steps: int) -> EpisodeBatch:
     """Linearly resample the chosen episodes to ``n_steps`` each, timestamps at the nominal rate."""
     fps_hz = batch.fps_hz or 30.0
     actions, states = [], []
+    target = np.linspace(0.0, 1.0, n_steps)
     for position in positions:
         rows = batch.episode_rows(int(position))
         source = np.linspace(0.0, 1.0, rows.stop - rows.start)
-        target = np.linspace(0.0, 1.0, n_steps)
-
-        def lerp(values: np.ndarray, source: np.ndarray = source) -> np.ndarray:
-            return np.stack(
-                [np.interp(target, source, values[:, d]) for d in range(values.shape[1])], 1
-            )
-
-        actions.append(lerp(batch.action[rows]))
+        actions.append(_lerp(batch.action[rows], source, target))
         if batch.state is not None:
-            states.append(lerp(batch.state[rows]))
+            states.append(_lerp(batch.state[rows], source, target))
     return replace(
         batch,
         action=np.concatenate(actions).astype(np.float32),
