@@ -1,0 +1,119 @@
+"""``calibra audit`` through the CLI: outputs, exit codes, and bad input without tracebacks."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibra_engine.cli import main
+from tests.formats.lerobot_fixtures import write_lerobot_v21
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = REPO / "assets" / "demo"
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "calibra_engine.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+    )
+
+
+def tree_digest(root: Path) -> str:
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def test_json_markdown_and_csv_outputs(tmp_path, capsys):
+    md, csv = tmp_path / "r.md", tmp_path / "e.csv"
+    code = main(["audit", str(DEMO), "--json", "--markdown", str(md), "--episodes-csv", str(csv)])
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["dataset"]["episodes"] == 60
+    assert "| smoothness | jerk_spike_rate |" in md.read_text()
+    rows = csv.read_text().splitlines()
+    assert rows[0].startswith("episode_index,length,verdict,flags,")
+    assert len(rows) == 61
+    assert rows[26].split(",")[:3] == ["25", str(report["episodes"][25]["length"]), "FAIL"]
+
+
+def test_audit_never_modifies_the_input(tmp_path):
+    before = tree_digest(DEMO)
+    assert main(["audit", str(DEMO), "--out", str(tmp_path / "r.json")]) == 0
+    assert tree_digest(DEMO) == before
+
+
+@pytest.mark.parametrize(
+    ("make", "expected"),
+    [
+        (lambda p: p / "missing", "no such file or directory"),
+        (lambda p: _pickles(p), "pickle"),
+        (lambda p: _corrupt_info(p), "info.json"),
+        (lambda p: _unknown_layout(p), "found"),
+    ],
+    ids=["missing-path", "pickle-dir", "corrupt-info-json", "unknown-layout"],
+)
+def test_user_errors_exit_2_with_one_line_and_no_traceback(tmp_path, make, expected):
+    target = make(tmp_path)
+    result = run_cli("audit", str(target))
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    assert result.stderr.startswith("calibra: error: ")
+    assert expected in result.stderr.lower()
+
+
+def test_bad_option_exits_2():
+    result = run_cli("audit", str(DEMO), "--n-resamples", "3")
+    assert result.returncode == 2
+    assert "n-resamples must be at least 10" in result.stderr
+
+
+def test_nan_actions_are_a_finding_not_a_crash(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    actions = [np.cumsum(rng.normal(size=(80, 3)), axis=0).astype(np.float32) for _ in range(6)]
+    actions[2][10, 1] = np.nan
+    write_lerobot_v21(tmp_path / "ds", actions)
+    assert main(["audit", str(tmp_path / "ds"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    flags = {f["kind"] for f in report["episodes"][2]["flags"]}
+    assert "non_finite" in flags
+    assert report["episodes"][2]["verdict"] == "FAIL"
+
+
+def test_help_teaches_with_examples():
+    result = run_cli("audit", "--help")
+    assert result.returncode == 0
+    assert "examples:" in result.stdout and "--episodes-csv" in result.stdout
+
+
+def _pickles(root: Path) -> Path:
+    target = root / "pickles"
+    target.mkdir()
+    (target / "episode_0.pkl").write_bytes(b"not really a pickle")
+    return target
+
+
+def _corrupt_info(root: Path) -> Path:
+    rng = np.random.default_rng(1)
+    write_lerobot_v21(root / "ds", [rng.normal(size=(20, 2)).astype(np.float32)])
+    (root / "ds" / "meta" / "info.json").write_text("{ not json")
+    return root / "ds"
+
+
+def _unknown_layout(root: Path) -> Path:
+    target = root / "stuff"
+    target.mkdir()
+    (target / "notes.txt").write_text("hello")
+    return target
