@@ -25,11 +25,22 @@ def demo_report(tmp_path_factory) -> dict:
     return json.loads(out.read_text())
 
 
+def _rounded(value: object) -> object:
+    """Floats to 9 significant digits: BLAS and KD-tree summation order moves the last bits."""
+    if isinstance(value, float):
+        return float(f"{value:.9g}")
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_rounded(v) for v in value]
+    return value
+
+
 def test_report_matches_the_checked_in_golden_report(demo_report):
     expected = json.loads((REPO / "tests" / "expected" / "demo_report.json").read_text())
     for report in (demo_report, expected):
         report["dataset"].pop("path")
-    assert demo_report == expected
+    assert _rounded(demo_report) == _rounded(expected)
 
 
 def test_every_documented_fault_is_found(demo_report):

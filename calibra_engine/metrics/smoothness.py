@@ -34,7 +34,8 @@ __all__ = [
 ]
 
 JERK_QUANTILE = 0.90  # pooled jerk scale: bulk of |Δ³a|, robust to <~2% spike-affected steps
-SPEED_QUANTILE = 0.95  # pooled speed scale: a "fast" step of the dataset
+SPEED_QUANTILE = 0.95
+JERK_FLOOR = 1e-3  # smallest jerk scale, as a fraction of the per-dim step scale  # pooled speed scale: a "fast" step of the dataset
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,9 @@ def smoothness_scales(
     values = _values(batch, column)
     third = np.abs(_third_difference(values, batch.offsets))
     jerk = np.array([_finite_quantile(third[:, d], JERK_QUANTILE) for d in range(third.shape[1])])
-    jerk = np.where(np.isfinite(jerk) & (jerk > 0), jerk, step)
+    # a mostly constant channel (a binary gripper) has a 90th percentile of float32 rounding
+    # noise: below a thousandth of its step scale, fall back to the step scale
+    jerk = np.where(np.isfinite(jerk) & (jerk > JERK_FLOOR * step), jerk, step)
     speed = np.sqrt(np.sum((step_diff(values, batch.offsets) / step) ** 2, axis=1))
     speed_scale = _finite_quantile(speed, SPEED_QUANTILE)
     speed_scale = speed_scale if np.isfinite(speed_scale) and speed_scale > 0 else 1.0

@@ -1,0 +1,205 @@
+"""Episode sources: what one episode is in each watched layout, and how to read only that one.
+
+- LeRobot v2.1: one ``data/chunk-*/episode_*.parquet`` per episode; a complete file is one
+  episode, read with the LeRobot adapter's column conventions.
+- LeRobot v3.0: many episodes per ``data/chunk-*/file-*.parquet``; the recorder appends one
+  row per episode to ``meta/episodes/chunk-*/file-*.parquet`` and finalizes a data file only
+  at the end of the session (or rewrites it per episode). Episodes are scored as the index
+  announces them, as soon as a readable data file holds all their rows (read with a row
+  filter on ``episode_index``). Without an index, every episode of a readable data file counts.
+- HDF5 (robomimic/robosuite): each file's ``demo_N`` groups; a file that changes is re-read
+  and only demos not scored yet are new.
+- MCAP: one ``.mcap`` file is one episode; ``episode_index`` is the last number in the file
+  name (``episode_012.mcap`` -> 12), else the order in which files were scored.
+
+A source never raises for one bad file: it reports the file and reason through the
+:class:`~calibra_engine.watch.completeness.FileGate` and skips it until it changes.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.errors import CalibraError, OptionError
+from calibra_engine.formats._paths import relative_name, walk_files
+from calibra_engine.watch.completeness import FileGate, file_signature
+
+__all__ = ["EpisodeRead", "EpisodeSource", "detect_layout", "make_source", "read_json_object"]
+
+Progress = Callable[[int, int], None] | None
+_NUMBER = re.compile(r"(\d+)")
+_HDF5_SUFFIXES = (".hdf5", ".h5", ".hdf")
+_READ_ERRORS = (CalibraError, OSError, ValueError, KeyError)
+
+
+@dataclass(frozen=True)
+class EpisodeRead:
+    """One episode read from disk.
+
+    Attributes
+    ----------
+    source : str
+        File holding its rows, relative to the watched root (POSIX form).
+    batch : EpisodeBatch
+        Exactly one episode.
+    saved_at_s : float
+        The file's mtime (seconds since the epoch): when the recorder last wrote it.
+    """
+
+    source: str
+    batch: EpisodeBatch
+    saved_at_s: float
+
+
+def detect_layout(root: Path, format: str = "auto") -> str | None:
+    """``"lerobot"``, ``"hdf5"``, ``"mcap"``, or None while the directory holds no episode yet.
+
+    Raises
+    ------
+    OptionError
+        ``format`` is not auto, lerobot, hdf5 or mcap.
+    """
+    if format not in ("auto", "lerobot", "hdf5", "mcap"):
+        raise OptionError(
+            f"watch format must be one of auto, lerobot, hdf5, mcap; found {format!r}"
+        )
+    if format != "auto":
+        return format
+    if (root / "meta" / "info.json").is_file():
+        return "lerobot"
+    for file in walk_files(root, max_depth=3):
+        if file.suffix.lower() in _HDF5_SUFFIXES:
+            return "hdf5"
+        if file.suffix.lower() == ".mcap":
+            return "mcap"
+    return None
+
+
+class EpisodeSource:
+    """Base class: ``poll()`` yields the episodes that became readable since the last call."""
+
+    def __init__(
+        self,
+        root: Path,
+        gate: FileGate,
+        *,
+        action_key: str | None = None,
+        state_key: str | None = None,
+    ) -> None:
+        self.root, self.gate = root, gate
+        self.action_key, self.state_key = action_key, state_key
+
+    def poll(self, progress: Progress = None) -> Iterator[EpisodeRead]:
+        """Episodes newly complete on disk (``progress(n_files_done, n_files)`` per file)."""
+        raise NotImplementedError
+
+    def _rel(self, path: Path) -> str:
+        return relative_name(path, self.root)
+
+    def _reads(self, file: Path, batch: EpisodeBatch) -> Iterator[EpisodeRead]:
+        signature = file_signature(file)
+        saved_at_s = 0.0 if signature is None else signature.mtime_ns / 1e9
+        for position in range(batch.n_episodes):
+            one = batch.select([position]) if batch.n_episodes > 1 else batch
+            yield EpisodeRead(self._rel(file), replace(one, warnings=()), saved_at_s)
+
+    def _files(self, suffixes: tuple[str, ...], start: Path | None = None) -> list[Path]:
+        start = self.root if start is None else start
+        if not start.is_dir():
+            return []
+        return [f for f in walk_files(start, root=self.root) if f.suffix.lower() in suffixes]
+
+    def _failed(self, file: Path, err: Exception) -> None:
+        if file_signature(file) is None:
+            self.gate.forget(file)  # deleted or renamed while being read: not an error
+            return
+        self.gate.fail(file, f"skipped {self._rel(file)}: {err}")
+
+
+class _FileEpisodes(EpisodeSource):
+    """Sources where one file is read once when complete (MCAP; HDF5 re-reads changed files)."""
+
+    kind = "mcap"
+    suffixes: tuple[str, ...] = (".mcap",)
+
+    def __init__(self, root: Path, gate: FileGate, **keys: str | None) -> None:
+        super().__init__(root, gate, **keys)
+        self._consumed: dict[Path, object] = {}
+        self._done: dict[Path, set[int]] = {}
+        self._n_files_read = 0
+
+    def poll(self, progress: Progress = None) -> Iterator[EpisodeRead]:
+        """See :meth:`EpisodeSource.poll`."""
+        files = self._files(self.suffixes)
+        for n_done, file in enumerate(files, start=1):
+            if self._consumed.get(file) != file_signature(file) and self.gate.ready(
+                file, self.kind
+            ):
+                yield from self._read(file)
+            if progress is not None:
+                progress(n_done, len(files))
+
+    def _read(self, file: Path) -> Iterator[EpisodeRead]:
+        signature = file_signature(file)
+        try:
+            batch = self._load(file)
+        except _READ_ERRORS as err:
+            self._failed(file, err)
+            return
+        self._consumed[file] = signature
+        self.gate.admitted(file)
+        done = self._done.setdefault(file, set())
+        new = [p for p, e in enumerate(batch.episode_index.tolist()) if e not in done]
+        done.update(int(e) for e in batch.episode_index[new])
+        if new:
+            yield from self._reads(file, batch.select(new))
+
+    def _load(self, file: Path) -> EpisodeBatch:
+        from calibra_engine.formats.mcap import load_mcap
+
+        batch = load_mcap(file, action_key=self.action_key, state_key=self.state_key)
+        numbers = _NUMBER.findall(file.stem)
+        index = int(numbers[-1]) if numbers else self._n_files_read
+        self._n_files_read += 1
+        return replace(batch, episode_index=np.array([index], dtype=np.int64))
+
+
+class _Hdf5Episodes(_FileEpisodes):
+    kind = "hdf5"
+    suffixes = _HDF5_SUFFIXES
+
+    def _load(self, file: Path) -> EpisodeBatch:
+        from calibra_engine.formats.hdf5 import load_hdf5
+
+        return load_hdf5(file, action_key=self.action_key, state_key=self.state_key)
+
+
+def make_source(
+    root: Path,
+    layout: str,
+    gate: FileGate,
+    *,
+    action_key: str | None = None,
+    state_key: str | None = None,
+) -> EpisodeSource:
+    """The :class:`EpisodeSource` for ``layout`` (from :func:`detect_layout`)."""
+    from calibra_engine.watch.lerobot_source import LeRobotEpisodes
+
+    classes = {"lerobot": LeRobotEpisodes, "hdf5": _Hdf5Episodes, "mcap": _FileEpisodes}
+    return classes[layout](root, gate, action_key=action_key, state_key=state_key)
+
+
+def read_json_object(path: Path) -> dict | None:
+    """A JSON object file, or None while it is missing or half-written."""
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
