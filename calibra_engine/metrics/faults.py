@@ -25,9 +25,8 @@ from calibra_engine.metrics.fingerprint import (
     column_range,
     column_step,
     column_values,
-    content_hash,
-    nearest_other,
-    neighbors_within,
+    exact_twins,
+    fingerprint_neighbors,
     trajectory_fingerprint,
 )
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
@@ -375,31 +374,6 @@ def dead_dimensions(
     )
 
 
-def _exact_twins(batch: EpisodeBatch, column: str) -> NDArray[np.int64]:
-    """Earliest bit-identical earlier episode of every episode, or -1 (hash, then verify)."""
-    hashes = content_hash(batch, column=column)
-    positions = np.arange(batch.n_episodes)
-    order = np.lexsort((positions, batch.lengths, hashes))
-    key_changes = np.ones(order.size, dtype=bool)
-    key_changes[1:] = (np.diff(hashes[order]) != 0) | (np.diff(batch.lengths[order]) != 0)
-    first = order[np.flatnonzero(key_changes)[np.cumsum(key_changes) - 1]]
-    twin = np.full(batch.n_episodes, -1, dtype=np.int64)
-    twin[order] = np.where(first != order, first, -1)
-    candidates = np.flatnonzero(twin >= 0)
-    if candidates.size == 0:
-        return twin
-    bits = (column_values(batch, column) + np.float32(0)).view(np.uint32)  # -0.0 == 0.0
-    lengths = batch.lengths[candidates]
-    within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
-    rows = np.repeat(batch.offsets[candidates], lengths) + within
-    twin_rows = np.repeat(batch.offsets[twin[candidates]], lengths) + within
-    mismatch = (bits[rows] != bits[twin_rows]).any(axis=1)
-    starts = np.cumsum(lengths) - lengths
-    confirmed = np.add.reduceat(mismatch.astype(np.int64), starts) == 0
-    twin[candidates[~confirmed]] = -1  # a 64-bit hash collision: not a duplicate
-    return twin
-
-
 def duplicate_episodes(
     batch: EpisodeBatch,
     *,
@@ -414,7 +388,7 @@ def duplicate_episodes(
     element. Near-duplicates compare :func:`trajectory_fingerprint` rows: the nearest
     other episode's Euclidean distance divided by sqrt(n_features) (an RMS difference in
     units of the dataset range scale). A later episode whose nearest earlier neighbour
-    (among its 8 nearest) lies within ``near_threshold`` is flagged. Calibration: a copy
+    (among up to 8 within ``near_threshold``) is flagged. Calibration: a copy
     with 1% Gaussian noise per step (σ = 0.01 × range) lies at 0.008, with 2% at 0.016;
     distinct episodes of the shared real LeRobot datasets (Unitree G1, Piper, SO-101
     single and bimanual) lie at 0.18 or more, so 0.03 leaves a 6× margin.
@@ -435,14 +409,11 @@ def duplicate_episodes(
     """
     if near_threshold < 0:
         raise OptionError(f"near_threshold must be >= 0; found {near_threshold}")
-    exact_twin = _exact_twins(batch, column)
+    exact_twin = exact_twins(batch, column=column)
     fingerprints = trajectory_fingerprint(batch, n_points=n_points, column=column, scales=scales)
     scale = np.sqrt(fingerprints.shape[1])
-    nearest_distance, nearest_position = nearest_other(fingerprints)
-    distance, position = neighbors_within(fingerprints, near_threshold * scale)
-    closer = distance[:, 0] < nearest_distance  # the exact search can beat the approximate one
-    nearest_distance = np.where(closer, distance[:, 0], nearest_distance) / scale
-    nearest_position = np.where(closer, position[:, 0], nearest_position)
+    neighbors = fingerprint_neighbors(fingerprints, radius=near_threshold * scale)
+    position = neighbors.within_position
     close = (position >= 0) & (position < np.arange(batch.n_episodes)[:, None])
     has_near = close.any(axis=1)
     near_twin = np.where(has_near, position[np.arange(batch.n_episodes), close.argmax(axis=1)], -1)
@@ -450,7 +421,7 @@ def duplicate_episodes(
     return Duplicates(
         duplicate_of=np.where(is_exact, exact_twin, near_twin).astype(np.int64),
         is_exact_duplicate=is_exact,
-        nearest_distance=nearest_distance,
-        nearest_position=nearest_position,
+        nearest_distance=neighbors.nearest_distance / scale,
+        nearest_position=neighbors.nearest_position,
         near_threshold=float(near_threshold),
     )

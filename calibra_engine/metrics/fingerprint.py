@@ -1,12 +1,16 @@
-"""Episode fingerprints: fixed-length trajectory resamples and exact content hashes.
+"""Episode fingerprints: trajectory resamples and content hashes, and search among them.
 
 A *trajectory fingerprint* resamples every episode at the same number of evenly spaced
 positions, so episodes of any length become points in one feature space (near-duplicate
-search, novelty, coreset features). A *content hash* identifies byte-identical episodes.
-Both are computed for all episodes at once from the flat columns and ``offsets``.
+search, novelty, coreset features); :func:`fingerprint_neighbors` finds close points with
+a k-d tree, never an N×N matrix. A *content hash* identifies bit-identical episodes.
+Everything runs on all episodes at once from the flat columns and ``offsets``.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,11 +20,12 @@ from calibra_engine.errors import OptionError, SchemaError
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 
 __all__ = [
+    "FingerprintNeighbors",
     "column_values",
     "content_hash",
     "dataset_median",
-    "nearest_other",
-    "neighbors_within",
+    "exact_twins",
+    "fingerprint_neighbors",
     "trajectory_fingerprint",
 ]
 
@@ -130,12 +135,12 @@ def trajectory_fingerprint(
     values = column_values(batch, column)
     n_dims = values.shape[1]
     scales = dataset_scales(batch) if scales is None else scales
-    starts = batch.offsets[:-1].astype(np.float64)
     last = (batch.lengths - 1).astype(np.float64)
-    position = starts[:, None] + last[:, None] * np.linspace(0.0, 1.0, n_points)[None, :]
-    low = np.floor(position).astype(np.int64)
+    within = last[:, None] * np.linspace(0.0, 1.0, n_points)[None, :]  # step within episode
+    below = np.floor(within)
+    fraction = (within - below)[..., None]  # independent of where the episode is stored
+    low = batch.offsets[:-1, None] + below.astype(np.int64)
     high = np.minimum(low + 1, batch.offsets[1:, None] - 1)
-    fraction = (position - low)[..., None]
     low_values = values[low].astype(np.float64)
     samples = values[high].astype(np.float64)
     bad = ~(np.isfinite(low_values) & np.isfinite(samples)).all(axis=(1, 2))
@@ -164,8 +169,7 @@ def content_hash(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.u
     Each value's 32 bits are mixed with its (step-in-episode, dimension) slot through a
     SplitMix64 finalizer and summed per episode modulo 2**64 (``np.add.reduceat``), so the
     hash depends on order and on every bit. ``-0.0`` is treated as ``0.0``. Equal hashes
-    are *candidates*; :func:`~calibra_engine.metrics.faults.duplicate_episodes` verifies
-    them element by element.
+    are *candidates*; :func:`exact_twins` verifies them element by element.
 
     Parameters
     ----------
@@ -188,134 +192,192 @@ def content_hash(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.u
     return _mix64(per_episode ^ batch.lengths.astype(np.uint64))
 
 
-def _reduced(points: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
-    """Project rows onto their top principal directions (estimated on <= ~4096 rows)."""
-    centred = points - points.mean(axis=0)
-    if points.shape[1] <= n_components:
-        return centred
-    sample = centred[:: max(1, points.shape[0] // 4096)]
-    _, directions = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
-    return centred @ directions[:, ::-1][:, :n_components]
+def exact_twins(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.int64]:
+    """Earliest bit-identical episode before each episode, or -1.
+
+    Episodes with equal :func:`content_hash` and length are grouped, and every later
+    member is compared element by element with the group's first episode (one gather,
+    no per-episode loop); a 64-bit hash collision therefore never reports a duplicate.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    column : str, default="action"
+
+    Returns
+    -------
+    ndarray of shape (n_episodes,), int64
+        Episode position of the earliest identical episode; -1 for the first of a group.
+    """
+    hashes = content_hash(batch, column=column)
+    positions = np.arange(batch.n_episodes)
+    order = np.lexsort((positions, batch.lengths, hashes))
+    key_changes = np.ones(order.size, dtype=bool)
+    key_changes[1:] = (np.diff(hashes[order]) != 0) | (np.diff(batch.lengths[order]) != 0)
+    first = order[np.flatnonzero(key_changes)[np.cumsum(key_changes) - 1]]
+    twin = np.full(batch.n_episodes, -1, dtype=np.int64)
+    twin[order] = np.where(first != order, first, -1)
+    candidates = np.flatnonzero(twin >= 0)
+    if candidates.size == 0:
+        return twin
+    bits = (column_values(batch, column) + np.float32(0)).view(np.uint32)  # -0.0 == 0.0
+    lengths = batch.lengths[candidates]
+    within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    rows = np.repeat(batch.offsets[candidates], lengths) + within
+    twin_rows = np.repeat(batch.offsets[twin[candidates]], lengths) + within
+    mismatch = (bits[rows] != bits[twin_rows]).any(axis=1)
+    starts = np.cumsum(lengths) - lengths
+    confirmed = np.add.reduceat(mismatch.astype(np.int64), starts) == 0
+    twin[candidates[~confirmed]] = -1  # a 64-bit hash collision: not a duplicate
+    return twin
+
+
+def _principal_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
+    """Top right-singular vectors of ``sample`` (m, D) as columns (D, n_components)."""
+    if sample.shape[0] >= sample.shape[1]:
+        _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
+        return vectors[:, ::-1][:, :n_components]
+    values, vectors = np.linalg.eigh(sample @ sample.T)  # fewer rows: the Gram matrix
+    values, vectors = values[::-1][:n_components], vectors[:, ::-1][:, :n_components]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(values > 1e-12 * max(values[0], 1e-300), 1.0 / np.sqrt(values), 0.0)
+    return (sample.T @ vectors) * scale
+
+
+class _Space(NamedTuple):
+    rows: NDArray[np.int64]  # positions of the finite fingerprint rows
+    clean: NDArray[np.float64]  # those rows
+    reduced: NDArray[np.float64]  # their PCA projection
+    tree: Any  # scipy.spatial.cKDTree over ``reduced``
+
+
+def _space(points: NDArray[np.float64], n_components: int) -> _Space:
+    from scipy.spatial import cKDTree
+
+    finite = np.isfinite(points).all(axis=1)
+    rows = np.flatnonzero(finite)
+    clean = points if finite.all() else points[rows]  # no copy in the common case
+    mean = clean.mean(axis=0) if rows.size else np.zeros(clean.shape[1])
+    if clean.shape[1] > n_components and rows.size:
+        sample = clean[:: max(1, rows.size // 512)] - mean  # <= ~1024 rows estimate the axes
+        directions = _principal_directions(sample, n_components)
+        reduced = clean @ directions - mean @ directions
+    else:
+        reduced = clean - mean
+    return _Space(rows, clean, reduced, cKDTree(reduced) if rows.size >= 2 else None)
 
 
 def _query(
-    points: NDArray[np.float64],
-    *,
-    n_neighbors: int,
-    n_components: int,
-    eps: float = 0.0,
-    radius: float = np.inf,
+    space: _Space, n_rows: int, *, n_neighbors: int, eps: float = 0.0, radius: float = np.inf
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Tree candidates in the reduced space, re-ranked by exact full-space distance."""
-    from scipy.spatial import cKDTree
-
-    n_rows = points.shape[0]
     distance = np.full((n_rows, n_neighbors), np.nan)
     position = np.full((n_rows, n_neighbors), -1, dtype=np.int64)
-    rows = np.flatnonzero(np.isfinite(points).all(axis=1))
-    if rows.size < 2:
+    n_clean = space.rows.size
+    if space.tree is None or n_neighbors == 0:
         return distance, position
-    clean = points[rows]
-    n_query = min(n_neighbors + 1, rows.size)
-    reduced = _reduced(clean, n_components)
-    _, found = cKDTree(reduced).query(
-        reduced, k=n_query, eps=eps, distance_upper_bound=radius * (1 + 1e-9), workers=-1
+    n_query = min(n_neighbors + 1, n_clean)
+    _, found = space.tree.query(
+        space.reduced, k=n_query, eps=eps, distance_upper_bound=radius * (1 + 1e-9), workers=-1
     )
-    found = found.reshape(rows.size, n_query)
-    missing = (found >= rows.size) | (found == np.arange(rows.size)[:, None])
-    found = np.where(missing, 0, found)
+    found = found.reshape(n_clean, n_query)
+    missing = (found >= n_clean) | (found == np.arange(n_clean)[:, None])
+    found[missing] = 0
     exact = np.full(found.shape, np.inf)
     query_row, slot = np.nonzero(~missing)
-    chunk = max(1, (8 << 20) // clean.shape[1])  # ~64 MB of float64 per chunk
+    chunk = max(1, (8 << 20) // space.clean.shape[1])  # ~64 MB of float64 per chunk
     for start in range(0, query_row.size, chunk):  # loop over pair chunks, not episodes
         part = slice(start, start + chunk)
-        gap = clean[found[query_row[part], slot[part]]] - clean[query_row[part]]
+        gap = space.clean[found[query_row[part], slot[part]]] - space.clean[query_row[part]]
         exact[query_row[part], slot[part]] = np.sqrt(np.einsum("ij,ij->i", gap, gap))
     exact[exact > radius] = np.inf
     order = np.argsort(exact, axis=1, kind="stable")[:, : min(n_neighbors, n_query)]
     best = np.take_along_axis(exact, order, axis=1)
-    found_rows = rows[np.take_along_axis(found, order, axis=1)]
+    found_rows = space.rows[np.take_along_axis(found, order, axis=1)]
     keep = order.shape[1]
-    distance[rows, :keep] = np.where(np.isfinite(best), best, np.nan)
-    position[rows, :keep] = np.where(np.isfinite(best), found_rows, -1)
+    distance[space.rows, :keep] = np.where(np.isfinite(best), best, np.nan)
+    position[space.rows, :keep] = np.where(np.isfinite(best), found_rows, -1)
     return distance, position
 
 
-def nearest_other(
+@dataclass(frozen=True)
+class FingerprintNeighbors:
+    """Neighbours of every fingerprint row among the other rows.
+
+    Attributes
+    ----------
+    nearest_distance : ndarray of shape (n_episodes,)
+        Euclidean distance to the (approximately) nearest other row; NaN where the row is
+        non-finite or no other finite row exists.
+    nearest_position : ndarray of shape (n_episodes,), int64
+        Its row, or -1.
+    within_distance : ndarray of shape (n_episodes, max_neighbors)
+        Every other row within ``radius`` (up to ``max_neighbors``), ascending; NaN past
+        the last one. Shape (n_episodes, 0) when no radius was given.
+    within_position : ndarray of shape (n_episodes, max_neighbors), int64
+        Their rows; -1 past the last one.
+    """
+
+    nearest_distance: NDArray[np.float64]
+    nearest_position: NDArray[np.int64]
+    within_distance: NDArray[np.float64]
+    within_position: NDArray[np.int64]
+
+
+def fingerprint_neighbors(
     fingerprints: NDArray[np.float64],
     *,
+    radius: float | None = None,
+    max_neighbors: int = 8,
     n_candidates: int = 8,
     n_components: int = 8,
     eps: float = 1.0,
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Approximate nearest *other* row of a fingerprint matrix, without an N×N matrix.
+) -> FingerprintNeighbors:
+    """Nearest other row, and all rows within ``radius``, without an N×N distance matrix.
 
-    Rows are projected onto their top ``n_components`` principal directions; a
-    ``scipy.spatial.cKDTree`` proposes ``n_candidates`` ``(1 + eps)``-approximate
-    neighbours per row there, and the closest candidate in the full space wins. The
-    distance returned is an exact distance to a real row, never below the true nearest
-    distance; it can exceed it when the true neighbour is not proposed (high-dimensional
-    fingerprints of unrelated episodes). Near-duplicates, which are close in every
-    projection, are found exactly by :func:`neighbors_within`.
+    Rows are projected onto their top ``n_components`` principal directions (estimated on
+    at most ~1024 rows) and indexed by a ``scipy.spatial.cKDTree`` there; k-d trees slow
+    down sharply past ~8 dimensions. Candidates from the tree are re-ranked by their
+    exact distance in the full space.
+
+    - *Nearest* (approximate): ``n_candidates`` ``(1 + eps)``-approximate neighbours in
+      the projection; the best in the full space wins. The distance is a true distance to
+      a real row, never below the true nearest distance, and can exceed it when the true
+      neighbour is not proposed (high-dimensional fingerprints of unrelated episodes).
+    - *Within radius* (exact up to the cap): a projection never lengthens a distance, so a
+      radius-bounded query in the projection returns every row that can lie within
+      ``radius``; bounded queries stay fast because the radius prunes the tree.
 
     Parameters
     ----------
     fingerprints : ndarray of shape (n_episodes, n_features)
         Rows holding any NaN or inf are skipped.
+    radius : float or None, default=None
+        Search radius in fingerprint units; None skips the radius search.
+    max_neighbors : int, default=8
+        Cap on the rows returned within ``radius``.
     n_candidates : int, default=8
     n_components : int, default=8
-        Dimensions of the tree's space (k-d trees slow down sharply past ~8).
     eps : float, default=1.0
-        Tree approximation factor (scipy ``query(eps=...)``); 0 is exact in the reduced space.
+        Approximation factor of the nearest search (scipy ``query(eps=...)``).
 
     Returns
     -------
-    distance : ndarray of shape (n_episodes,)
-        Euclidean distance in the full space; NaN where there is no other finite row.
-    position : ndarray of shape (n_episodes,), int64
-        Row of that neighbour; -1 where there is none.
+    FingerprintNeighbors
     """
-    distance, position = _query(
-        np.asarray(fingerprints, dtype=np.float64),
-        n_neighbors=n_candidates,
-        n_components=n_components,
-        eps=eps,
+    points = np.asarray(fingerprints, dtype=np.float64)
+    space = _space(points, n_components)
+    nearest_distance, nearest_position = _query(
+        space, points.shape[0], n_neighbors=n_candidates, eps=eps
     )
-    return distance[:, 0], position[:, 0]
-
-
-def neighbors_within(
-    fingerprints: NDArray[np.float64],
-    radius: float,
-    *,
-    max_neighbors: int = 8,
-    n_components: int = 8,
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Up to ``max_neighbors`` other rows within Euclidean ``radius``, nearest first.
-
-    Exact: a projection never lengthens a distance, so a radius-bounded tree query in the
-    reduced space returns every row that can be within ``radius`` (up to the cap), and each
-    candidate is checked in the full space. Bounded queries stay fast in any dimension
-    because the radius prunes the tree.
-
-    Parameters
-    ----------
-    fingerprints : ndarray of shape (n_episodes, n_features)
-    radius : float
-        In fingerprint units.
-    max_neighbors : int, default=8
-    n_components : int, default=8
-
-    Returns
-    -------
-    distance : ndarray of shape (n_episodes, max_neighbors)
-        Ascending; NaN past the last neighbour found.
-    position : ndarray of shape (n_episodes, max_neighbors), int64
-        -1 past the last neighbour found.
-    """
-    return _query(
-        np.asarray(fingerprints, dtype=np.float64),
-        n_neighbors=max_neighbors,
-        n_components=n_components,
-        radius=float(radius),
+    n_within = 0 if radius is None else max_neighbors
+    within_distance, within_position = _query(
+        space, points.shape[0], n_neighbors=n_within, radius=np.inf if radius is None else radius
+    )
+    if n_within:  # the exact radius search can beat the approximate nearest
+        closer = within_distance[:, 0] < nearest_distance[:, 0]
+        nearest_distance[closer, 0] = within_distance[closer, 0]
+        nearest_position[closer, 0] = within_position[closer, 0]
+    return FingerprintNeighbors(
+        nearest_distance[:, 0], nearest_position[:, 0], within_distance, within_position
     )

@@ -1,0 +1,331 @@
+"""Coverage: how much of the action/state space a dataset spans, and how novel each episode is.
+
+Entropies come from fixed-range histograms of each dimension's marginal, kept per episode
+so the bootstrap can resample episodes (pooled counts = resample counts @ per-episode
+counts). PCA runs on the d×d covariance of range-normalized steps; novelty is the distance
+to the nearest other episode in fingerprint space.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.errors import OptionError
+from calibra_engine.metrics.fingerprint import column_range, column_values, fingerprint_neighbors
+from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.stats import BootstrapCI, bootstrap_statistic_ci
+
+__all__ = [
+    "EntropyBits",
+    "EntropyCI",
+    "MarginalHistograms",
+    "action_entropy_bits",
+    "entropy_bits_from_counts",
+    "entropy_bootstrap",
+    "episode_novelty",
+    "marginal_histograms",
+    "pca_explained_variance",
+    "state_entropy_bits",
+]
+
+_PERCENTILES = (0.5, 99.5)
+
+
+@dataclass(frozen=True)
+class MarginalHistograms:
+    """Per-episode histogram counts of every dimension on shared, fixed bins.
+
+    Attributes
+    ----------
+    counts : ndarray of shape (n_episodes, d, n_bins), int32
+        Finite steps of episode ``e`` whose dimension ``j`` falls in each bin; values
+        outside ``[low, high]`` are counted in the first or last bin.
+    low, high : ndarray of shape (d,)
+        Bin range per dimension: the dataset's 0.5th and 99.5th percentiles.
+    """
+
+    counts: NDArray[np.int32]
+    low: NDArray[np.float64]
+    high: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EntropyBits:
+    """Marginal entropy of a column.
+
+    Attributes
+    ----------
+    per_dim_bits : ndarray of shape (d,)
+        Entropy of each dimension's histogram, in bits, in [0, log2(n_bins)].
+    mean_bits : float
+        Mean of ``per_dim_bits``.
+    """
+
+    per_dim_bits: NDArray[np.float64]
+    mean_bits: float
+
+
+@dataclass(frozen=True)
+class EntropyCI:
+    """Bootstrap intervals (over episodes) of :class:`EntropyBits`."""
+
+    per_dim_bits: BootstrapCI
+    mean_bits: BootstrapCI
+
+
+def _percentile_range(values: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    finite = np.isfinite(values)
+    if finite.all() and values.shape[0]:
+        low, high = np.percentile(values, _PERCENTILES, axis=0)
+        return low.astype(np.float64), high.astype(np.float64)
+    low, high = np.zeros(values.shape[1]), np.zeros(values.shape[1])
+    for dim in range(values.shape[1]):  # loop over dimensions only
+        kept = values[finite[:, dim], dim]
+        if kept.size:
+            low[dim], high[dim] = np.percentile(kept, _PERCENTILES)
+    return low, high
+
+
+def marginal_histograms(
+    batch: EpisodeBatch, *, n_bins: int = 32, column: str = "action"
+) -> MarginalHistograms:
+    """Per-episode counts of each dimension on ``n_bins`` equal bins over a fixed range.
+
+    The range of dimension ``j`` is the dataset's [0.5, 99.5] percentile interval, so a
+    few outliers do not stretch the bins; outliers land in the edge bins. A dimension with
+    an empty range (constant) puts every step in bin 0. Non-finite values are not counted.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    n_bins : int, default=32
+    column : str, default="action"
+
+    Returns
+    -------
+    MarginalHistograms
+        ``counts`` takes n_episodes × d × n_bins × 4 bytes (90 MB at 100k episodes, 7
+        dimensions and 32 bins).
+
+    Raises
+    ------
+    OptionError
+        ``n_bins`` < 1.
+    """
+    if n_bins < 1:
+        raise OptionError(f"n_bins must be at least 1; found {n_bins}")
+    values = column_values(batch, column)
+    low, high = _percentile_range(values)
+    width = high - low
+    episode_bin = batch.step_episode_position * n_bins
+    counts = np.empty((batch.n_episodes, values.shape[1], n_bins), dtype=np.int32)
+    for dim in range(values.shape[1]):  # loop over dimensions only; steps are vectorized
+        x = values[:, dim].astype(np.float64)
+        finite = np.isfinite(x)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            scaled = np.where(width[dim] > 0, (x - low[dim]) / width[dim] * n_bins, 0.0)
+        bins = np.clip(np.where(finite, scaled, 0.0), 0, n_bins - 1).astype(np.int64)
+        flat = np.bincount((episode_bin + bins)[finite], minlength=batch.n_episodes * n_bins)
+        counts[:, dim, :] = flat.reshape(batch.n_episodes, n_bins)
+    return MarginalHistograms(counts, low, high)
+
+
+def entropy_bits_from_counts(counts: NDArray) -> NDArray[np.float64]:
+    """Shannon entropy in bits of histograms along the last axis.
+
+    Parameters
+    ----------
+    counts : ndarray of shape (..., n_bins)
+        Non-negative counts (or weights).
+
+    Returns
+    -------
+    ndarray of shape (...)
+        ``-sum p log2 p`` with ``p = counts / counts.sum()``; NaN for an empty histogram.
+    """
+    counts = np.asarray(counts, dtype=np.float64)
+    total = counts.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = counts / total
+        terms = np.where(p > 0, p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
+    bits = -terms.sum(axis=-1)
+    return np.where(total[..., 0] > 0, np.maximum(bits, 0.0), np.nan)
+
+
+def action_entropy_bits(
+    batch: EpisodeBatch, *, n_bins: int = 32, column: str = "action"
+) -> EntropyBits:
+    """Marginal entropy of each action dimension, in bits.
+
+    A histogram estimate (not a KDE): ``n_bins`` equal bins over the dataset's [0.5, 99.5]
+    percentile range of each dimension (see :func:`marginal_histograms`), pooled over all
+    steps. Because the range is the data's own, the value is scale-free (the same for
+    radians and servo ticks). Uniform data over ``K`` bins gives ``log2 K`` bits.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    n_bins : int, default=32
+        32 bins put the maximum at 5 bits.
+    column : str, default="action"
+
+    Returns
+    -------
+    EntropyBits
+
+    References
+    ----------
+    Shannon (1948), "A Mathematical Theory of Communication", Bell Syst. Tech. J. 27.
+    """
+    counts = marginal_histograms(batch, n_bins=n_bins, column=column).counts
+    per_dim = entropy_bits_from_counts(counts.sum(axis=0, dtype=np.int64))
+    return EntropyBits(per_dim, float(_row_mean(per_dim)))
+
+
+def state_entropy_bits(batch: EpisodeBatch, *, n_bins: int = 32) -> EntropyBits | None:
+    """:func:`action_entropy_bits` of the state column; None when the batch has no state."""
+    if batch.state is None:
+        return None
+    return action_entropy_bits(batch, n_bins=n_bins, column="state")
+
+
+def _row_mean(per_dim: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean over the last axis of the finite entries; NaN where there are none."""
+    finite = np.isfinite(per_dim)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(finite, per_dim, 0.0).sum(axis=-1) / finite.sum(axis=-1)
+
+
+def entropy_bootstrap(
+    batch: EpisodeBatch,
+    *,
+    n_bins: int = 32,
+    column: str = "action",
+    n_resamples: int = 1000,
+    confidence: float = 0.95,
+    rng: np.random.Generator | int = 0,
+    chunk_size: int | None = None,
+) -> EntropyCI:
+    """Bootstrap CIs over episodes of the per-dimension and mean marginal entropy.
+
+    Each resample pools the per-episode histograms with its resample counts (a matrix
+    product in float32, exact for counts below 2**24) and recomputes the entropies on the
+    same bins. Entropy is concave, so resampled values sit slightly below the plug-in
+    estimate on average and the percentile interval can lie just below it.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    n_bins : int, default=32
+    column : str, default="action"
+    n_resamples, confidence, rng, chunk_size
+        As in :func:`calibra_engine.stats.bootstrap_mean_ci`.
+
+    Returns
+    -------
+    EntropyCI
+    """
+    counts = marginal_histograms(batch, n_bins=n_bins, column=column).counts
+    n_dims = counts.shape[1]
+    flat = counts.reshape(batch.n_episodes, n_dims * n_bins).astype(np.float32)
+
+    def statistic(pooled: NDArray) -> NDArray[np.float64]:
+        per_dim = entropy_bits_from_counts(pooled.reshape(-1, n_dims, n_bins))
+        return np.column_stack([per_dim, _row_mean(per_dim)])
+
+    ci = bootstrap_statistic_ci(
+        flat,
+        statistic,
+        n_resamples=n_resamples,
+        confidence=confidence,
+        rng=rng,
+        chunk_size=chunk_size,
+    )
+    per_dim = replace(ci, estimate=ci.estimate[:n_dims], low=ci.low[:n_dims], high=ci.high[:n_dims])
+    mean = replace(
+        ci,
+        estimate=float(ci.estimate[n_dims]),
+        low=float(ci.low[n_dims]),
+        high=float(ci.high[n_dims]),
+    )
+    return EntropyCI(per_dim, mean)
+
+
+def pca_explained_variance(
+    batch: EpisodeBatch,
+    *,
+    n_components: int = 5,
+    column: str = "action",
+    scales: DatasetScales | None = None,
+) -> NDArray[np.float64]:
+    """Fraction of the per-step variance explained by the top principal components.
+
+    Steps are divided by the dataset range scale per dimension (so servo ticks and radians
+    weigh alike) and the eigenvalues of their d×d covariance, computed in float64 over
+    finite steps, are sorted and normalized to sum to 1. Collinear points give
+    ``[1.0, 0.0, ...]``.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    n_components : int, default=5
+    column : str, default="action"
+    scales : DatasetScales or None, default=None
+        Measured on ``batch`` when None.
+
+    Returns
+    -------
+    ndarray of shape (min(n_components, d),)
+        Descending; NaN everywhere when the steps have no variance.
+
+    References
+    ----------
+    Jolliffe (2002), *Principal Component Analysis*, 2nd ed., ch. 1.
+    """
+    if n_components < 1:
+        raise OptionError(f"n_components must be at least 1; found {n_components}")
+    values = column_values(batch, column)
+    scales = dataset_scales(batch) if scales is None else scales
+    rows = values[np.isfinite(values).all(axis=1)].astype(np.float64)
+    rows /= column_range(scales, column, values.shape[1])
+    n_keep = min(n_components, values.shape[1])
+    if rows.shape[0] < 2:
+        return np.full(n_keep, np.nan)
+    centred = rows - rows.mean(axis=0)
+    covariance = centred.T @ centred / (rows.shape[0] - 1)
+    variances = np.linalg.svd(covariance, compute_uv=False)  # PSD: singular = eigen values
+    total = variances.sum()
+    if not total > 0:
+        return np.full(n_keep, np.nan)
+    return variances[:n_keep] / total
+
+
+def episode_novelty(fingerprints: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Distance of each episode to its nearest other episode, over the median such distance.
+
+    1.0 is a typical episode, values well above 1 are episodes unlike any other. Distances
+    come from :func:`~calibra_engine.metrics.fingerprint.fingerprint_neighbors` (k-d tree over a
+    PCA projection, candidates re-ranked exactly; approximate in high dimensions, never
+    an N×N matrix).
+
+    Parameters
+    ----------
+    fingerprints : ndarray of shape (n_episodes, n_features)
+        E.g. :func:`~calibra_engine.metrics.fingerprint.trajectory_fingerprint`.
+
+    Returns
+    -------
+    ndarray of shape (n_episodes,)
+        NaN for non-finite fingerprint rows, and everywhere when fewer than two finite rows
+        exist or the median distance is 0 (most episodes duplicated).
+    """
+    distance = fingerprint_neighbors(fingerprints).nearest_distance
+    finite = distance[np.isfinite(distance)]
+    median = float(np.median(finite)) if finite.size else float("nan")
+    if not median > 0:
+        return np.full(distance.shape, np.nan)
+    return distance / median
