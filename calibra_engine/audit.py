@@ -10,6 +10,7 @@ import numpy as np
 from calibra_engine import __version__
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
+from calibra_engine.coverage_summary import coverage_summaries
 from calibra_engine.dataset_metrics import summarize_episode_values
 from calibra_engine.episode_metrics import (
     AuditReference,
@@ -88,6 +89,7 @@ def audit_batch(
     if dataset_metrics and n_resamples < 10:
         raise OptionError(f"n_resamples must be at least 10; got {n_resamples}")
     claims = load_claims() if claims is None else claims
+    reference = measure_reference(batch) if reference is None else reference
     metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
     episodes = episode_verdicts(batch, metrics, claims)
     verdicts = np.array([e.verdict for e in episodes])
@@ -95,7 +97,9 @@ def audit_batch(
     summaries = {}
     if dataset_metrics:
         summaries = summarize_episode_values(values, n_resamples=n_resamples, rng=rng)
-        summaries.update(coverage_summaries(batch, n_resamples=n_resamples, rng=rng))
+        summaries.update(
+            coverage_summaries(batch, scales=reference.scales, n_resamples=n_resamples, rng=rng)
+        )
     return DiagnosticReport(
         dataset=dataset_facts(batch),
         metrics=summaries,
@@ -105,15 +109,6 @@ def audit_batch(
         claims_used=[c.id for c in claims.claims] + [c.id for c in claims.checks],
         calibra_version=__version__,
     )
-
-
-def coverage_summaries(batch: EpisodeBatch, *, n_resamples: int, rng: int) -> dict:
-    """Entropy and PCA coverage metrics with bootstrap CIs (empty until coverage lands)."""
-    try:
-        from calibra_engine.metrics import coverage  # noqa: F401
-    except ImportError:
-        return {}
-    return {}
 
 
 def audit_path(

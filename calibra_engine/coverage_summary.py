@@ -1,0 +1,100 @@
+"""Dataset-level coverage values (entropy, PCA) with bootstrap CIs over episodes."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.metrics import coverage
+from calibra_engine.metrics.fingerprint import column_values
+from calibra_engine.metrics.scales import DatasetScales
+from calibra_engine.report import MetricSummary
+from calibra_engine.stats import bootstrap_statistic_ci
+
+__all__ = ["coverage_summaries"]
+
+_MAX_MOMENT_ENTRIES = 30_000_000  # per-episode second moments for the PCA bootstrap (float32)
+
+
+def _entropy(batch: EpisodeBatch, column: str, n_resamples: int, rng: int) -> MetricSummary:
+    ci = coverage.entropy_bootstrap(batch, column=column, n_resamples=n_resamples, rng=rng)
+    m = ci.mean_bits
+    # The plug-in entropy of a resample is biased low (entropy is concave and a resample
+    # holds fewer distinct episodes), so the percentile interval can sit wholly below the
+    # estimate. Report its width centred on the estimate (a bias-shifted percentile
+    # interval): the spread is the bootstrap's, the location the plug-in value's.
+    estimate = float(m.estimate)
+    half_width = 0.5 * (float(m.high) - float(m.low))
+    low, high = estimate - half_width, estimate + half_width
+    return MetricSummary(
+        f"{column}_entropy_bits",
+        estimate,
+        (max(low, 0.0), high),
+        "bits",
+        "coverage",
+        f"mean per-dimension entropy of the {column} marginals (32-bin histograms)",
+    )
+
+
+def _moments(batch: EpisodeBatch, scales: DatasetScales) -> tuple[NDArray[np.float32], int] | None:
+    """Per-episode [count, Σx, Σxxᵀ] of range-normalized finite actions, or None if too big."""
+    values = column_values(batch, "action").astype(np.float64) / scales.action_range
+    n_dims = values.shape[1]
+    if batch.n_episodes * (1 + n_dims + n_dims * n_dims) > _MAX_MOMENT_ENTRIES:
+        return None
+    finite = np.isfinite(values).all(axis=1)
+    values = np.where(finite[:, None], values, 0.0)
+    values -= values[finite].mean(axis=0) if finite.any() else 0.0  # numerically safer
+    outer = (values[:, :, None] * values[:, None, :]).reshape(len(values), -1)
+    per_step = np.column_stack([finite.astype(np.float64), values, outer])
+    return np.add.reduceat(per_step, batch.offsets[:-1], axis=0), n_dims
+
+
+def _first_component_share(pooled: NDArray, n_dims: int) -> NDArray[np.float64]:
+    n = pooled[:, :1]
+    mean = pooled[:, 1 : 1 + n_dims] / np.maximum(n, 1)
+    second = pooled[:, 1 + n_dims :].reshape(-1, n_dims, n_dims) / np.maximum(n, 1)[:, :, None]
+    covariance = second - mean[:, :, None] * mean[:, None, :]
+    eigen = np.linalg.eigvalsh(covariance)
+    total = eigen.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 0, eigen[:, -1] / total, np.nan)
+
+
+def _pca(batch: EpisodeBatch, scales: DatasetScales, n_resamples: int, rng: int) -> MetricSummary:
+    share = float(coverage.pca_explained_variance(batch, n_components=1, scales=scales)[0])
+    low = high = np.nan
+    moments = _moments(batch, scales)
+    if moments is not None:
+        table, n_dims = moments
+        ci = bootstrap_statistic_ci(
+            table,
+            lambda pooled: _first_component_share(pooled, n_dims),
+            n_resamples=n_resamples,
+            rng=rng,
+        )
+        low, high = float(ci.low), float(ci.high)
+    return MetricSummary(
+        "pca_explained_variance_1",
+        share,
+        (low, high),
+        "ratio",
+        "coverage",
+        "variance share of the first principal component of range-normalized actions",
+    )
+
+
+def coverage_summaries(
+    batch: EpisodeBatch, *, scales: DatasetScales, n_resamples: int = 1000, rng: int = 0
+) -> dict[str, MetricSummary]:
+    """Action/state entropy and first-PCA-component share, each with a 95% bootstrap CI.
+
+    The PCA interval resamples per-episode sufficient statistics (count, sum, second
+    moments); it is skipped (NaN bounds) when those would exceed ~120 MB.
+    """
+    out = {"action_entropy_bits": _entropy(batch, "action", n_resamples, rng)}
+    if batch.state is not None:
+        out["state_entropy_bits"] = _entropy(batch, "state", n_resamples, rng)
+    out["pca_explained_variance_1"] = _pca(batch, scales, n_resamples, rng)
+    return out
