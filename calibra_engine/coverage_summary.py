@@ -14,7 +14,8 @@ from calibra_engine.stats import bootstrap_statistic_ci
 
 __all__ = ["coverage_summaries"]
 
-_MAX_MOMENT_ENTRIES = 30_000_000  # per-episode second moments for the PCA bootstrap (float32)
+_MAX_MOMENT_ENTRIES = 15_000_000  # per-episode moments for the PCA bootstrap (float64, 120 MB)
+_MAX_SAMPLED_STEPS = 200_000
 
 
 def _entropy(batch: EpisodeBatch, column: str, n_resamples: int, rng: int) -> MetricSummary:
@@ -37,18 +38,35 @@ def _entropy(batch: EpisodeBatch, column: str, n_resamples: int, rng: int) -> Me
     )
 
 
-def _moments(batch: EpisodeBatch, scales: DatasetScales) -> tuple[NDArray[np.float32], int] | None:
-    """Per-episode [count, Σx, Σxxᵀ] of range-normalized finite actions, or None if too big."""
-    values = column_values(batch, "action").astype(np.float64) / scales.action_range
-    n_dims = values.shape[1]
-    if batch.n_episodes * (1 + n_dims + n_dims * n_dims) > _MAX_MOMENT_ENTRIES:
+def _moments(batch: EpisodeBatch, scales: DatasetScales) -> tuple[NDArray[np.float64], int] | None:
+    """Per-episode [count, Σx, Σxxᵀ] of range-normalized finite actions, or None if too big.
+
+    Above ``_MAX_SAMPLED_STEPS`` steps, every k-th step is used: the interval only needs
+    each episode's moments, not every step of it.
+    """
+    n_dims = batch.action.shape[1]
+    n_columns = 1 + n_dims + n_dims * n_dims
+    if batch.n_episodes * n_columns > _MAX_MOMENT_ENTRIES:
         return None
+    stride = max(1, -(-batch.n_steps // _MAX_SAMPLED_STEPS))
+    rows = np.arange(0, batch.n_steps, stride)
+    values = column_values(batch, "action")[rows].astype(np.float64) / scales.action_range
+    episode = batch.step_episode_position[rows]
     finite = np.isfinite(values).all(axis=1)
-    values = np.where(finite[:, None], values, 0.0)
-    values -= values[finite].mean(axis=0) if finite.any() else 0.0  # numerically safer
-    outer = (values[:, :, None] * values[:, None, :]).reshape(len(values), -1)
-    per_step = np.column_stack([finite.astype(np.float64), values, outer])
-    return np.add.reduceat(per_step, batch.offsets[:-1], axis=0), n_dims
+    values, episode = values[finite], episode[finite]
+    if values.shape[0] == 0:
+        return None
+    values -= values.mean(axis=0)  # translation-invariant; keeps the sums well conditioned
+    table = np.empty((batch.n_episodes, n_columns))
+    table[:, 0] = np.bincount(episode, minlength=batch.n_episodes)
+    for j in range(n_dims):
+        table[:, 1 + j] = np.bincount(episode, values[:, j], minlength=batch.n_episodes)
+        for k in range(n_dims):
+            products = values[:, j] * values[:, k]
+            table[:, 1 + n_dims + j * n_dims + k] = np.bincount(
+                episode, products, minlength=batch.n_episodes
+            )
+    return table, n_dims
 
 
 def _first_component_share(pooled: NDArray, n_dims: int) -> NDArray[np.float64]:

@@ -35,7 +35,7 @@ def step_diff(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64
     offsets : ndarray of shape (n_episodes + 1,)
     """
     out = np.empty(values.shape, dtype=np.float64)
-    out[1:] = np.diff(values.astype(np.float64, copy=False), axis=0)
+    np.subtract(values[1:], values[:-1], out=out[1:], dtype=np.float64)  # one pass, no temp
     out[offsets[:-1]] = np.nan  # never difference across an episode boundary
     return out
 

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics._segments import step_diff
 
-__all__ = ["DatasetScales", "dataset_scales", "nominal_dt_s"]
+__all__ = ["DatasetScales", "dataset_scales", "nominal_dt_s", "quantile_sample"]
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,22 @@ class DatasetScales:
     state_range: NDArray[np.float64] | None = None
 
 
+MAX_QUANTILE_SAMPLES = 250_000
+
+
+def quantile_sample(values: NDArray) -> NDArray:
+    """Every k-th value, so at most ~MAX_QUANTILE_SAMPLES remain.
+
+    Dataset-level robust scales are medians and percentiles over millions of steps; a
+    deterministic stride sample of 250k gives the same value to well under 1% at a
+    fraction of the cost of partitioning everything.
+    """
+    stride = max(1, -(-values.shape[0] // MAX_QUANTILE_SAMPLES))
+    return values[::stride]
+
+
 def _finite_median(values: NDArray[np.float64]) -> float:
+    values = quantile_sample(values)
     values = values[np.isfinite(values)]
     return float(np.median(values)) if values.size else np.nan
 
@@ -55,6 +70,7 @@ def _step_scale(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float
 
 
 def _range_one(values: NDArray) -> float:
+    values = quantile_sample(values)
     values = values[np.isfinite(values)].astype(np.float64)
     if values.size == 0:
         return 1.0

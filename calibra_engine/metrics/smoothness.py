@@ -19,7 +19,7 @@ from calibra_engine.metrics._segments import (
     segment_sum,
     step_diff,
 )
-from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.metrics.scales import DatasetScales, dataset_scales, quantile_sample
 
 __all__ = [
     "JerkSpikes",
@@ -86,6 +86,7 @@ def _column_scales(
 
 
 def _finite_quantile(values: NDArray[np.float64], quantile: float) -> float:
+    values = quantile_sample(values)
     finite = values[np.isfinite(values)]
     return float(np.quantile(finite, quantile)) if finite.size else np.nan
 
