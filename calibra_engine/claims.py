@@ -21,6 +21,7 @@ __all__ = [
     "claims_dir",
     "load_claims",
     "load_profiles",
+    "parse_profile",
     "profiles_dir",
 ]
 
@@ -266,7 +267,14 @@ _PROFILE_FIELDS = {
 }
 
 
-def _profile_from_document(document: Any, path: Path) -> Profile:
+def parse_profile(document: Any, path: Path) -> Profile:
+    """A :class:`Profile` from a parsed profile document read from ``path``.
+
+    Raises
+    ------
+    ClaimError
+        A field is missing or has the wrong type (the message names file and field).
+    """
     if not isinstance(document, dict):
         raise ClaimError(f"{path.name}: expected a JSON object, found {type(document).__name__}")
     for key, kind in _PROFILE_FIELDS.items():
@@ -307,5 +315,5 @@ def load_profiles(directory: str | Path | None = None) -> tuple[Profile, ...]:
     directory = Path(directory) if directory is not None else profiles_dir()
     if not directory.is_dir():
         return ()
-    profiles = [_profile_from_document(_read_json(p), p) for p in sorted(directory.glob("*.json"))]
+    profiles = [parse_profile(_read_json(p), p) for p in sorted(directory.glob("*.json"))]
     return tuple(sorted(profiles, key=lambda p: p.name))
