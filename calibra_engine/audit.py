@@ -19,6 +19,7 @@ from calibra_engine.episode_metrics import (
     measure_reference,
 )
 from calibra_engine.errors import OptionError
+from calibra_engine.evidence import claim_confidences
 from calibra_engine.report import DiagnosticReport
 from calibra_engine.verdicts import episode_verdicts
 
@@ -91,7 +92,7 @@ def audit_batch(
     claims = load_claims() if claims is None else claims
     reference = measure_reference(batch) if reference is None else reference
     metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
-    episodes = episode_verdicts(batch, metrics, claims)
+    episodes = episode_verdicts(batch, metrics, claims, confidences=claim_confidences(claims))
     verdicts = np.array([e.verdict for e in episodes])
     values = _derived_values(metrics, verdicts)
     summaries = {}

@@ -250,6 +250,7 @@ class Profile:
             "control": self.control,
             "timestamps_synthesized": self.dataset.get("timestamps_synthesized"),
             "n_episodes": self.dataset.get("n_episodes", 0),
+            "n_steps": self.dataset.get("n_steps", 0),
         }
 
 

@@ -172,6 +172,11 @@ def _not_applicable_reason(claim: Claim, profile: Profile) -> str | None:
             if facts["n_episodes"] < allowed:
                 return f"rule needs >= {allowed} episodes; profile has {facts['n_episodes']}"
             continue
+        if key == "min_mean_episode_steps":
+            mean_steps = facts["n_steps"] / max(facts["n_episodes"], 1)
+            if mean_steps < allowed:
+                return f"rule needs episodes of >= {allowed} steps on average; profile has {mean_steps:.1f}"
+            continue
         if facts.get(key) not in allowed:
             return f"rule applies if {key} in {allowed}; profile has {facts.get(key)!r}"
     return None
@@ -237,6 +242,20 @@ def claim_evidence(claims: ClaimSet, profiles: Sequence[Profile]) -> dict[str, C
             claim, evidence, confidence_from_counts(n_supports, n_contradicts)
         )
     return out
+
+
+def claim_confidences(
+    claims: ClaimSet, profiles: Sequence[Profile] | None = None
+) -> dict[str, str]:
+    """Confidence name of every claim, recomputed from the reference profiles.
+
+    ``profiles`` defaults to ``claims/profiles/*.json``; empty when there are none, so
+    every claim is then ``NOT VALIDATED``.
+    """
+    from calibra_engine.claims import load_profiles
+
+    profiles = load_profiles() if profiles is None else profiles
+    return {cid: e.confidence.name for cid, e in claim_evidence(claims, profiles).items()}
 
 
 def check_ratio_rule(claims: ClaimSet, profiles: Sequence[Profile]) -> Mapping[str, int]:

@@ -51,6 +51,7 @@ class Flag:
     claim: str
     message: str
     steps: tuple[tuple[int, int], ...] = ()
+    confidence: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``frames`` holds the step ranges, LeRobot's word for steps)."""
@@ -61,6 +62,7 @@ class Flag:
             "value": _number(self.value),
             "threshold": _number(self.threshold),
             "claim": self.claim,
+            "confidence": self.confidence,
             "message": self.message,
         }
 
@@ -206,7 +208,9 @@ class DiagnosticReport:
                 "|---|---|---|",
             ]
             for e in worst:
-                reasons = "; ".join(f"{f.kind}: {f.message}" for f in e.flags)
+                reasons = "; ".join(
+                    f"{f.kind}: {f.message} ({f.claim}, {f.confidence or 'n/a'})" for f in e.flags
+                )
                 lines.append(f"| {e.episode_index} | {e.verdict} | {reasons} |")
         return "\n".join(lines) + "\n"
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -78,7 +79,7 @@ def _context(metrics: EpisodeMetrics, batch: EpisodeBatch, position: int) -> dic
 
 
 def _claim_flags(
-    item: Claim | Check, metrics: EpisodeMetrics, batch: EpisodeBatch
+    item: Claim | Check, metrics: EpisodeMetrics, batch: EpisodeBatch, confidence: str
 ) -> dict[int, Flag]:
     if item.metric not in metrics.values:
         if item.metric in ("contact_density", "grasp_event_rate"):
@@ -113,21 +114,30 @@ def _claim_flags(
             claim=item.id,
             message=message,
             steps=tuple(steps.get(position, ())),
+            confidence=confidence,
         )
     return flags
 
 
 def episode_verdicts(
-    batch: EpisodeBatch, metrics: EpisodeMetrics, claims: ClaimSet
+    batch: EpisodeBatch,
+    metrics: EpisodeMetrics,
+    claims: ClaimSet,
+    *,
+    confidences: Mapping[str, str] | None = None,
 ) -> list[EpisodeResult]:
     """Flags and verdict for every episode, in episode-position order.
 
     An episode is FAIL if any flag is FAIL, else WARN if any flag fired, else PASS.
-    An exact duplicate is not also reported as a near duplicate.
+    An exact duplicate is not also reported as a near duplicate. Each flag carries its
+    claim's confidence from ``confidences`` (claim id -> level name); definitional checks
+    are ``DEFINITIONAL``.
     """
+    confidences = confidences or {}
     per_episode: dict[int, list[Flag]] = defaultdict(list)
     for item in (*claims.claims, *claims.checks):
-        for position, flag in _claim_flags(item, metrics, batch).items():
+        confidence = "DEFINITIONAL" if isinstance(item, Check) else confidences.get(item.id, "")
+        for position, flag in _claim_flags(item, metrics, batch, confidence).items():
             per_episode[position].append(flag)
     results = []
     for position in range(batch.n_episodes):

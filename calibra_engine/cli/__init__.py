@@ -15,7 +15,20 @@ EXIT_OK, EXIT_CLAIMS_FAILED, EXIT_USER_ERROR = 0, 1, 2
 
 # every module in this package that defines ``register(commands)`` is a sub-command;
 # this tuple fixes the order in --help (modules not listed follow alphabetically)
-_COMMAND_ORDER = ("audit", "prune", "inspect", "watch", "predict", "profile", "claims")
+_COMMAND_ORDER = (
+    "audit",
+    "prune",
+    "inspect",
+    "watch",
+    "predict",
+    "certify",
+    "compare",
+    "report",
+    "profile",
+    "claims",
+    "outcomes",
+    "calibrate",
+)
 
 DESCRIPTION = """\
 calibra tells you what is wrong with a robot demonstration dataset before you train on it,

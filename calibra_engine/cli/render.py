@@ -52,7 +52,10 @@ def print_audit(report: DiagnosticReport, *, n_worst: int = 10) -> None:
         table.add_column("verdict")
         table.add_column("reasons")
         for e in worst:
-            reasons = "\n".join(f"{f.kind}: {f.message}" for f in e.flags)
+            reasons = "\n".join(
+                f"{f.kind}: {f.message} [dim]({f.claim}, {f.confidence or 'n/a'})[/dim]"
+                for f in e.flags
+            )
             table.add_row(
                 str(e.episode_index), f"[{_VERDICT_STYLE[e.verdict]}]{e.verdict}[/]", reasons
             )

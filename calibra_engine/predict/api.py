@@ -7,8 +7,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from calibra_engine.claims import ClaimSet, Profile, load_claims, load_profiles
+from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.errors import OptionError
+from calibra_engine.evidence import claim_confidences
 from calibra_engine.predict.blend import Blend, blend_outcomes
 from calibra_engine.predict.fingerprint import diagnostic_fingerprint
 from calibra_engine.predict.rubric import (
@@ -65,16 +66,6 @@ class Prediction:
             "blend": self.blend.to_dict(),
             "fingerprint": self.fingerprint,
         }
-
-
-def claim_confidences(
-    claims: ClaimSet, profiles: tuple[Profile, ...] | None = None
-) -> dict[str, str]:
-    """Confidence name of every claim, recomputed from the reference profiles."""
-    from calibra_engine.evidence import claim_evidence
-
-    profiles = load_profiles() if profiles is None else profiles
-    return {cid: e.confidence.name for cid, e in claim_evidence(claims, profiles).items()}
 
 
 def resolve_weights(

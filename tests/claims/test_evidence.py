@@ -55,7 +55,7 @@ def _profile(name: str, **changes) -> Profile:
         dataset_class="real",
         control="position",
         data_fingerprint=f"sha256:{name}",
-        dataset={"n_episodes": 20, "timestamps_synthesized": False},
+        dataset={"n_episodes": 20, "n_steps": 4000, "timestamps_synthesized": False},
         metrics={},
         claim_statistics=stats,
         calibra_version="0.1.0",
@@ -158,3 +158,19 @@ def test_claim_statistics_from_flags():
     assert frozen["dataset_mean"] == pytest.approx(0.175)  # (0.5 + 0.2) / 4
     assert frozen["threshold"] == 0.1
     assert stats["temporal.jitter_cv"]["flagged_episode_rate"] == 0.0
+
+
+def test_smoke_test_sized_episodes_are_not_evidence_for_episode_structure_claims():
+    claim = load_claims().by_id("task.idle_rate")
+    tiny = _profile("tiny", dataset={"n_episodes": 4, "n_steps": 16})
+    evidence = evaluate_claim(claim, tiny)
+    assert evidence.outcome == "not_applicable"
+    assert "20 steps on average" in evidence.reason
+
+
+def test_frozen_commands_count_only_under_position_control():
+    claim = load_claims().by_id("faults.frozen_rate")
+    assert evaluate_claim(claim, _profile("pos")).outcome == "supports"
+    velocity = evaluate_claim(claim, _profile("vel", control="velocity"))
+    assert velocity.outcome == "not_applicable"
+    assert "control" in velocity.reason

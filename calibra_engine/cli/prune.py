@@ -1,0 +1,156 @@
+"""``calibra prune``: pick the coreset worth training on, write the list, optionally a filtered copy."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from calibra_engine.cli._common import add_dataset_arguments, load_with_progress
+
+__all__ = ["parse_keep", "register"]
+
+HELP = "select a coreset: quality filter + diversity; write the list or a filtered copy"
+STRATEGIES = (
+    "calibra",
+    "diversity",
+    "quality",
+    "random",
+    "kcenter",
+    "herding",
+    "facility-location",
+    "influence",
+    "auto",
+)
+EPILOG = """\
+examples:
+  calibra prune assets/demo --keep 0.3 --out coreset.json
+  calibra prune mydata --keep 200 --out coreset.csv --strategy kcenter
+  calibra prune mydata --keep 0.5 --export-dataset mydata_coreset
+  calibra prune mydata --embeddings episode_embeddings.npy --json | jq '.selected'
+
+--keep: a fraction in (0, 1] of all episodes (0.3, 1.0) or a count (30); "1" is one episode.
+strategies and the auto rule: docs/prune.md.
+exit codes: 0 selection written, 2 the dataset or an option is unusable.
+"""
+
+
+def parse_keep(text: str) -> float | int:
+    """``--keep`` value: a fraction when written with a point or exponent, else a count."""
+    try:
+        if any(c in text for c in ".eE"):
+            return float(text)
+        return int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(
+            f"expected a fraction in (0, 1] or an episode count; found {text!r}"
+        ) from err
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add the ``prune`` sub-command."""
+    parser = commands.add_parser(
+        "prune",
+        help=HELP,
+        description=HELP,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_dataset_arguments(parser)
+    parser.add_argument(
+        "--keep", type=parse_keep, default=0.3, help="fraction or count to keep (default 0.3)"
+    )
+    parser.add_argument("--strategy", choices=STRATEGIES, default="calibra")
+    parser.add_argument("--out", metavar="FILE", help="write the coreset list (.json or .csv)")
+    parser.add_argument("--json", action="store_true", help="print the coreset JSON to stdout")
+    parser.add_argument(
+        "--seed", type=int, default=None, help="random start (and random strategy seed)"
+    )
+    kernel = parser.add_mutually_exclusive_group()
+    kernel.add_argument("--exact", action="store_true", help="exact greedy permutation")
+    kernel.add_argument("--approx", action="store_true", help="approximate greedy permutation")
+    parser.add_argument("--embeddings", metavar="FILE.npy", help="N×D episode embeddings")
+    parser.add_argument(
+        "--pca-components", type=int, default=16, help="PCA components of the features (16)"
+    )
+    parser.add_argument("--export-dataset", metavar="DIR", help="write a filtered dataset copy")
+    parser.add_argument("--force", action="store_true", help="replace a non-empty export DIR")
+    parser.set_defaults(handler=run)
+
+
+def _print_summary(
+    args: argparse.Namespace, plan: object, summary: object, command: str | None
+) -> None:
+    from rich.console import Console
+
+    console = Console(highlight=False)
+    console.print(f"[bold]calibra prune[/bold] {args.path}")
+    console.print(f"  strategy: {plan.strategy} ({plan.strategy_reason})")
+    s = summary
+    capped = "" if s.n_selected == s.n_requested else f" (requested {s.n_requested})"
+    console.print(f"  kept: {s.n_selected} of {s.n_episodes} episodes{capped}")
+    for reason, count in s.rejected_by_reason.items():
+        console.print(f"  rejected, {reason}: {count}")
+    console.print(f"  k-center radius: {s.kcenter_radius:.4g} (feature units)")
+    ratio = "n/a" if s.to_dict()["coverage_vs_random"] is None else f"{s.coverage_vs_random:.3f}"
+    console.print(
+        f"  coverage (mean distance to nearest kept): {s.coverage_mean_distance:.4g} vs random "
+        f"{s.random_coverage_mean_distance:.4g} (ratio {ratio}; below 1 is better)"
+    )
+    if s.n_tail_starved:
+        console.print(
+            f"  [yellow]{s.n_tail_starved} filtered episodes lie outside the k-center radius "
+            "(the quality filter leaves that tail uncovered)[/yellow]"
+        )
+    if command:
+        console.print("  LeRobot equivalent (deletes the rest):")
+        console.print(f"    {command}", soft_wrap=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Load, audit, plan, select, write."""
+    import json
+
+    from calibra_engine.audit import audit_batch
+    from calibra_engine.coreset.export import (
+        coreset_document,
+        export_filtered_dataset,
+        write_coreset_list,
+    )
+    from calibra_engine.coreset.features import load_embeddings
+    from calibra_engine.coreset.plan import n_for_keep, plan_coreset
+    from calibra_engine.coreset.summary import coreset_summary
+
+    batch = load_with_progress(args, quiet=args.json)
+    n_keep = n_for_keep(args.keep, batch.n_episodes)  # validates --keep against N first
+    embeddings = None
+    if args.embeddings:
+        embeddings = load_embeddings(args.embeddings, n_episodes=batch.n_episodes)
+    report = audit_batch(batch, dataset_metrics=False)
+    plan = plan_coreset(
+        batch,
+        report,
+        strategy=args.strategy,
+        embeddings=embeddings,
+        seed=args.seed,
+        method="exact" if args.exact else "approx" if args.approx else "auto",
+        keep=args.keep,
+        max_rank=n_keep,
+        pca_components=args.pca_components,
+    )
+    selection = plan.selection(args.keep)
+    summary = coreset_summary(plan, selection, seed=0 if args.seed is None else args.seed)
+    document = coreset_document(
+        plan, selection, dataset_path=args.path, keep=args.keep, summary=summary
+    )
+    if args.out:
+        write_coreset_list(
+            plan, selection, args.out, dataset_path=args.path, keep=args.keep, summary=summary
+        )
+    if args.export_dataset:
+        export_filtered_dataset(args.path, batch, selection, args.export_dataset, force=args.force)
+    if args.json:
+        sys.stdout.write(json.dumps(document, indent=2, allow_nan=False) + "\n")
+    else:
+        command = document["lerobot_delete_command"] if batch.source.format == "lerobot" else None
+        _print_summary(args, plan, summary, command)
+    return 0
