@@ -1,0 +1,82 @@
+"""``calibra inspect``: viser control panel plus a Rerun view of a dataset (loopback only)."""
+
+from __future__ import annotations
+
+import argparse
+
+from calibra_engine.cli._common import FORMATS
+
+__all__ = ["register"]
+
+HELP = "inspect a dataset visually: control panel + Rerun viewer in the browser"
+EPILOG = """\
+examples:
+  calibra inspect                        the embedded demo dataset (assets/demo)
+  calibra inspect path/to/lerobot_dataset --port 8081
+  calibra inspect data.hdf5 --save triage.rrd        write the views to a file and exit
+  calibra inspect mydata --connect rerun+http://127.0.0.1:9876/proxy
+
+The panel (viser) listens on --host:--port, the Rerun web viewer on --host:--rerun-port and
+its gRPC server on --rerun-port + 1. Both bind 127.0.0.1 by default. Ctrl-C stops both.
+"""
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add the ``inspect`` sub-command."""
+    parser = commands.add_parser(
+        "inspect",
+        help=HELP,
+        description=HELP,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "path", metavar="PATH", nargs="?", help="dataset directory or file (default: the demo)"
+    )
+    parser.add_argument("--format", choices=FORMATS, default="auto", help="dataset format")
+    parser.add_argument("--action-key", help="column/key/topic holding the actions")
+    parser.add_argument("--state-key", help="column/key/topic holding the state")
+    parser.add_argument("--port", type=int, default=8080, help="panel port (default 8080)")
+    parser.add_argument(
+        "--rerun-port",
+        type=int,
+        default=9090,
+        help="Rerun web viewer port; gRPC uses the next port (default 9090)",
+    )
+    parser.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
+    parser.add_argument("--no-open", action="store_true", help="do not open a browser")
+    parser.add_argument("--save", metavar="FILE.rrd", help="write the views to an .rrd and exit")
+    parser.add_argument(
+        "--connect", metavar="URL", help="stream to a running Rerun viewer instead of serving one"
+    )
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve the inspector until Ctrl-C, or write ``--save``."""
+    from calibra_engine.errors import OptionError
+    from inspector.app import InspectorApp, demo_or, serve_inspector, write_recording
+    from inspector.session import default_planner
+
+    for name in ("port", "rerun_port"):
+        value = getattr(args, name)
+        if not 1 <= value <= 65534:
+            flag = "--" + name.replace("_", "-")
+            raise OptionError(f"{flag} must be a port in 1..65534; got {value}")
+    path = demo_or(args.path)
+    options = {"format": args.format, "action_key": args.action_key, "state_key": args.state_key}
+    planner = default_planner()
+    if args.save:
+        written = write_recording(path, args.save, planner=planner, load_options=options)
+        print(f"calibra inspect: wrote {written} (open it with: rerun {written})")
+        return 0
+    app = InspectorApp(
+        path,
+        host=args.host,
+        port=args.port,
+        rerun_port=args.rerun_port,
+        connect=args.connect,
+        planner=planner,
+        load_options=options,
+    )
+    return serve_inspector(app, open_browser=not args.no_open)

@@ -1,0 +1,407 @@
+"""The inspector's behaviour: panel callbacks → session changes → Rerun streams and panel text.
+
+Long work (open, re-audit, re-plan, exports, prediction) runs on one background worker and
+shows progress in the panel, so callbacks return at once and the panel never freezes. A
+retention change runs inline: it re-sends the embedding's class ids only.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import viser
+
+from calibra_engine.errors import CalibraError
+from inspector import streams
+from inspector.classes import SELECTION_CLASSES, metric_colors, verdict_colors
+from inspector.panel import COLOUR_BY_FIXED, build_panel, selection_text, summary_markdown
+from inspector.prediction import prediction_markdown
+from inspector.recent import RecentDatasets
+from inspector.scene import EmbeddingCloud, scene_points
+from inspector.session import DatasetSession, Planner, open_session, parse_keep
+from layouts.inspector import inspector_blueprint
+
+__all__ = ["Inspector"]
+
+_SELECTION_RGB = np.array([rgb for _, _, rgb in SELECTION_CLASSES], dtype=np.uint8)
+
+
+class Inspector:
+    """A viser panel bound to a Rerun recording factory.
+
+    Parameters
+    ----------
+    server : viser.ViserServer
+    make_recording : callable returning rerun.RecordingStream
+        Called once per opened dataset; the stream must already have its sink (served
+        viewer, file or memory).
+    planner : Planner or None
+        ``plan_coreset`` or a stand-in.
+    viewer_url : str or None
+        The Rerun web viewer the panel links to.
+    recent : RecentDatasets or None
+    export_dir : str, default="."
+        Where export paths point by default.
+    load_options : mapping, optional
+        ``format``, ``action_key``, ``state_key`` for loading.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        *,
+        make_recording: Callable[[], rr.RecordingStream],
+        planner: Planner | None,
+        viewer_url: str | None = None,
+        recent: RecentDatasets | None = None,
+        export_dir: str = ".",
+        initial_path: str = "",
+        load_options: dict[str, Any] | None = None,
+    ) -> None:
+        self.server = server
+        self.make_recording = make_recording
+        self.planner = planner
+        self.recent = recent or RecentDatasets()
+        self.load_options = dict(load_options or {})
+        self.panel = build_panel(
+            server,
+            path=initial_path,
+            recent=self.recent.load(),
+            viewer_url=viewer_url,
+            export_dir=export_dir,
+        )
+        self.cloud = EmbeddingCloud(server)
+        self.session: DatasetSession | None = None
+        self.rec: rr.RecordingStream | None = None
+        self.episode_position = 0
+        self._notes: dict[int, dict[str, str]] = {}
+        self._embedding_notes: dict[str, str] = {}
+        self._lock = threading.RLock()
+        self._syncing = False
+        self._closed = False
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="calibra-inspect")
+        self._wire()
+
+    # -- wiring -------------------------------------------------------------------------------
+    def _wire(self) -> None:
+        p = self.panel
+        p.gui_open.on_click(lambda _: self.open(p.gui_path.value))
+        p.gui_rerun_audit.on_click(lambda _: self.reaudit())
+        p.gui_recent.on_update(lambda _: self._on_recent())
+        p.gui_retention.on_update(
+            lambda _: self._guard(self.set_retention_percent, p.gui_retention.value)
+        )
+        p.gui_keep.on_update(lambda _: self._guard(self.set_keep_text, p.gui_keep.value))
+        p.gui_strategy.on_update(lambda _: self.set_strategy(p.gui_strategy.value))
+        p.gui_colour_by.on_update(lambda _: self._guard(self.apply_colours))
+        p.gui_episode.on_update(lambda _: self._guard(self.show_episode_index, p.gui_episode.value))
+        p.gui_policy.on_update(lambda _: self.update_prediction())
+        p.gui_export_coreset.on_click(lambda _: self.export_coreset(p.gui_export_path.value))
+        p.gui_export_dataset.on_click(lambda _: self.export_dataset(p.gui_export_dir.value))
+        self.server.scene.on_click()(self._on_scene_click)  # fmt: skip
+
+    def _guard(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Run a quick callback under the lock; skip echoes of our own handle updates."""
+        with self._lock:
+            if self._syncing or self.session is None:
+                return
+            try:
+                fn(*args)
+            except CalibraError as err:
+                self._error(str(err))
+
+    def _set_quietly(self, handle: Any, value: Any) -> None:
+        """Set a handle's value without running our own callback for it."""
+        previous, self._syncing = self._syncing, True
+        try:
+            handle.value = value
+        finally:
+            self._syncing = previous
+
+    def _error(self, message: str) -> None:
+        """Show ``message`` in the panel status, as a notification, and on the terminal."""
+        self.panel.gui_status.content = f"**Error:** {message}"
+        sys.stderr.write(f"calibra inspect: error: {message}\n")
+        for client in self.server.get_clients().values():
+            client.add_notification("calibra", message, color="red", auto_close_seconds=10.0)
+
+    def _submit(self, label: str, job: Callable[[], None], *, quiet: bool = False) -> Future | None:
+        """Run ``job`` on the worker with an animated progress bar; errors go to the panel."""
+
+        def run() -> None:
+            self.panel.gui_progress.animated = True
+            busy = f"_{label}…_"
+            if not quiet:
+                self.panel.gui_status.content = busy
+            try:
+                job()
+                if self.panel.gui_status.content == busy:
+                    self.panel.gui_status.content = f"Done: {label}."
+            except CalibraError as err:
+                self._error(str(err))
+            except Exception:
+                traceback.print_exc()  # a bug: keep the traceback, keep the server alive
+                self._error(f"internal error while {label} (traceback on the terminal)")
+                raise
+            finally:
+                self.panel.gui_progress.animated = False
+                self.panel.gui_progress.value = 100.0
+
+        if self._closed:
+            return None
+        return self._executor.submit(run)
+
+    # -- opening ------------------------------------------------------------------------------
+    def _on_recent(self) -> None:
+        value = self.panel.gui_recent.value
+        if value and value != "(none)" and value != self.panel.gui_path.value:
+            self.panel.gui_path.value = value
+            self.open(value)
+
+    def open(self, path: str) -> Future:
+        """Load, audit and plan ``path`` in the background, then log every view."""
+        keep_rate = self.panel.gui_retention.value / 100.0
+        strategy = self.panel.gui_strategy.value
+
+        def job() -> None:
+            started = time.perf_counter()
+            self.panel.gui_progress.value = 2.0
+
+            def progress(done: int, total: int) -> None:
+                self.panel.gui_progress.value = 2.0 + 60.0 * done / max(total, 1)
+
+            session = open_session(
+                path, planner=self.planner, strategy=strategy, keep_rate=keep_rate,
+                progress=progress, **self.load_options,
+            )  # fmt: skip
+            self.panel.gui_progress.value = 85.0
+            with self._lock:
+                self._show_session(session)
+            self.panel.gui_recent.options = self.recent.add(path)
+            self.panel.gui_status.content = (
+                f"Opened `{path}`: {session.n_episodes} episodes in "
+                f"{time.perf_counter() - started:.1f} s"
+            )
+
+        return self._submit(f"opening {path}", job)
+
+    def reaudit(self) -> Future:
+        """Load and audit the current dataset again (plans are recomputed)."""
+        return self.open(self.session.path if self.session else self.panel.gui_path.value)
+
+    def _show_session(self, session: DatasetSession) -> None:
+        self.session = session
+        if self.rec is not None:
+            self.rec.flush()
+            self.rec.disconnect()
+        self.rec = self.make_recording()
+        self._notes.clear()
+        streams.log_annotations(self.rec)
+        streams.log_overview(self.rec, session.report)
+        streams.log_verdict_log(self.rec, session.report)
+        self._log_embedding()
+        p = self.panel
+        p.gui_summary.content = summary_markdown(session.report)
+        metrics = tuple(sorted(session.report.per_episode))
+        self._set_quietly(p.gui_colour_by, COLOUR_BY_FIXED[0])
+        p.gui_colour_by.options = COLOUR_BY_FIXED + metrics
+        indexes = session.batch.episode_index
+        p.gui_episode.min, p.gui_episode.max = int(indexes.min()), int(indexes.max())
+        self._set_quietly(p.gui_keep, str(session.n_keep))
+        self._send_selection()
+        self.show_episode(_first_flagged(session))
+        p.gui_prediction.content = prediction_markdown(session.report, p.gui_policy.value)
+
+    def _log_embedding(self) -> None:
+        session = self.session
+        pca_2d, pca_3d = session.embedding()
+        self._embedding_notes = {}
+        if pca_2d is None or not np.isfinite(pca_2d).all(axis=1).any():
+            why = session.planner_error or "no episode has finite features"
+            self._embedding_notes["embedding"] = f"No PCA embedding: {why}."
+            streams.log_notes(self.rec, self._embedding_notes)
+            self.cloud.show(None, np.zeros((0, 3), np.uint8))
+            return
+        class_ids = session.class_ids()
+        streams.log_embedding(self.rec, session.report, pca_2d, pca_3d, class_ids)
+        self.cloud.show(scene_points(pca_2d, pca_3d), self._colours()[0])
+
+    # -- selection ----------------------------------------------------------------------------
+    def set_retention_percent(self, percent: float) -> None:
+        """Keep ``percent`` % of all episodes (slider)."""
+        session = self.session
+        session.n_keep = max(1, round(float(percent) / 100.0 * session.n_episodes))
+        self._set_quietly(self.panel.gui_keep, str(session.n_keep))
+        self._send_selection()
+
+    def set_keep_text(self, text: str) -> None:
+        """Keep a ``--keep``-style fraction or count (number field)."""
+        session = self.session
+        session.n_keep = parse_keep(text, session.n_episodes)
+        percent = min(100, max(1, round(100 * session.n_keep / session.n_episodes)))
+        self._set_quietly(self.panel.gui_retention, percent)
+        self._send_selection()
+
+    def _send_selection(self) -> None:
+        """Re-send the embedding's class ids (the only Rerun data a retention change touches)."""
+        session = self.session
+        class_ids = session.class_ids()
+        if "embedding" not in self._embedding_notes:
+            streams.log_selection_classes(self.rec, class_ids, has_3d=True)
+            if self.panel.gui_colour_by.value == COLOUR_BY_FIXED[0]:
+                self.cloud.recolor(_SELECTION_RGB[class_ids])
+        self.panel.gui_selection.content = selection_text(
+            session.counts(), session.n_episodes, session.planner_error
+        )
+
+    def set_strategy(self, strategy: str) -> Future | None:
+        """Plan ``strategy`` in the background (cached per strategy) and re-log the embedding."""
+        if self.session is None:
+            return None
+
+        def job() -> None:
+            with self._lock:
+                self.session.use_strategy(strategy)
+                self._log_embedding()
+                self._send_selection()
+
+        return self._submit(f"planning the {strategy} coreset", job)
+
+    # -- colours ------------------------------------------------------------------------------
+    def _colours(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """(viser colours, explicit Rerun colours or None for class colours) for colour-by."""
+        session, mode = self.session, self.panel.gui_colour_by.value
+        if mode == COLOUR_BY_FIXED[0]:
+            return _SELECTION_RGB[session.class_ids()], None
+        if mode == COLOUR_BY_FIXED[1]:
+            colours = verdict_colors(session.report.verdicts)
+        else:
+            colours = metric_colors(session.report.per_episode[mode])
+        return colours, colours
+
+    def apply_colours(self) -> None:
+        """Colour the embedding by the colour-by choice (Rerun and the viser scene)."""
+        if "embedding" in self._embedding_notes:
+            return
+        scene_colours, rerun_colours = self._colours()
+        streams.log_embedding_colors(self.rec, rerun_colours, has_3d=True)
+        self.cloud.recolor(scene_colours)
+
+    # -- episodes -----------------------------------------------------------------------------
+    def show_episode_index(self, episode_index: float) -> None:
+        """Show the episode with source index ``episode_index`` (episode picker)."""
+        self.show_episode(self.session.batch.position_of(int(episode_index)))
+
+    def show_episode(self, position: int) -> None:
+        """Log the traces of the episode at ``position`` (once) and point the views at it."""
+        session = self.session
+        if position not in self._notes:
+            self._notes[position] = streams.log_episode(
+                self.rec, session.batch, session.report, position
+            )
+        result = session.report.episodes[position]
+        self.episode_position = position
+        has_3d = session.embedding()[1] is not None
+        notes = {**self._notes[position], **self._embedding_notes}
+        streams.log_notes(self.rec, notes)
+        self.rec.send_blueprint(
+            inspector_blueprint(episode_index=result.episode_index, has_3d=has_3d, notes=notes)
+        )
+        self._set_quietly(self.panel.gui_episode, result.episode_index)
+        self.panel.gui_episode_info.content = _episode_markdown(result)
+        self.cloud.highlight(position)
+
+    def _on_scene_click(self, event: viser.SceneClickEvent) -> None:
+        with self._lock:
+            position = self.cloud.pick(event.ray_origin, event.ray_direction)
+            if position is not None and self.session is not None:
+                self.show_episode(position)
+
+    # -- prediction and exports ---------------------------------------------------------------
+    def update_prediction(self) -> Future | None:
+        """Predicted score for the chosen policy, computed in the background."""
+        if self.session is None:
+            return None
+        report, policy = self.session.report, self.panel.gui_policy.value
+
+        def job() -> None:
+            self.panel.gui_prediction.content = prediction_markdown(report, policy)
+
+        return self._submit(f"predicting for {policy}", job, quiet=True)
+
+    def export_coreset(self, path: str) -> Future | None:
+        """Write the current selection as a coreset list (JSON or CSV by suffix)."""
+        if self.session is None or self.session.plan is None:
+            self._error("no coreset to export (open a dataset with a coreset plan first)")
+            return None
+        session = self.session
+
+        def job() -> None:
+            write_coreset_list = _export_function("write_coreset_list")
+
+            selection = session.plan.selection(int(min(session.n_keep, session.n_episodes)))
+            written = write_coreset_list(session.plan, selection, path, dataset_path=session.path)
+            self.panel.gui_status.content = (
+                f"Wrote coreset of {len(selection.selected)} to `{written or path}`"
+            )
+
+        return self._submit(f"exporting the coreset to {path}", job)
+
+    def export_dataset(self, out_dir: str) -> Future | None:
+        """Copy the selected episodes into a new dataset in the source format."""
+        if self.session is None or self.session.plan is None:
+            self._error("no coreset to export (open a dataset with a coreset plan first)")
+            return None
+        session = self.session
+
+        def job() -> None:
+            export_filtered_dataset = _export_function("export_filtered_dataset")
+
+            selection = session.plan.selection(int(min(session.n_keep, session.n_episodes)))
+            export_filtered_dataset(session.path, session.batch, selection, Path(out_dir))
+            self.panel.gui_status.content = (
+                f"Exported {len(selection.selected)} episodes to `{out_dir}`"
+            )
+
+        return self._submit(f"exporting the filtered dataset to {out_dir}", job)
+
+    def close(self) -> None:
+        """Finish background work and flush the recording."""
+        self._closed = True
+        self._executor.shutdown(wait=True, cancel_futures=True)
+        if self.rec is not None:
+            self.rec.flush()
+
+
+def _export_function(name: str) -> Callable[..., Any]:
+    """``calibra_engine.coreset.export.<name>``, or a CalibraError saying it is missing."""
+    try:
+        from calibra_engine.coreset import export
+    except ImportError as err:
+        raise CalibraError(f"coreset export is not available in this installation ({err})") from err
+    return getattr(export, name)
+
+
+def _first_flagged(session: DatasetSession) -> int:
+    """Position of the first FAIL episode, else the first WARN, else 0."""
+    verdicts = session.report.verdicts
+    for verdict in ("FAIL", "WARN"):
+        hits = np.flatnonzero(verdicts == verdict)
+        if hits.size:
+            return int(hits[0])
+    return 0
+
+
+def _episode_markdown(result: Any) -> str:
+    lines = [f"**Episode {result.episode_index}: {result.verdict}** ({result.length} steps)"]
+    lines += [f"- {f.kind}: {f.message}" for f in result.flags] or ["- no flags"]
+    return "\n".join(lines)

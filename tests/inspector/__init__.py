@@ -1,0 +1,61 @@
+"""Tests of the inspector (panel logic, Rerun streams, CLI, headless browser).
+
+Helpers here read back what was logged: a recording's memory sink is drained to an ``.rrd``
+and read with :class:`rerun.chunk.RrdReader`, chunk by chunk in logging order.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def read_rrd(path: Path) -> list[tuple[str, object]]:
+    """(entity path, pyarrow RecordBatch) of every chunk in ``path``, in logging order."""
+    from rerun.chunk import RrdReader
+
+    return [(c.entity_path, c.to_record_batch()) for c in RrdReader(path).stream().to_chunks()]
+
+
+def drain(memory, path: Path) -> list[tuple[str, object]]:
+    """Write a MemoryRecording's pending bytes to ``path`` and read them back."""
+    path.write_bytes(memory.drain_as_bytes())
+    return read_rrd(path)
+
+
+def column(batch, name: str) -> np.ndarray:
+    """All values of a component column, every list level flattened (``Points2D:class_ids``)."""
+    import pyarrow as pa
+
+    values = batch.column(name)
+    while (
+        pa.types.is_list(values.type)
+        or pa.types.is_large_list(values.type)
+        or (pa.types.is_fixed_size_list(values.type))
+    ):
+        values = values.flatten()
+    return np.asarray(values.to_numpy(zero_copy_only=False))
+
+
+def chunks_of(chunks, entity: str, component: str) -> list[np.ndarray]:
+    """Values of ``component`` in every chunk of ``entity`` that has it, in order."""
+    return [
+        column(batch, component)
+        for path, batch in chunks
+        if path == entity and component in batch.schema.names
+    ]
+
+
+def rows_of(chunks, entity: str, component: str) -> list[np.ndarray]:
+    """Values of ``component`` row by row (one row per ``log`` call) over the chunks of ``entity``."""
+    import pyarrow as pa
+
+    out = []
+    for path, batch in chunks:
+        if path != entity or component not in batch.schema.names:
+            continue
+        for i in range(batch.num_rows):
+            one = pa.RecordBatch.from_arrays([batch.column(component).slice(i, 1)], [component])
+            out.append(column(one, component))
+    return out

@@ -1,0 +1,194 @@
+"""Panel logic without a browser: set handle values server-side, check state and what was logged."""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+import viser
+
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
+from calibra_engine.coreset.plan import plan_coreset
+from calibra_engine.formats.lerobot_write import write_lerobot_v3
+from inspector.classes import SELECTED
+from inspector.controller import Inspector
+from inspector.ports import free_port
+from inspector.recent import RecentDatasets
+from tests.inspector import chunks_of, drain, rows_of
+
+DEMO = Path(__file__).resolve().parents[2] / "assets" / "demo"
+
+
+class MemoryRecordings:
+    """A make_recording factory that keeps each recording's memory sink."""
+
+    def __init__(self) -> None:
+        self.memories: list = []
+        self.recordings: list = []
+
+    def __call__(self) -> rr.RecordingStream:
+        rec = rr.RecordingStream("calibra_test", recording_id=str(uuid.uuid4()))
+        self.memories.append(rec.memory_recording())
+        self.recordings.append(rec)
+        return rec
+
+    def chunks(self, path: Path):
+        self.recordings[-1].flush()
+        return drain(self.memories[-1], path)
+
+
+@pytest.fixture
+def inspector(tmp_path, monkeypatch):
+    monkeypatch.setenv("CALIBRA_HOME", str(tmp_path / "home"))
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    recordings = MemoryRecordings()
+    app = Inspector(
+        server,
+        make_recording=recordings,
+        planner=plan_coreset,
+        recent=RecentDatasets(tmp_path / "recent.json"),
+        export_dir=str(tmp_path),
+    )
+    app.recordings = recordings
+    yield app
+    app.close()
+    for rec in recordings.recordings:
+        rec.disconnect()
+    server.stop()
+
+
+@pytest.fixture
+def demo_inspector(inspector):
+    inspector.open(str(DEMO)).result(timeout=30)
+    return inspector
+
+
+def test_open_fills_summary_selection_and_episode(demo_inspector, tmp_path):
+    panel = demo_inspector.panel
+    assert panel.gui_summary.content.startswith("**60 episodes** · PASS 49 · WARN 4 · FAIL 7")
+    # default retention 30 % of 60 = 18; the plan filters 10 of 60
+    assert panel.gui_selection.content.startswith("**Selected 18 of 60** · rejected by filter 10")
+    assert panel.gui_keep.value == "18"
+    # the first FAIL episode is shown first
+    assert panel.gui_episode.value == 7
+    assert panel.gui_episode_info.content.startswith("**Episode 7: FAIL** (147 steps)")
+    assert panel.gui_recent.options == (str(DEMO.resolve()),)
+    chunks = demo_inspector.recordings.chunks(tmp_path / "open.rrd")
+    paths = {p for p, _ in chunks}
+    assert {"/embedding/pca_2d", "/overview/points", "/log", "/episodes/7/action"} <= paths
+
+
+def test_slider_resends_class_ids_of_the_prefix(demo_inspector, tmp_path):
+    demo_inspector.recordings.chunks(tmp_path / "before.rrd")  # drop what opening logged
+    panel = demo_inspector.panel
+    panel.gui_retention.value = 50  # server-side set fires the callback
+    assert panel.gui_selection.content.startswith("**Selected 30 of 60**")
+    assert panel.gui_keep.value == "30"
+    chunks = demo_inspector.recordings.chunks(tmp_path / "slider.rrd")
+    class_ids = rows_of(chunks, "/embedding/pca_2d", "Points2D:class_ids")
+    assert len(class_ids) == 1
+    plan = demo_inspector.session.plan
+    np.testing.assert_array_equal(
+        np.flatnonzero(class_ids[0] == SELECTED), np.sort(plan.order[:30])
+    )
+    assert not chunks_of(chunks, "/embedding/pca_2d", "Points2D:positions")
+
+
+def test_keep_field_accepts_fraction_and_count_and_rejects_text(demo_inspector):
+    panel = demo_inspector.panel
+    panel.gui_keep.value = "0.1"  # 0.1 × 60 = 6 episodes → slider 10 %
+    assert panel.gui_retention.value == 10
+    assert panel.gui_selection.content.startswith("**Selected 6 of 60**")
+    panel.gui_keep.value = "45"  # only 50 are eligible; 45 fit
+    assert panel.gui_retention.value == 75
+    assert panel.gui_selection.content.startswith("**Selected 45 of 60**")
+    panel.gui_keep.value = "lots"
+    assert "keep must be a fraction in (0, 1] or an episode count; got 'lots'" in (
+        panel.gui_status.content
+    )
+    assert demo_inspector.session.n_keep == 45
+
+
+def test_episode_picker_logs_that_episode_once(demo_inspector, tmp_path):
+    panel = demo_inspector.panel
+    demo_inspector.recordings.chunks(tmp_path / "before.rrd")
+    panel.gui_episode.value = 25
+    assert panel.gui_episode_info.content.startswith("**Episode 25: FAIL** (156 steps)")
+    assert "frozen_block" in panel.gui_episode_info.content
+    panel.gui_episode.value = 7
+    panel.gui_episode.value = 25
+    chunks = demo_inspector.recordings.chunks(tmp_path / "pick.rrd")
+    actions = chunks_of(chunks, "/episodes/25/action", "Scalars:scalars")
+    assert [a.size for a in actions] == [156 * 7]  # logged once, re-shown by blueprint only
+    panel.gui_episode.value = 999
+    assert "no episode 999" in panel.gui_status.content
+
+
+def test_colour_by_metric_logs_explicit_colours_and_back_clears_them(demo_inspector, tmp_path):
+    panel = demo_inspector.panel
+    demo_inspector.recordings.chunks(tmp_path / "before.rrd")
+    assert "jerk_spike_rate" in panel.gui_colour_by.options
+    panel.gui_colour_by.value = "verdict"
+    panel.gui_colour_by.value = "selected / rejected"
+    chunks = demo_inspector.recordings.chunks(tmp_path / "colour.rrd")
+    colours = rows_of(chunks, "/embedding/pca_2d", "Points2D:colors")
+    assert [c.size for c in colours] == [60, 0]  # verdict colours, then cleared
+    # 0xD22D2DFF: FAIL red (210, 45, 45) as packed RGBA, episode 7 is a FAIL
+    assert int(colours[0][7]) == 0xD22D2DFF
+
+
+def test_policy_dropdown_updates_predicted_score(demo_inspector):
+    panel = demo_inspector.panel
+    panel.gui_policy.value = "diffusion"
+    demo_inspector.update_prediction().result(timeout=20)
+    assert panel.gui_prediction.content.startswith("**Predicted score (diffusion): ")
+    assert "`faults.frozen_rate`" in panel.gui_prediction.content
+
+
+def test_scene_click_picks_the_nearest_episode(demo_inspector):
+    cloud = demo_inspector.cloud
+    target = cloud.points[31]
+    origin = (float(target[0]), float(target[1]), float(target[2]) + 10.0)
+    assert cloud.pick(origin, (0.0, 0.0, -1.0)) == 31
+
+
+def test_bad_path_shows_error_and_keeps_the_session(demo_inspector, tmp_path):
+    missing = tmp_path / "nope"
+    demo_inspector.open(str(missing)).result(timeout=10)
+    assert demo_inspector.panel.gui_status.content.startswith("**Error:**")
+    assert "nope" in demo_inspector.panel.gui_status.content
+    assert demo_inspector.session.path == str(DEMO)
+    demo_inspector.panel.gui_retention.value = 20  # still responsive
+    assert demo_inspector.panel.gui_selection.content.startswith("**Selected 12 of 60**")
+
+
+def _write(tmp_path: Path, lengths: list[int], *, with_state: bool) -> Path:
+    rng = np.random.default_rng(0)
+    n = sum(lengths)
+    action = np.cumsum(rng.normal(0, 0.01, (n, 3)), axis=0).astype(np.float32)
+    batch = EpisodeBatch(
+        action=action,
+        state=action[:, :2].copy() if with_state else None,
+        timestamp_s=np.concatenate([np.arange(k) / 30.0 for k in lengths]),
+        offsets=offsets_from_lengths(lengths),
+        episode_index=np.arange(len(lengths)),
+        fps_hz=30.0,
+        action_names=("x", "y", "z"),
+    )
+    out = tmp_path / f"ds_{len(lengths)}_{with_state}"
+    write_lerobot_v3(batch, out, tasks=["t"], robot_type="test")
+    return out
+
+
+def test_dataset_without_state_and_one_episode_still_opens(inspector, tmp_path):
+    path = _write(tmp_path, [90], with_state=False)
+    inspector.open(str(path)).result(timeout=30)
+    assert inspector.session.n_episodes == 1
+    assert inspector.panel.gui_summary.content.startswith("**1 episodes**")
+    assert inspector._notes[0]["state"].startswith("This dataset has no state channel")
+    chunks = inspector.recordings.chunks(tmp_path / "one.rrd")
+    texts = {p: chunks_of(chunks, p, "TextDocument:text") for p in ("/notes/state",)}
+    assert texts["/notes/state"][0][0].startswith("This dataset has no state channel")

@@ -1,0 +1,131 @@
+"""What the inspector logs to Rerun, read back from an .rrd with rerun.chunk.RrdReader."""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
+from calibra_engine.coreset.plan import plan_coreset
+from inspector import streams
+from inspector.classes import FILTERED, SELECTED
+from inspector.session import open_session
+from tests.inspector import chunks_of, drain
+
+DEMO = Path(__file__).resolve().parents[2] / "assets" / "demo"
+
+
+@pytest.fixture(scope="module")
+def demo():
+    return open_session(DEMO, planner=plan_coreset)
+
+
+@pytest.fixture
+def recording():
+    rec = rr.RecordingStream("calibra_test", recording_id=str(uuid.uuid4()))
+    memory = rec.memory_recording()
+    yield rec, memory
+    rec.disconnect()
+
+
+def test_embedding_has_one_point_per_episode_and_selection_class_ids(demo, recording, tmp_path):
+    rec, memory = recording
+    pca_2d, pca_3d = demo.embedding()
+    demo.n_keep = 18  # 30 % of 60
+    streams.log_annotations(rec)
+    streams.log_embedding(rec, demo.report, pca_2d, pca_3d, demo.class_ids())
+    chunks = drain(memory, tmp_path / "e.rrd")
+    positions = chunks_of(chunks, "/embedding/pca_2d", "Points2D:positions")[0].reshape(-1, 2)
+    assert positions.shape == (60, 2)
+    np.testing.assert_allclose(positions, pca_2d.astype(np.float32), equal_nan=True)
+    assert chunks_of(chunks, "/embedding/pca_3d", "Points3D:positions")[0].shape == (180,)
+    class_ids = chunks_of(chunks, "/embedding/pca_2d", "Points2D:class_ids")[0]
+    # selected = the first 18 of the plan's greedy order; filtered = the plan's rejections
+    expected_selected = np.sort(demo.plan.order[:18])
+    np.testing.assert_array_equal(np.flatnonzero(class_ids == SELECTED), expected_selected)
+    np.testing.assert_array_equal(
+        np.flatnonzero(class_ids == FILTERED), np.array(sorted(demo.plan.filtered))
+    )
+    labels = chunks_of(chunks, "/embedding/pca_2d", "Points2D:labels")[0]
+    assert labels[7].startswith("episode 7 · FAIL")
+
+
+def test_retention_change_resends_only_class_ids(demo, recording, tmp_path):
+    rec, memory = recording
+    demo.n_keep = 30
+    streams.log_selection_classes(rec, demo.class_ids(), has_3d=True)
+    chunks = [c for c in drain(memory, tmp_path / "s.rrd") if c[0].startswith("/embedding")]
+    assert [path for path, _ in chunks] == ["/embedding/pca_2d", "/embedding/pca_3d"]
+    for _, batch in chunks:
+        components = [n for n in batch.schema.names if ":" in n]
+        assert components in (["Points2D:class_ids"], ["Points3D:class_ids"])
+    class_ids = chunks_of(chunks, "/embedding/pca_2d", "Points2D:class_ids")[0]
+    # the plan ranks 50 eligible episodes, so 30 requested → 30 selected
+    assert int((class_ids == SELECTED).sum()) == 30
+
+
+def test_episode_traces_spikes_and_flag_ranges(demo, recording, tmp_path):
+    rec, memory = recording
+    position = demo.batch.position_of(25)  # demo fault: frozen block at steps 92–128
+    notes = streams.log_episode(rec, demo.batch, demo.report, position)
+    chunks = drain(memory, tmp_path / "ep.rrd")
+    n_steps = int(demo.batch.lengths[position])
+    assert notes == {}
+    action = chunks_of(chunks, "/episodes/25/action", "Scalars:scalars")[0]
+    assert action.size == n_steps * 7  # one series per action dimension
+    names = chunks_of(chunks, "/episodes/25/action", "SeriesLines:names")[0]
+    assert list(names) == list(demo.batch.action_names)
+    steps = chunks_of(chunks, "/episodes/25/action", "step")[0]
+    np.testing.assert_array_equal(steps, np.arange(n_steps))
+    spike_steps = chunks_of(chunks, "/episodes/25/action_spikes", "step")[0]
+    np.testing.assert_array_equal(spike_steps, [128])  # the audit's jerk_spikes range (128, 129)
+    flag_names = list(chunks_of(chunks, "/episodes/25/flags", "SeriesLines:names")[0])
+    assert flag_names == ["frozen_block", "jerk_spikes", "velocity_discontinuity"]
+    inside = chunks_of(chunks, "/episodes/25/flags", "Scalars:scalars")[0].reshape(n_steps, 3)
+    np.testing.assert_array_equal(np.flatnonzero(inside[:, 0]), np.arange(92, 128))
+    events = chunks_of(chunks, "/episodes/25/flag_events", "TextLog:text")[0]
+    assert events[0].startswith("frozen_block steps 92–128: RE-RECORD")
+
+
+def test_verdict_log_lists_every_flagged_episode(demo, recording, tmp_path):
+    rec, memory = recording
+    streams.log_verdict_log(rec, demo.report)
+    texts = chunks_of(drain(memory, tmp_path / "log.rrd"), "/log", "TextLog:text")[0]
+    # summary line + 11 flagged episodes (PASS 49, WARN 4, FAIL 7)
+    assert len(texts) == 12
+    assert texts[0] == "60 episodes: PASS 49, WARN 4, FAIL 7"
+
+
+def test_overview_positions_are_unit_scaled_and_classed_by_verdict(demo, recording, tmp_path):
+    rec, memory = recording
+    streams.log_overview(rec, demo.report)
+    chunks = drain(memory, tmp_path / "o.rrd")
+    xy = chunks_of(chunks, "/overview/points", "Points2D:positions")[0].reshape(-1, 2)
+    assert xy.shape == (60, 2)
+    assert xy.min() == 0.0 and xy.max() == 1.0
+    class_ids = chunks_of(chunks, "/overview/points", "Points2D:class_ids")[0]
+    assert np.bincount(class_ids, minlength=13)[10:].tolist() == [49, 4, 7]
+
+
+def test_episode_without_state_or_flags_says_why(recording, tmp_path):
+    rec, memory = recording
+    batch = EpisodeBatch(
+        action=np.zeros((10, 2), np.float32),
+        state=None,
+        timestamp_s=np.arange(10) / 10.0,
+        offsets=offsets_from_lengths([10]),
+        episode_index=np.array([4]),
+    )
+    from calibra_engine.report import DiagnosticReport, EpisodeResult
+
+    report = DiagnosticReport({}, {}, [EpisodeResult(4, 10, "PASS", ())])
+    notes = streams.log_episode(rec, batch, report, 0)
+    assert set(notes) == {"state", "flags"}
+    assert "no state channel" in notes["state"]
+    chunks = drain(memory, tmp_path / "n.rrd")
+    assert {path for path, _ in chunks} >= {"/episodes/4/action"}
+    assert not any(path.startswith("/episodes/4/state") for path, _ in chunks)
