@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from types import MappingProxyType
 
 import numpy as np
@@ -182,10 +183,10 @@ class EpisodeBatch:
         """Total number of steps over all episodes."""
         return int(self.offsets[-1])
 
-    @property
+    @cached_property
     def lengths(self) -> NDArray[np.int64]:
-        """Steps per episode, shape (n_episodes,)."""
-        return np.diff(self.offsets)
+        """Steps per episode, shape (n_episodes,) (computed once; read-only)."""
+        return _readonly(np.diff(self.offsets))
 
     @property
     def step_episode_position(self) -> NDArray[np.int64]:

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.report import MetricSummary
+from calibra_engine.stats import block_sums, resample_counts
 
-__all__ = ["DATASET_METRICS", "bootstrap_weights", "summarize_episode_values"]
+__all__ = ["DATASET_METRICS", "summarize_episode_values"]
 
 # name -> (per-episode source, unit, axis, description)
 DATASET_METRICS: dict[str, tuple[str, str, str, str]] = {
@@ -39,38 +40,19 @@ DATASET_METRICS: dict[str, tuple[str, str, str, str]] = {
     "flagged_rate": ("is_flagged", "rate", "faults", "episodes with verdict WARN or FAIL"),
 }
 
-_MAX_WEIGHT_ENTRIES = 4_000_000  # resample-count block size: 32 MB of int64
-
-
-def bootstrap_weights(
-    n_episodes: int, *, n_resamples: int, rng: np.random.Generator
-) -> Iterator[NDArray[np.float64]]:
-    """Blocks of resample counts, shape (block, n_episodes), rows summing to n_episodes.
-
-    Each row counts how often each episode is drawn in one resample with replacement;
-    blocks bound the memory at ~32 MB whatever the number of episodes.
-    """
-    block = max(1, min(n_resamples, _MAX_WEIGHT_ENTRIES // max(n_episodes, 1)))
-    done = 0
-    while done < n_resamples:
-        size = min(block, n_resamples - done)
-        draws = rng.integers(0, n_episodes, size=(size, n_episodes))
-        draws += np.arange(size)[:, None] * n_episodes
-        counts = np.bincount(draws.ravel(), minlength=size * n_episodes)
-        yield counts.reshape(size, n_episodes).astype(np.float64)
-        done += size
-
 
 def _bootstrap_means(
     table: NDArray[np.float64], *, n_resamples: int, rng: np.random.Generator
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Percentile 95% CI of the NaN-excluding mean of every column of ``table``."""
     valid = np.isfinite(table)
-    filled = np.where(valid, table, 0.0)
+    n_metrics = table.shape[1]
+    sums = block_sums(np.hstack([np.where(valid, table, 0.0), valid]), rng=rng)
     means = []
-    for weights in bootstrap_weights(table.shape[0], n_resamples=n_resamples, rng=rng):
+    for weights in resample_counts(sums.shape[0], n_resamples=n_resamples, rng=rng):
+        pooled = weights @ sums
         with np.errstate(invalid="ignore", divide="ignore"):
-            means.append((weights @ filled) / (weights @ valid))
+            means.append(pooled[:, :n_metrics] / pooled[:, n_metrics:])
     resampled = np.concatenate(means)
     with np.errstate(invalid="ignore"):
         low = np.array([_finite_percentile(resampled[:, k], 2.5) for k in range(table.shape[1])])
@@ -92,7 +74,8 @@ def summarize_episode_values(
     """Mean over episodes with a 95% percentile bootstrap CI for each of DATASET_METRICS.
 
     Episodes (never steps) are resampled: one block of resample counts is applied to all
-    metrics at once as a matrix product. NaN values (e.g. LDLJ of a 2-step episode) are
+    metrics at once as a matrix product (above 2,000 episodes, to random blocks of episodes;
+    see :func:`calibra_engine.stats.block_sums`). NaN values (e.g. LDLJ of a 2-step episode) are
     excluded from that metric's mean.
 
     Parameters

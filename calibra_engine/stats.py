@@ -102,6 +102,40 @@ def resample_counts(
         yield counts
 
 
+MAX_BOOTSTRAP_UNITS = 2000
+
+
+def block_sums(
+    table: NDArray, *, rng: np.random.Generator, max_blocks: int = MAX_BOOTSTRAP_UNITS
+) -> NDArray:
+    """Sum the rows of ``table`` into at most ``max_blocks`` random, equal-sized blocks.
+
+    For a statistic of pooled per-episode sums (a mean, a ratio, histogram counts,
+    moments), resampling iid random blocks of b episodes has the same variance as
+    resampling the episodes themselves (block sums are iid with b times the episode
+    variance, and there are n / b of them), so the bootstrap interval is unchanged in
+    expectation while each resample costs O(max_blocks) instead of O(n_episodes).
+    Tables with at most ``max_blocks`` rows are returned as they are.
+
+    Parameters
+    ----------
+    table : ndarray of shape (n_episodes, m)
+        Additive per-episode quantities.
+    rng : numpy.random.Generator
+    max_blocks : int, default=2000
+
+    Returns
+    -------
+    ndarray of shape (min(n_episodes, max_blocks), m)
+    """
+    n_rows = table.shape[0]
+    if n_rows <= max_blocks:
+        return table
+    order = rng.permutation(n_rows)
+    starts = np.linspace(0, n_rows, max_blocks + 1).astype(np.int64)[:-1]
+    return np.add.reduceat(table[order], starts, axis=0)
+
+
 def _draw_chunks(
     n_episodes: int, n_resamples: int, rng: np.random.Generator, chunk_size: int | None
 ) -> Iterator[NDArray[np.integer]]:
@@ -331,6 +365,7 @@ def bootstrap_statistic_ci(
 ) -> BootstrapCI:
     """Percentile bootstrap CI of a statistic of pooled per-episode sums (ratios, entropy).
 
+    Above 2,000 episodes the rows are first summed into random blocks (:func:`block_sums`).
     Each resample pools the episodes' rows with their resample counts
     (``counts_matrix @ per_episode_counts``) and applies ``statistic_fn`` to the pooled
     rows; the estimate applies it to the plain sum over all episodes.
@@ -361,6 +396,8 @@ def bootstrap_statistic_ci(
     generator, seed = _generator(rng)
     total = counts.sum(axis=0, dtype=np.float64)[None, :]
     estimate = np.asarray(statistic_fn(total), dtype=np.float64)
+    n_episodes = counts.shape[0]
+    counts = block_sums(counts, rng=generator)
     squeeze = estimate.ndim == 1
     estimate = estimate.reshape(1, -1)[0]
     samples = np.empty((n_resamples, estimate.size))
@@ -373,6 +410,4 @@ def bootstrap_statistic_ci(
             weights.shape[0], -1
         )
         done += weights.shape[0]
-    return _result(
-        estimate, samples, counts.shape[0], squeeze=squeeze, confidence=confidence, seed=seed
-    )
+    return _result(estimate, samples, n_episodes, squeeze=squeeze, confidence=confidence, seed=seed)

@@ -189,3 +189,18 @@ def test_option_errors(kwargs, message):
 def test_three_dimensional_values_are_rejected():
     with pytest.raises(OptionError, match=r"found \(2, 2, 2\)"):
         bootstrap_mean_ci(np.ones((2, 2, 2)))
+
+
+def test_block_sums_keep_totals_and_bootstrap_width():
+    from calibra_engine.stats import block_sums, bootstrap_statistic_ci
+
+    rng = np.random.default_rng(5)
+    values = rng.exponential(size=(10_000, 1))
+    table = np.hstack([values, np.ones_like(values)])  # (sum, count) -> mean
+    blocks = block_sums(table, rng=np.random.default_rng(0), max_blocks=2000)
+    assert blocks.shape == (2000, 2)
+    np.testing.assert_allclose(blocks.sum(axis=0), table.sum(axis=0))
+    ci = bootstrap_statistic_ci(table, lambda pooled: pooled[:, 0] / pooled[:, 1], rng=1)
+    # standard error of the mean of Exp(1) over 10k episodes is 0.01: 95% width ~ 0.039
+    assert ci.high - ci.low == pytest.approx(3.92 * values.std() / 100, rel=0.15)
+    assert ci.low <= ci.estimate <= ci.high
