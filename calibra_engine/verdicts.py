@@ -14,7 +14,7 @@ from calibra_engine.errors import ClaimError
 from calibra_engine.metrics._segments import StepRanges
 from calibra_engine.report import VERDICT_RANK, EpisodeResult, Flag
 
-__all__ = ["FLAG_KIND", "episode_verdicts"]
+__all__ = ["FLAG_KIND", "episode_verdicts", "fill_advice"]
 
 # metric a claim or check thresholds -> the flag kind users see
 FLAG_KIND = {
@@ -40,14 +40,15 @@ FLAG_KIND = {
 _IMPLIED = {"exact_duplicate": "near_duplicate", "zeroed_block": "frozen_block"}
 
 
-class _SafeFormat(dict):
+class _KeepMissing(dict):
     def __missing__(self, key: str) -> str:
         return "{" + key + "}"
 
 
-def _message(template: str, **fields: object) -> str:
+def fill_advice(template: str, **fields: object) -> str:
+    """A claim's advice template filled with ``fields``; unknown fields stay ``{name}``."""
     try:
-        return template.format_map(_SafeFormat(fields))
+        return template.format_map(_KeepMissing(fields))
     except (ValueError, TypeError):  # a numeric format spec applied to a missing field
         return template
 
@@ -102,7 +103,7 @@ def _claim_flags(
         if fail_threshold is not None and item.exceeds(value, fail_threshold):
             severity = "FAIL"
         context = _context(metrics, batch, position)
-        message = _message(
+        message = fill_advice(
             item.advice, value=value, threshold=threshold, fail_threshold=fail_threshold, **context
         )
         flags[position] = Flag(

@@ -117,3 +117,17 @@ def _unknown_layout(root: Path) -> Path:
     target.mkdir()
     (target / "notes.txt").write_text("hello")
     return target
+
+
+def test_clock_going_backwards_is_a_fail_finding_not_a_load_error(tmp_path, capsys):
+    rng = np.random.default_rng(2)
+    actions = [np.cumsum(rng.normal(size=(60, 3)), axis=0).astype(np.float32) for _ in range(5)]
+    times = [np.arange(60) / 30.0 for _ in range(5)]
+    times[3][40:] -= 0.5  # the recorder's clock jumps back half a second at step 40
+    write_lerobot_v21(tmp_path / "ds", actions, timestamps=times)
+    assert main(["audit", str(tmp_path / "ds"), "--json"]) == 0
+    episode = json.loads(capsys.readouterr().out)["episodes"][3]
+    flag = next(f for f in episode["flags"] if f["kind"] == "non_monotonic_timestamps")
+    assert episode["verdict"] == "FAIL"
+    assert flag["claim"] == "check.non_monotonic_timestamps"
+    assert flag["frames"] == [[39, 41]]

@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
-from pathlib import Path
 
+from calibra_engine.atomic import write_text_atomic
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.errors import CalibraError
 
 __all__ = ["add_dataset_arguments", "load_with_progress", "write_text_atomic"]
 
@@ -58,24 +55,3 @@ def load_with_progress(args: argparse.Namespace, *, quiet: bool = False) -> Epis
             state_key=args.state_key,
             progress=report,
         )
-
-
-def write_text_atomic(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` via a temporary file in the same directory and a rename."""
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    except OSError as err:
-        raise CalibraError(f"cannot write {path}: {err.strerror}") from err
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; outputs are ordinary files
-        os.replace(tmp, path)
-    except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
-        raise CalibraError(f"cannot write {path}: {err.strerror}") from err
-    return path

@@ -6,21 +6,11 @@ import argparse
 import sys
 
 from calibra_engine.cli._common import add_dataset_arguments, load_with_progress
+from calibra_engine.coreset.strategies import STRATEGIES
 
 __all__ = ["parse_keep", "register"]
 
 HELP = "select a coreset: quality filter + diversity; write the list or a filtered copy"
-STRATEGIES = (
-    "calibra",
-    "diversity",
-    "quality",
-    "random",
-    "kcenter",
-    "herding",
-    "facility-location",
-    "influence",
-    "auto",
-)
 EPILOG = """\
 examples:
   calibra prune assets/demo --keep 0.3 --out coreset.json

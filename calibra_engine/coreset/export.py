@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.atomic import write_text_atomic
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.coreset.plan import CoresetPlan, Selection
 from calibra_engine.coreset.summary import CoresetSummary, coreset_summary
@@ -180,19 +181,6 @@ def write_coreset_list(
     if path.suffix == ".csv":
         return write_text_atomic(path, coreset_csv(plan, selection))
     raise OptionError(f"expected an output file ending in .json or .csv; found '{path.name}'")
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` via a temporary file in the same directory and a rename."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except OSError as err:
-        raise CalibraError(f"cannot write {path}: {err.strerror}") from err
-    return path
 
 
 def _check_destination(source: Path, out_dir: Path, *, force: bool) -> None:

@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.coreset.features import EpisodeFeatures, episode_features
 from calibra_engine.coreset.quality import quality_filter, quality_scores
+from calibra_engine.coreset.strategies import FILTERING_STRATEGIES, STRATEGIES
 from calibra_engine.errors import OptionError
 from calibra_engine.report import DiagnosticReport
 
@@ -32,18 +33,6 @@ __all__ = [
     "plan_coreset",
 ]
 
-STRATEGIES = (
-    "calibra",
-    "diversity",
-    "quality",
-    "random",
-    "kcenter",
-    "herding",
-    "facility-location",
-    "influence",
-    "auto",
-)
-FILTERING_STRATEGIES = frozenset({"calibra", "quality", "influence"})
 DIVERSITY_STRATEGIES = frozenset({"calibra", "diversity", "kcenter"})
 DEFAULT_KEEP = 0.3
 

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sqlite3
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from calibra_engine.atomic import write_text_atomic
 from calibra_engine.errors import CalibraError, OptionError
 from calibra_engine.predict.store import (
     _OUTCOME_COLUMNS,
@@ -81,20 +80,8 @@ def outcome_from_json(document: Any) -> Outcome:
 
 def _write_lines(outcomes: list[Outcome], path: str | Path) -> int:
     """Write JSONL via a temporary file and a rename (no half-written export)."""
-    path = Path(path)
     text = "".join(json.dumps(o.to_json_dict(), sort_keys=True) + "\n" for o in outcomes)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    except OSError as err:
-        raise CalibraError(f"cannot write {path}: {err.strerror}") from err
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
-        raise CalibraError(f"cannot write {path}: {err.strerror}") from err
+    write_text_atomic(path, text)
     return len(outcomes)
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.report import EpisodeResult, Flag
+from calibra_engine.verdicts import fill_advice
 
 __all__ = ["fill_advice", "operator_line", "summary_line"]
 
@@ -23,19 +24,6 @@ LOCATED_KINDS = frozenset(
     {"dropped_frames", "frozen_block", "zeroed_block", "non_monotonic_timestamps", "non_finite"}
 )
 _DASH = " \u2014 "
-
-
-class _KeepMissing(dict):
-    def __missing__(self, key: str) -> str:
-        return "{" + key + "}"
-
-
-def fill_advice(template: str, **fields: object) -> str:
-    """``template.format(**fields)``; unknown fields stay as ``{name}``, never an exception."""
-    try:
-        return template.format_map(_KeepMissing(fields))
-    except (ValueError, TypeError):  # a numeric format spec applied to a missing field
-        return template
 
 
 def _located(flag: Flag, timestamp_s: NDArray[np.float64] | None, dt_s: float | None) -> str:
