@@ -43,6 +43,9 @@ class InspectorApp:
     connect : str or None
         Stream to this running viewer (``rerun+http://…/proxy``) instead of serving one.
     planner : Planner or None
+    watcher : calibra_engine.watch.Watcher or None
+        Live mode (``--watch DIR``): show the episodes it scores as they arrive instead of
+        opening ``path`` (:mod:`inspector.live`).
     """
 
     path: str
@@ -55,6 +58,8 @@ class InspectorApp:
     rerun_server: RerunServer | None = None
     inspector: Any = None
     viser_server: Any = None
+    watcher: Any = None
+    live: Any = None
 
     @property
     def url(self) -> str:
@@ -89,10 +94,15 @@ class InspectorApp:
                 initial_path=self.path,
                 load_options=self.load_options,
             )
+            if self.watcher is not None:
+                from inspector.live import start_live
+
+                self.live = start_live(self.inspector, self.watcher)
         except BaseException:
             self.close()
             raise
-        self.inspector.open(self.path)
+        if self.watcher is None:
+            self.inspector.open(self.path)
         return self.url
 
     def _make_recording(self) -> rr.RecordingStream:
@@ -104,7 +114,10 @@ class InspectorApp:
         return rec
 
     def close(self) -> None:
-        """Stop the panel, the recording and the Rerun child process (idempotent)."""
+        """Stop live mode, the panel, the recording and the Rerun child process (idempotent)."""
+        if self.live is not None:
+            self.live.stop()
+            self.live = None
         if self.inspector is not None:
             self.inspector.close()
             if self.inspector.rec is not None:
@@ -172,6 +185,8 @@ def serve_inspector(app: InspectorApp, *, open_browser: bool = True) -> int:
     sys.stdout.write(f"calibra inspect: open {url}\n")
     if app.rerun_server is not None:
         sys.stdout.write(f"  (Rerun view: {app.rerun_server.viewer_url})\n")
+    if app.watcher is not None:
+        sys.stdout.write(f"  live mode: watching {app.watcher.root} (episodes appear as saved)\n")
     sys.stdout.write("  press Ctrl-C to stop\n")
     sys.stdout.flush()
     if open_browser:

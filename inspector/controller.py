@@ -127,6 +127,16 @@ class Inspector:
         finally:
             self._syncing = previous
 
+    @property
+    def lock(self) -> threading.RLock:
+        """Serializes Rerun and panel updates (callbacks, the worker, live mode's renderer)."""
+        return self._lock
+
+    def note(self, text: str) -> None:
+        """Show a note (not an error) in the panel status and on the terminal."""
+        self.panel.gui_status.content = f"_{text}_"
+        sys.stderr.write(f"calibra inspect: {text}\n")
+
     def _error(self, message: str) -> None:
         """Show ``message`` in the panel status, as a notification, and on the terminal."""
         self.panel.gui_status.content = f"**Error:** {message}"
@@ -235,6 +245,37 @@ class Inspector:
         streams.log_embedding(self.rec, session.report, pca_2d, pca_3d, class_ids)
         self.cloud.show(scene_points(pca_2d, pca_3d), self._colours()[0])
 
+    # -- live mode (inspector.live) ------------------------------------------------------------
+    def begin_live(self, root: str) -> rr.RecordingStream:
+        """Start a recording for the directory being recorded into; offline controls go off."""
+        with self._lock:
+            self.rec = self.make_recording()
+            p = self.panel
+            for handle in (p.gui_open, p.gui_rerun_audit, p.gui_recent, p.gui_path, p.gui_strategy,
+                           p.gui_retention, p.gui_keep):  # fmt: skip
+                handle.disabled = True
+            p.gui_path.value = root
+            p.gui_summary.content = f"**Live** · waiting for the first episode in `{root}`"
+            return self.rec
+
+    def show_live(
+        self, session: DatasetSession, position: int, notes: dict[str, str], *, summary: str,
+        status: str,
+    ) -> None:  # fmt: skip
+        """Live mode: ``session`` is the dataset so far, its newest episode already logged."""
+        with self._lock:
+            self.session, self._notes[position] = session, notes
+            self._embedding_notes = {k: v for k, v in notes.items() if k == "embedding"}
+            p = self.panel
+            p.gui_summary.content, p.gui_status.content = summary, f"`{status}`"
+            indexes = session.batch.episode_index
+            p.gui_episode.min, p.gui_episode.max = int(indexes.min()), int(indexes.max())
+            pca_2d, pca_3d = session.embedding()
+            self.cloud.show(scene_points(pca_2d, pca_3d), self._colours()[0])
+            self.apply_colours()
+            self._send_selection()
+            self.show_episode(position)
+
     # -- selection ----------------------------------------------------------------------------
     def set_retention_percent(self, percent: float) -> None:
         """Keep ``percent`` % of all episodes (slider)."""
@@ -255,7 +296,7 @@ class Inspector:
         """Re-send the embedding's class ids (the only Rerun data a retention change touches)."""
         session = self.session
         class_ids = session.class_ids()
-        if "embedding" not in self._embedding_notes:
+        if "embedding" not in self._embedding_notes and session.index is not None:
             streams.log_selection_classes(self.rec, class_ids, has_3d=True)
             if self.panel.gui_colour_by.value == COLOUR_BY_FIXED[0]:
                 self.cloud.recolor(_SELECTION_RGB[class_ids])
@@ -280,8 +321,10 @@ class Inspector:
     def _colours(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(viser colours, explicit Rerun colours or None for class colours) for colour-by."""
         session, mode = self.session, self.panel.gui_colour_by.value
-        if mode == COLOUR_BY_FIXED[0]:
+        if mode == COLOUR_BY_FIXED[0] and session.index is not None:
             return _SELECTION_RGB[session.class_ids()], None
+        if mode == COLOUR_BY_FIXED[0]:  # no plan (live mode): Rerun's class colours = verdicts
+            return verdict_colors(session.report.verdicts), None
         if mode == COLOUR_BY_FIXED[1]:
             colours = verdict_colors(session.report.verdicts)
         else:
@@ -378,8 +421,12 @@ class Inspector:
         """Finish background work and flush the recording."""
         self._closed = True
         self._executor.shutdown(wait=True, cancel_futures=True)
-        if self.rec is not None:
+        if self.rec is None:
+            return
+        try:
             self.rec.flush()
+        except RuntimeError as err:  # Ctrl-C reaches the viewer's process group too: it went first
+            sys.stderr.write(f"calibra inspect: the Rerun viewer closed first ({err})\n")
 
 
 def _export_function(name: str) -> Callable[..., Any]:

@@ -109,6 +109,8 @@ class DatasetSession:
         Episodes the retention control asks for (the selection holds at most ``n_ranked``).
     planner_error : str
         Why there is no coreset (empty when there is one).
+    live_embedding : tuple of ndarray or None
+        Live mode's (pca_2d, pca_3d) of the dataset so far, shown when there is no plan.
     """
 
     path: str
@@ -120,6 +122,7 @@ class DatasetSession:
     strategy: str = "calibra"
     n_keep: int = 1
     planner_error: str = ""
+    live_embedding: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
     @property
     def n_episodes(self) -> int:
@@ -169,9 +172,12 @@ class DatasetSession:
         return self.index.counts(self.n_keep)
 
     def embedding(self) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
-        """PCA 2-D (n, 2) and 3-D (n, 3) coordinates of the current plan, or (None, None)."""
+        """PCA 2-D (n, 2) and 3-D (n, 3) coordinates of the current plan (else of live mode).
+
+        (None, None) when there is neither.
+        """
         if self.plan is None:
-            return None, None
+            return self.live_embedding or (None, None)
         features = self.plan.features
         return np.asarray(features.pca_2d, np.float64), np.asarray(features.pca_3d, np.float64)
 

@@ -15,6 +15,7 @@ examples:
   calibra inspect path/to/lerobot_dataset --port 8081
   calibra inspect data.hdf5 --save triage.rrd        write the views to a file and exit
   calibra inspect mydata --connect rerun+http://127.0.0.1:9876/proxy
+  calibra inspect --watch ~/lerobot_data/my_task      live: new episodes appear as they are saved
 
 The panel (viser) listens on --host:--port, the Rerun web viewer on --host:--rerun-port and
 its gRPC server on --rerun-port + 1. Both bind 127.0.0.1 by default. Ctrl-C stops both.
@@ -49,6 +50,11 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--connect", metavar="URL", help="stream to a running Rerun viewer instead of serving one"
     )
+    parser.add_argument(
+        "--watch",
+        metavar="DIR",
+        help="live mode: show each episode of DIR as soon as it is saved (as calibra watch)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -63,8 +69,10 @@ def run(args: argparse.Namespace) -> int:
         if not 1 <= value <= 65534:
             flag = "--" + name.replace("_", "-")
             raise OptionError(f"{flag} must be a port in 1..65534; got {value}")
-    path = demo_or(args.path)
     options = {"format": args.format, "action_key": args.action_key, "state_key": args.state_key}
+    if args.watch is not None:
+        return _run_live(args, options)
+    path = demo_or(args.path)
     planner = default_planner()
     if args.save:
         written = write_recording(path, args.save, planner=planner, load_options=options)
@@ -78,5 +86,27 @@ def run(args: argparse.Namespace) -> int:
         connect=args.connect,
         planner=planner,
         load_options=options,
+    )
+    return serve_inspector(app, open_browser=not args.no_open)
+
+
+def _run_live(args: argparse.Namespace, options: dict) -> int:
+    """``--watch DIR``: serve the inspector on the episodes of DIR as they are recorded."""
+    from calibra_engine.errors import OptionError
+    from calibra_engine.watch import Watcher
+    from inspector.app import InspectorApp, serve_inspector
+
+    if args.path is not None or args.save:
+        given = f"PATH {args.path!r}" if args.path is not None else f"--save {args.save}"
+        raise OptionError(f"--watch DIR shows a directory being recorded; found {given} as well")
+    watcher = Watcher(args.watch, **options)  # DatasetError (exit 2) when DIR is not a directory
+    app = InspectorApp(
+        args.watch,
+        host=args.host,
+        port=args.port,
+        rerun_port=args.rerun_port,
+        connect=args.connect,
+        planner=None,
+        watcher=watcher,
     )
     return serve_inspector(app, open_browser=not args.no_open)
