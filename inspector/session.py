@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
+from calibra_engine.coreset.strategies import STRATEGIES
 from calibra_engine.errors import CalibraError, MissingDependencyError, OptionError
 from calibra_engine.report import DiagnosticReport
 from inspector.classes import SelectionIndex
@@ -28,17 +29,6 @@ __all__ = [
     "parse_keep",
 ]
 
-STRATEGIES = (
-    "calibra",
-    "diversity",
-    "quality",
-    "random",
-    "kcenter",
-    "herding",
-    "facility-location",
-    "influence",
-    "auto",
-)
 ProgressFn = Callable[[int, int], None]
 
 
