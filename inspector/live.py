@@ -30,9 +30,8 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import CalibraError
-from calibra_engine.watch import IncrementalScorer, ScoredEpisode, Watcher
+from calibra_engine.watch import ScoredEpisode, Watcher
 from inspector import streams
 from inspector.classes import SELECTION_CLASSES, VERDICT_CLASS_IDS, VERDICT_CLASSES
 from inspector.live_state import LiveDataset, LiveSnapshot
@@ -43,31 +42,6 @@ __all__ = ["LiveFeed", "LiveView", "live_session", "live_summary_markdown", "sta
 
 UpdateFn = Callable[[LiveSnapshot, dict[str, str]], None]
 LIVE_PLANNER_NOTE = "live mode: no coreset while recording (open the finished dataset to plan one)"
-
-
-class _CapturingScorer(IncrementalScorer):
-    """The watcher's scorer, keeping the last batch it scored (a ScoredEpisode has no batch)."""
-
-    last_batch: EpisodeBatch | None = None
-
-    def score(self, batch: EpisodeBatch) -> list:
-        """See :meth:`IncrementalScorer.score`."""
-        self.last_batch = batch
-        return super().score(batch)
-
-
-def _capture_batches(watcher: Watcher) -> _CapturingScorer:
-    """Swap ``watcher.scorer`` (before it scored anything) for one that keeps each batch."""
-    old = watcher.scorer
-    if old.n_episodes:
-        raise CalibraError("live mode must subscribe to a watcher before its first episode")
-    watcher.scorer = _CapturingScorer(
-        claims=old.claims,
-        refresh_growth_rate=old.refresh_growth_rate,
-        refresh_every_n=old.refresh_every_n,
-        max_reference_episodes=old.max_reference_episodes,
-    )
-    return watcher.scorer
 
 
 class LiveView:
@@ -157,7 +131,6 @@ class LiveFeed:
         self.dataset = LiveDataset(str(watcher.root))
         self.error: BaseException | None = None
         self.n_rendered = 0
-        self._scorer = _capture_batches(watcher)
         self._stop = threading.Event()
         self._dirty = threading.Event()
         self._rendered = threading.Condition()
@@ -168,8 +141,8 @@ class LiveFeed:
     # -- called in the watch thread ------------------------------------------------------------
     def handle(self, scored: ScoredEpisode) -> None:
         """Append one scored episode to the dataset so far and wake the renderer."""
-        batch = self._scorer.last_batch
-        if batch is None or int(batch.episode_index[0]) != scored.episode_index:
+        batch = scored.batch
+        if batch is None:
             self.on_message(f"live mode: no data for episode {scored.episode_index}; not shown")
             return
         self.dataset.append(batch, scored.result, scored.values, scored.line)

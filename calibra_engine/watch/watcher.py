@@ -5,10 +5,11 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
 from calibra_engine.errors import CalibraError, DatasetError
 from calibra_engine.report import EpisodeResult
@@ -40,7 +41,8 @@ class ScoredEpisode:
     """One scored episode as the operator, the log and the inspector see it.
 
     ``saved_at_s`` / ``scored_at_s`` are wall-clock seconds since the epoch (file mtime and
-    the moment the verdict was ready); ``line`` is the operator line.
+    the moment the verdict was ready); ``line`` is the operator line; ``batch`` the episode's
+    own arrays (one episode), for live views.
     """
 
     source: str
@@ -52,6 +54,7 @@ class ScoredEpisode:
     saved_at_s: float
     scored_at_s: float
     policy: str | None = None
+    batch: EpisodeBatch | None = field(default=None, repr=False, compare=False)
 
     @property
     def verdict(self) -> str:
@@ -212,6 +215,7 @@ class Watcher:
             read.saved_at_s,
             time.time(),
             self.policy,
+            read.batch,
         )
         if self.log is not None:
             self.log.append(episode.to_record())
