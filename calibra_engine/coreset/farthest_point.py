@@ -7,16 +7,15 @@ Kernels here trust their input (finite float64 ``(n, d)`` features, valid ``star
   partitioned once into KD-tree leaves of at most ``block_size`` rows, and a new center only
   recomputes distances for blocks (and, inside them, points) that the triangle inequality
   cannot rule out. Same picks as the plain one-point-at-a-time loop, O(n·d) memory.
-* :func:`approximate_greedy` picks in rounds: every point whose min-distance is within a factor
-  (1 + eps) of the current maximum is a candidate, and a maximal (radius / (1 + eps))-separated
-  subset of them is accepted at once (an approximate greedy permutation in the sense of
-  Har-Peled & Mendel). Large inputs are first split into KD-tree groups that run independently
-  and are merged by pick distance.
+* :func:`approximate_greedy` picks in rounds with one global threshold: every point whose
+  min-distance is within a factor (1 + eps) of the current maximum is a candidate, and a
+  maximal (radius / (1 + eps))-separated subset of them is accepted at once (an approximate
+  greedy permutation in the sense of Har-Peled & Mendel). No groups, quotas or reruns: each
+  round's picks follow the previous round's, so every prefix is a valid order.
 """
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,8 +28,14 @@ _PRUNE_SLACK = 1e-9
 
 
 # (1 + eps)-approximate nearest-pick queries: the distance returned is still a real distance to
-# a pick, so min-distances stay upper bounds; about 2x faster in 16-D, radius unchanged (±0.01 %).
-_QUERY_EPS = 1.0
+# a pick, so min-distances stay upper bounds. Measured (benchmarks/bench_coreset.py, clustered
+# 16-D, 30 % kept): CPU time at 500k 24 s (eps 1), 12 s (2), 9.4 s (3), 7.5 s (5); radius over
+# exact at 100k 1.005, 1.011, 1.016, 1.025. 3 keeps a wide margin under the 1.10 budget.
+_QUERY_EPS = 3.0
+
+# Most candidates examined in one round: bounds the pair search of _separated_subset to
+# band_cap²/2 pairs however dense the data (clustered 16-D 500k: bands of up to ~28k rows).
+_BAND_CAP = 8192
 
 
 @dataclass(frozen=True)
@@ -158,59 +163,41 @@ def approximate_greedy(
     start: int,
     n_select: int,
     eps: float = 0.05,
-    group_size: int = 100_000,
+    band_cap: int = _BAND_CAP,
 ) -> GreedyPermutation:
-    """Approximate greedy order: (1 + eps)-threshold rounds inside KD-tree groups.
+    """Approximate greedy order: global (1 + eps)-threshold rounds on a spatially ordered copy.
 
-    Each group of at most ``group_size`` rows runs :func:`_threshold_rounds`; the group holding
-    ``start`` starts there, the others at their point farthest from ``start``. Picks from all
-    groups are merged by pick distance (largest first); a group whose picks were all used is
-    rerun with twice as many, so the merged prefix is the same as with unlimited picks.
+    One threshold is shared by all points (no groups, quotas or merges): a round takes every
+    point whose min-distance may be ≥ R / (1 + eps), R being the largest min-distance bound,
+    and accepts a maximal (R / (1 + eps))-separated subset of them (:func:`_threshold_rounds`).
+    The rows are first put in KD-tree leaf order so that the nearest-pick queries of a round
+    touch nearby rows together (queries ~30 % less time at 500k in one measurement); the copy is
+    ``(n, d)`` float64, so memory stays O(n·d).
     """
-    n = features.shape[0]
-    perm, bounds = kd_partition(features, max_leaf_size=group_size)
-    groups = [perm[a:b] for a, b in itertools.pairwise(bounds)]
-    dist_to_start = np.sqrt(((features - features[start]) ** 2).sum(axis=1))
-    quota = [min(g.size, int(np.ceil(1.25 * n_select * g.size / n)) + 1) for g in groups]
-    runs: dict[int, tuple[NDArray[np.int64], NDArray[np.float64], float]] = {}
-    todo = list(range(len(groups)))
-    while todo:
-        for g in todo:
-            rows = groups[g]
-            own = np.flatnonzero(rows == start)
-            first = int(own[0]) if own.size else int(dist_to_start[rows].argmax())
-            local, pick_dist, rest = _threshold_rounds(
-                features[rows], start=first, n_select=quota[g], eps=eps
-            )
-            pick_dist[0] = np.inf if own.size else dist_to_start[rows[first]]
-            runs[g] = (rows[local], pick_dist, rest)
-        merged_dist = np.concatenate([runs[g][1] for g in range(len(groups))])
-        owner = np.repeat(np.arange(len(groups)), [runs[g][0].size for g in range(len(groups))])
-        taken = np.argsort(-merged_dist, kind="stable")[:n_select]
-        used = np.bincount(owner[taken], minlength=len(groups))
-        todo = [g for g in range(len(groups)) if used[g] == quota[g] < groups[g].size]
-        for g in todo:
-            quota[g] = min(groups[g].size, 2 * quota[g])
-    merged_rows = np.concatenate([runs[g][0] for g in range(len(groups))])
-    ranked = np.argsort(-merged_dist, kind="stable")
-    next_dist = np.append(merged_dist[ranked[1:]], max(r[2] for r in runs.values()))
-    radius = np.minimum.accumulate((1.0 + eps) * next_dist[:n_select])
-    return GreedyPermutation(order=merged_rows[ranked[:n_select]], radius=radius)
+    perm = cKDTree(features, leafsize=64, balanced_tree=False, compact_nodes=False).indices
+    perm = np.asarray(perm, dtype=np.int64)
+    position = np.empty_like(perm)
+    position[perm] = np.arange(perm.size)
+    local = _threshold_rounds(
+        features[perm], start=int(position[start]), n_select=n_select, eps=eps, band_cap=band_cap
+    )
+    return GreedyPermutation(order=perm[local.order], radius=local.radius)
 
 
 def _threshold_rounds(
-    features: NDArray[np.float64], *, start: int, n_select: int, eps: float
-) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
-    """Pick ``n_select`` rows of one group in (1 + eps)-threshold rounds.
+    features: NDArray[np.float64], *, start: int, n_select: int, eps: float, band_cap: int
+) -> GreedyPermutation:
+    """Pick ``n_select`` rows in (1 + eps)-threshold rounds; radius bounds from ``stale_sq``.
 
-    Returns the picked rows (local indices), each pick's distance to the earlier picks (the
-    first is inf) and an upper bound on the covering radius after the last pick. Min-distances
-    are kept as upper bounds and refreshed against a KD-tree of the picks only when a point
-    enters the candidate band, so most points are queried a few times in all.
+    ``stale_sq[x]`` is always the squared distance from x to some pick, so an upper bound on
+    its min-distance; it is refreshed against a KD-tree of the picks only when x enters the
+    band, with the query cut off at the band floor (a point with no pick below the floor stays
+    a candidate). The largest ``stale_sq`` at a round's start bounds the covering radius for
+    every pick of that round; the bound after the last pick is the final largest ``stale_sq``.
     """
     stale_sq = ((features - features[start]) ** 2).sum(axis=1)
     stale_sq[start] = -1.0  # -1 marks a pick
-    picks, dists = [np.array([start])], [np.array([np.inf])]
+    picks, bound_sq = [np.array([start])], []  # bound_sq[j]: radius² bound before pick j + 1
     n_picked, factor_sq = 1, (1.0 + eps) ** 2
     tree, tree_size = None, 0
     while n_picked < n_select:
@@ -218,10 +205,11 @@ def _threshold_rounds(
         if top_sq <= 0.0:  # only duplicates of picks remain: take them in index order
             rest = np.flatnonzero(stale_sq >= 0.0)[: n_select - n_picked]
             picks.append(rest)
-            dists.append(np.zeros(rest.size))
+            bound_sq.append(np.zeros(rest.size))
             n_picked += rest.size
             break
-        band = np.flatnonzero(stale_sq >= top_sq / factor_sq)
+        floor_sq = top_sq / factor_sq
+        band = np.flatnonzero(stale_sq >= floor_sq)
         if n_picked > 1:
             if tree_size != n_picked:
                 tree, tree_size = cKDTree(features[np.concatenate(picks)]), n_picked
@@ -229,26 +217,24 @@ def _threshold_rounds(
                 features[band],
                 k=1,
                 eps=_QUERY_EPS,
-                distance_upper_bound=np.sqrt(top_sq) * 1.001,
+                distance_upper_bound=np.sqrt(floor_sq),
                 workers=-1,
             )
             stale_sq[band] = np.minimum(stale_sq[band], nearest**2)
-        band = band[stale_sq[band] >= top_sq / factor_sq]
+            band = band[stale_sq[band] >= floor_sq]
         if band.size == 0:
             continue
-        band = band[np.argsort(-stale_sq[band], kind="stable")]
+        band = band[np.argsort(-stale_sq[band], kind="stable")][:band_cap]
         chosen = _separated_subset(
-            features,
-            stale_sq,
-            band,
-            radius=np.sqrt(top_sq) / (1.0 + eps),
-            limit=n_select - n_picked,
+            features, stale_sq, band, radius=np.sqrt(floor_sq), limit=n_select - n_picked
         )
         picks.append(chosen)
-        dists.append(np.sqrt(stale_sq[chosen]))
+        bound_sq.append(np.full(chosen.size, top_sq))
         stale_sq[chosen] = -1.0
         n_picked += chosen.size
-    return np.concatenate(picks), np.concatenate(dists), float(np.sqrt(max(stale_sq.max(), 0.0)))
+    bound_sq.append(np.array([max(float(stale_sq.max()), 0.0)]))
+    radius = np.sqrt(np.concatenate(bound_sq))
+    return GreedyPermutation(order=np.concatenate(picks), radius=radius)
 
 
 def _separated_subset(

@@ -35,8 +35,9 @@ __all__ = [
 ]
 
 # Above this many rows, method="auto" uses the approximate order. Measured with
-# benchmarks/bench_coreset.py on 2 shared cores (16-D, 20 clusters, 30 % kept): exact 50k 4-5 s
-# and 100k 12-19 s against approximate 0.8-1.3 s and 2.3 s, approximate radius ≤ 1.001× exact.
+# benchmarks/bench_coreset.py on 2 shared cores (16-D, 20 clusters, 30 % kept, load ~4): exact
+# 50k 6.1 s and 100k 20.6 s against approximate 0.5 s and 1.3 s (500k: 9.5 s), approximate
+# radius ≤ 1.017× exact at 10 % and 30 % kept.
 EXACT_MAX_N = 50_000
 
 
@@ -133,14 +134,15 @@ def approximate_greedy_permutation(
     rng: np.random.Generator | int = 0,
     start: int | None = None,
     eps: float = 0.05,
-    group_size: int = 100_000,
+    group_size: int = 8192,
 ) -> GreedyPermutation:
     """Approximate greedy farthest-point permutation for large n.
 
-    Picks in rounds: every point whose min-distance is at least ``max / (1 + eps)`` is a
-    candidate, and a maximal subset of candidates that are ``max / (1 + eps)`` apart is
-    accepted at once. Inputs larger than ``group_size`` rows are split into KD-tree groups
-    that are ordered independently and merged by pick distance.
+    Picks in rounds with one global threshold: with R the largest min-distance bound, every
+    row whose min-distance to the picks is at least ``R / (1 + eps)`` is a candidate, and a
+    maximal subset of candidates that are ``R / (1 + eps)`` apart is accepted at once, in
+    order of decreasing min-distance. Each pick is therefore within a factor (1 + eps) of the
+    exact greedy choice at its step, so every prefix ``order[:K]`` is a good k-center set.
 
     Parameters
     ----------
@@ -154,21 +156,36 @@ def approximate_greedy_permutation(
         First row; None picks the row nearest the feature mean.
     eps : float, default=0.05
         Round threshold (distance ratio). 0.05 keeps the radius within 1.01× exact on
-        clustered 16-D data (benchmarks/bench_coreset.py) and is faster than 0.1 or 0.2
-        (fewer candidate pairs per round).
-    group_size : int, default=100_000
-        Largest KD-tree group; points are only covered by picks of their own group.
+        clustered 16-D data (benchmarks/bench_coreset.py); 0.025 doubles the rounds and
+        0.1 quadruples the candidate pairs, both slower.
+    group_size : int, default=8192
+        Most candidates examined together in one round (the rest wait for the next round),
+        so the pairwise separation search holds at most ``group_size**2 / 2`` pairs however
+        dense the data. Clustered 16-D data at 500k rows has rounds of up to ~28k candidates.
 
     Returns
     -------
     GreedyPermutation
-        ``order`` (k,) distinct int64; ``radius`` (k,) an upper bound on the covering radius.
+        ``order`` (k,) distinct int64; ``radius`` (k,) an upper bound on the covering radius
+        of each prefix, non-increasing.
 
     Raises
     ------
     OptionError
         Non-finite features, ``n_select`` outside [1, n], ``start`` outside [0, n), ``eps``
         not positive or ``group_size`` < 2.
+
+    Notes
+    -----
+    Why this method (issue #3, 500k rows, 30 % kept, 2 cores): the former per-group quotas
+    reran exhausted KD groups from scratch (28-78 s). A shared threshold needs no quota: a
+    round's picks always extend the previous prefix. Min-distances are upper bounds (real
+    distances to a pick), refreshed with a cKDTree query only for rows entering a round's
+    band, cut off at the band floor. Shuffled batches with a tournament merge cover each row
+    only by picks of its own 1,000-row batch, which in 16-D inflates the radius by about
+    (n / 1000)^(1/16) (~1.5× at 500k), over the 1.10 budget; PCA-8 bucket FPS
+    (``fpsample``) neither honours ``start`` nor measures radius in the original space.
+    Memory: features plus one reordered copy, O(n·d); no n×k matrix.
 
     References
     ----------
@@ -183,7 +200,7 @@ def approximate_greedy_permutation(
     if group_size < 2:
         raise OptionError(f"expected group_size ≥ 2; found group_size={group_size}")
     first = _default_start(array, start)
-    return approximate_greedy(array, start=first, n_select=k, eps=eps, group_size=group_size)
+    return approximate_greedy(array, start=first, n_select=k, eps=eps, band_cap=group_size)
 
 
 def select_order(

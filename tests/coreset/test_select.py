@@ -120,6 +120,64 @@ def test_approx_with_groups_keeps_start_and_distinct_order():
     assert kcenter_radius(features, approx.order) <= approx.radius[-1]
 
 
+def test_approx_golden_line_with_two_candidates_per_round():
+    # Line 0..10 from 0, at most 2 candidates a round (group_size=2). Round thresholds are
+    # R / 1.05: {10} (10 ≥ 9.5; 9 < 9.5), then {5} (min(x, 10 - x) = 5 ≥ 4.76), then two of the
+    # four points at distance 2 ({2, 3} and {7, 8}; 1 apart, so one of each pair). The radius
+    # bound before a pick is that round's R: 10, 5, 2; after five picks every point is ≤ 1 away.
+    points = np.arange(11.0)[:, None]
+    result = approximate_greedy_permutation(points, start=0, n_select=11, group_size=2)
+    assert result.order[:3].tolist() == [0, 10, 5]
+    np.testing.assert_allclose(result.radius[:3], [10.0, 5.0, 2.0])
+    assert {int(result.order[3]), int(result.order[4])} in ({2, 7}, {2, 8}, {3, 7}, {3, 8})
+    assert kcenter_radius(points, result.order[:5]) == 1.0
+    assert sorted(result.order.tolist()) == list(range(11))
+    assert result.radius[-1] == 0.0
+
+
+def test_approx_duplicates_come_last_with_zero_radius():
+    # Rows 0/2 and 1/3 coincide. From row 0 the only positive distance is 1 (rows 1 and 3,
+    # 0 apart, so one is picked); the two remaining rows are duplicates of picks: radius 0.
+    points = np.array([[0.0], [1.0], [0.0], [1.0]])
+    result = approximate_greedy_permutation(points, start=0, n_select=4)
+    assert result.order[0] == 0 and result.order[1] in (1, 3)
+    assert sorted(result.order.tolist()) == [0, 1, 2, 3]
+    np.testing.assert_allclose(result.radius, [1.0, 0.0, 0.0, 0.0])
+
+
+@given(seed=st.integers(0, 2**16), n=st.integers(2, 80), d=st.integers(1, 6), data=st.data())
+def test_approx_invariants_and_prefix_bounds(seed, n, d, data):
+    features = np.random.default_rng(seed).normal(size=(n, d))
+    start = data.draw(st.integers(0, n - 1))
+    cap = data.draw(st.integers(2, 10))
+    result = approximate_greedy_permutation(features, n_select=n, start=start, group_size=cap)
+    assert sorted(result.order.tolist()) == list(range(n))
+    assert result.order[0] == start
+    assert np.all(np.diff(result.radius) <= 0.0)
+    for i in (0, n // 3, n // 2, n - 2):
+        # radius[i] bounds the covering radius of every prefix (rounding slack 1e-12)
+        assert result.radius[i] >= kcenter_radius(features, result.order[: i + 1]) - 1e-12
+    assert result.radius[-1] == 0.0
+
+
+def test_approx_prefixes_at_ten_and_thirty_percent_within_budget():
+    # Issue #3 budget: covering radius ≤ 1.10x the exact greedy one, for each prefix asked.
+    features = clustered(20_000, seed=8)
+    exact = greedy_permutation(features, start=0, n_select=6_000)
+    approx = approximate_greedy_permutation(features, start=0, n_select=6_000)
+    for k in (2_000, 6_000):
+        assert kcenter_radius(features, approx.order[:k]) <= 1.10 * exact.radius[k - 1]
+        assert approx.radius[k - 1] >= kcenter_radius(features, approx.order[:k])
+
+
+def test_approx_bad_options_name_the_values():
+    features = np.zeros((5, 2))
+    with pytest.raises(OptionError, match=r"eps > 0; found eps=0\.0"):
+        approximate_greedy_permutation(features, n_select=2, eps=0.0)
+    with pytest.raises(OptionError, match="group_size ≥ 2; found group_size=1"):
+        approximate_greedy_permutation(features, n_select=2, group_size=1)
+
+
 def test_select_order_switches_on_threshold():
     features = np.random.default_rng(6).normal(size=(400, 3))
     exact = greedy_permutation(features, n_select=50)
