@@ -138,28 +138,40 @@ def _task(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> None
         )
 
 
-def _faults(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> EpisodeMetrics:
+def _faults(
+    batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics, *, duplicates: bool
+) -> EpisodeMetrics:
     bad = faults.non_finite(batch)
     frozen = faults.frozen_blocks(batch, scales=ref.scales)
     zeroed = faults.zeroed_blocks(batch, scales=ref.scales)
     constant = faults.dead_dimensions(batch).is_constant
     dead = constant & (ref.moving_rate >= DEAD_DIMENSION_MOVING_RATE) & ~ref.dataset_dead
-    duplicates = faults.duplicate_episodes(batch, scales=ref.scales)
-    nearest = duplicates.nearest_distance
-    finite = nearest[np.isfinite(nearest)]
-    typical = float(np.median(finite)) if finite.size and np.median(finite) > 0 else 1.0
-    near = np.where(duplicates.is_near_duplicate, nearest, np.inf)
     out.values.update(
         n_non_finite_steps=bad.n_non_finite_steps.astype(np.float64),
         frozen_rate=frozen.frozen_rate,
         zeroed_rate=zeroed.zeroed_rate,
         n_dead_dims=dead.sum(axis=1).astype(np.float64),
-        is_exact_duplicate=duplicates.is_exact_duplicate.astype(np.float64),
-        near_duplicate_distance=near,
-        novelty=nearest / typical,
     )
     out.ranges.update(non_finite=bad.ranges, frozen_block=frozen.ranges, zeroed_block=zeroed.ranges)
-    return EpisodeMetrics(out.values, out.ranges, duplicates.duplicate_of, dead)
+    duplicate_of = np.full(batch.n_episodes, -1, np.int64)
+    if duplicates:
+        found = faults.duplicate_episodes(batch, scales=ref.scales)
+        nearest = found.nearest_distance
+        finite = nearest[np.isfinite(nearest)]
+        typical = float(np.median(finite)) if finite.size and np.median(finite) > 0 else 1.0
+        out.values.update(
+            is_exact_duplicate=found.is_exact_duplicate.astype(np.float64),
+            near_duplicate_distance=np.where(found.is_near_duplicate, nearest, np.inf),
+            novelty=nearest / typical,
+        )
+        duplicate_of = found.duplicate_of
+    else:  # placeholders: the caller compares episodes across chunks itself
+        out.values.update(
+            is_exact_duplicate=np.zeros(batch.n_episodes),
+            near_duplicate_distance=np.full(batch.n_episodes, np.inf),
+            novelty=np.full(batch.n_episodes, np.nan),
+        )
+    return EpisodeMetrics(out.values, out.ranges, duplicate_of, dead)
 
 
 def _concat_ranges(a: StepRanges, b: StepRanges) -> StepRanges:
@@ -175,6 +187,7 @@ def compute_episode_metrics(
     *,
     reference: AuditReference | None = None,
     claims: ClaimSet | None = None,
+    duplicates: bool = True,
 ) -> EpisodeMetrics:
     """Every per-episode metric of ``batch``, scored against ``reference``.
 
@@ -185,6 +198,10 @@ def compute_episode_metrics(
         Dataset scales and fences; measured on ``batch`` when None.
     claims : ClaimSet or None, default=None
         Source of detector parameters (what counts as a spike); the registry when None.
+    duplicates : bool, default=True
+        Search exact / near duplicates and novelty within ``batch``. The streaming audit
+        turns it off per chunk and compares episodes across chunks afterwards (the three
+        values are then placeholders: 0, inf, NaN).
 
     Returns
     -------
@@ -197,4 +214,4 @@ def compute_episode_metrics(
     _temporal(batch, reference, out)
     _smoothness(batch, reference, out, claims)
     _task(batch, reference, out)
-    return _faults(batch, reference, out)
+    return _faults(batch, reference, out, duplicates=duplicates)

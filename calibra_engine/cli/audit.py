@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from calibra_engine.cli._common import add_dataset_arguments, load_with_progress, write_text_atomic
+
+if TYPE_CHECKING:
+    from calibra_engine.report import DiagnosticReport
 
 __all__ = ["register"]
 
@@ -16,6 +20,9 @@ examples:
   calibra audit ../shared/datasets/g1_inspire_lerobot --out report.json --markdown report.md
   calibra audit data.hdf5 --json | jq '.summary'
   calibra audit mydata --episodes-csv episodes.csv
+  calibra audit lerobot/pusht                  Hub id: local cache/--root first, else meta/+data/
+  calibra audit big_dataset --max-memory 2GB   stream bounded chunks (LeRobot)
+  calibra audit big_dataset --backend ray --address auto   per-chunk pass on a Ray cluster
 
 exit codes: 0 audit ran (whatever it found), 2 the dataset or an option is unusable.
 """
@@ -42,18 +49,73 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--worst", type=int, default=10, help="how many worst episodes to list (default 10)"
     )
+    parser.add_argument(
+        "--root",
+        metavar="DIR",
+        help="for a Hub id (org/name): a local copy, or a directory holding org/name/",
+    )
+    parser.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        help="stream the dataset in chunks to stay under SIZE (e.g. 2GB); LeRobot only",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="where the chunked per-episode pass runs (ray: needs calibra[ray]; default local)",
+    )
+    parser.add_argument(
+        "--address", help="Ray cluster address for --backend ray (default: a local Ray instance)"
+    )
     parser.set_defaults(handler=run)
+
+
+def _audit(args: argparse.Namespace) -> DiagnosticReport:
+    """In-memory audit, or a streamed one when --max-memory or --backend ray is given."""
+    from calibra_engine.errors import OptionError
+    from calibra_engine.formats.hub import resolve_dataset_path
+
+    if args.address and args.backend != "ray":
+        raise OptionError("--address needs --backend ray")
+    args.path = str(resolve_dataset_path(args.path, root=args.root))
+    if args.max_memory is None and args.backend == "local":
+        from calibra_engine.audit import audit_batch
+
+        batch = load_with_progress(args, quiet=args.json)
+        return audit_batch(batch, rng=args.seed, n_resamples=args.n_resamples)
+    from calibra_engine.streaming import (
+        DEFAULT_MAX_MEMORY_BYTES,
+        audit_streaming,
+        open_source,
+        parse_memory,
+    )
+
+    map_chunks = None
+    if args.backend == "ray":
+        from calibra_engine.distributed import ray_map_chunks
+
+        map_chunks = ray_map_chunks(address=args.address)
+    source = open_source(
+        args.path, format=args.format, action_key=args.action_key, state_key=args.state_key
+    )
+    return audit_streaming(
+        source,
+        rng=args.seed,
+        n_resamples=args.n_resamples,
+        max_memory_bytes=parse_memory(args.max_memory or DEFAULT_MAX_MEMORY_BYTES),
+        map_chunks=map_chunks,
+        backend=args.backend,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     """Load, audit, print/write."""
-    from calibra_engine.audit import audit_batch
     from calibra_engine.errors import OptionError
 
     if args.n_resamples < 10:
         raise OptionError(f"--n-resamples must be at least 10; got {args.n_resamples}")
-    batch = load_with_progress(args, quiet=args.json)
-    report = audit_batch(batch, rng=args.seed, n_resamples=args.n_resamples)
+    report = _audit(args)
     if args.out:
         write_text_atomic(args.out, report.to_json() + "\n")
     if args.markdown:

@@ -1,0 +1,218 @@
+"""The report of a streamed audit: chunk summaries gathered into one per-episode table.
+
+Per-episode values are concatenated in episode order, the duplicate-dependent ones are
+recomputed over all episodes, then flags, verdicts and dataset metrics follow exactly as
+in :func:`calibra_engine.audit.audit_batch`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine import __version__
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
+from calibra_engine.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
+from calibra_engine.dataset_metrics import summarize_episode_values
+from calibra_engine.episode_metrics import EpisodeMetrics
+from calibra_engine.evidence import claim_confidences
+from calibra_engine.metrics._segments import StepRanges
+from calibra_engine.report import DiagnosticReport
+from calibra_engine.streaming_reduce import (
+    cross_chunk_duplicates,
+    entropy_summary,
+    first_component_summary,
+)
+from calibra_engine.verdicts import episode_verdicts
+
+__all__ = ["gathered_report"]
+
+
+class _Table:
+    """Per-episode arrays of the whole dataset, filled chunk by chunk (chunks then freed)."""
+
+    def __init__(self, lengths: NDArray[np.int64], first: ChunkSummary) -> None:
+        n_episodes = lengths.size
+        self.lengths = lengths
+        self.episode_index = np.zeros(n_episodes, np.int64)
+        self.values = {k: np.zeros(n_episodes) for k in first.values}
+        self.dead_dims = np.zeros((n_episodes, first.dead_dims.shape[1]), bool)
+        self.hashes = np.zeros(n_episodes, np.uint64)
+        self.fingerprints = np.zeros((n_episodes, first.fingerprints.shape[1]), np.float32)
+        self.action_counts = self._counts(n_episodes, first.action_counts)
+        self.state_counts = None
+        if first.state_counts is not None:
+            self.state_counts = self._counts(n_episodes, first.state_counts)
+        self.moments = np.zeros((n_episodes, first.moments.shape[1]))
+        self.ranges: dict[str, list[StepRanges]] = {}
+        self.warnings: dict[str, None] = {}
+        self.timestamps_synthesized = True
+        self.n_filled = 0
+
+    @staticmethod
+    def _counts(n_episodes: int, counts: NDArray) -> NDArray[np.float32]:
+        # float32 is exact for counts below 2**24 and is what the bootstrap multiplies
+        return np.zeros((n_episodes, counts.shape[1] * counts.shape[2]), np.float32)
+
+    def add(self, summary: ChunkSummary) -> None:
+        rows = slice(summary.start, summary.start + summary.lengths.size)
+        if not np.array_equal(summary.lengths, self.lengths[rows]):
+            raise ValueError(f"chunk at episode position {summary.start} has unplanned lengths")
+        self.episode_index[rows] = summary.episode_index
+        for name, values in summary.values.items():
+            self.values[name][rows] = values
+        self.dead_dims[rows] = summary.dead_dims
+        self.hashes[rows] = summary.content_hash
+        self.fingerprints[rows] = summary.fingerprints
+        self.action_counts[rows] = summary.action_counts.reshape(summary.lengths.size, -1)
+        if self.state_counts is not None and summary.state_counts is not None:
+            self.state_counts[rows] = summary.state_counts.reshape(summary.lengths.size, -1)
+        self.moments[rows] = summary.moments
+        for kind, ranges in summary.ranges.items():
+            shifted = StepRanges(
+                ranges.episode_position + summary.start, ranges.start_step, ranges.stop_step
+            )
+            self.ranges.setdefault(kind, []).append(shifted)
+        self.warnings.update(dict.fromkeys(summary.warnings))
+        self.timestamps_synthesized &= summary.timestamps_synthesized
+        self.n_filled += summary.lengths.size
+
+    def step_ranges(self) -> dict[str, StepRanges]:
+        return {
+            kind: StepRanges(
+                np.concatenate([r.episode_position for r in parts]),
+                np.concatenate([r.start_step for r in parts]),
+                np.concatenate([r.stop_step for r in parts]),
+            )
+            for kind, parts in self.ranges.items()
+        }
+
+
+def _duplicate_values(
+    table: _Table, context: ChunkContext
+) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.int64]]:
+    """is_exact_duplicate, near_duplicate_distance, novelty over all episodes (as _faults)."""
+    duplicates = cross_chunk_duplicates(
+        table.hashes,
+        table.lengths,
+        table.fingerprints,
+        n_fingerprint_features=context.n_fingerprint_features,
+    )
+    nearest = duplicates.nearest_distance
+    finite = nearest[np.isfinite(nearest)]
+    typical = float(np.median(finite)) if finite.size and np.median(finite) > 0 else 1.0
+    is_near = (duplicates.duplicate_of >= 0) & ~duplicates.is_exact_duplicate
+    values = {
+        "is_exact_duplicate": duplicates.is_exact_duplicate.astype(np.float64),
+        "near_duplicate_distance": np.where(is_near, nearest, np.inf),
+        "novelty": nearest / typical,
+    }
+    return values, duplicates.duplicate_of
+
+
+def _facts(
+    sample: EpisodeBatch, table: _Table, source: EpisodeSource, streaming: Mapping[str, object]
+) -> dict:
+    from calibra_engine.audit import dataset_facts
+
+    facts = dataset_facts(sample)
+    facts.update(
+        episodes=int(table.lengths.size),
+        steps=int(table.lengths.sum()),
+        timestamps_synthesized=bool(table.timestamps_synthesized),
+        warnings=[
+            *source.warnings,
+            *table.warnings,
+            *source.final_warnings(table.episode_index, table.lengths),
+        ],
+        streaming=dict(streaming),
+    )
+    return facts
+
+
+def gathered_report(
+    summaries: Iterable[ChunkSummary],
+    source: EpisodeSource,
+    sample: EpisodeBatch,
+    context: ChunkContext,
+    streaming: Mapping[str, object],
+    *,
+    n_resamples: int,
+    rng: int,
+) -> DiagnosticReport:
+    """One :class:`DiagnosticReport` from the chunk summaries of every episode.
+
+    Parameters
+    ----------
+    summaries : iterable of ChunkSummary
+        Covering every episode of ``source`` once, in any order; each is copied into the
+        per-episode table and dropped, so a generator keeps one chunk alive at a time.
+    source : EpisodeSource
+        For the episode lengths, load warnings and metadata cross-checks.
+    sample : EpisodeBatch
+        The reference sample (gives the format, rate and column names).
+    context : ChunkContext
+    streaming : mapping
+        How the run was chunked (``dataset["streaming"]``).
+    n_resamples, rng
+        Bootstrap settings.
+
+    Returns
+    -------
+    DiagnosticReport
+    """
+    lengths = np.asarray(source.episode_lengths, dtype=np.int64)
+    table: _Table | None = None
+    for summary in summaries:
+        table = _Table(lengths, summary) if table is None else table
+        table.add(summary)
+    if table is None or table.n_filled != lengths.size:
+        raise ValueError("chunk summaries do not cover every episode once")
+    values = table.values
+    duplicate_values, duplicate_of = _duplicate_values(table, context)
+    table.fingerprints = np.zeros((0, 0), np.float32)  # free before the bootstrap
+    values.update(duplicate_values)
+    metrics = EpisodeMetrics(values, table.step_ranges(), duplicate_of, table.dead_dims)
+    n_steps = int(lengths.sum())
+    skeleton = EpisodeBatch(  # episode indices and lengths only: (n_steps, 0) holds no data
+        action=np.zeros((n_steps, 0), np.float32),
+        state=None,
+        timestamp_s=np.zeros(n_steps),  # calloc'ed zero pages: untouched, not resident
+        offsets=offsets_from_lengths(lengths),
+        episode_index=table.episode_index,
+    )
+    claims = context.claims
+    episodes = episode_verdicts(skeleton, metrics, claims, confidences=claim_confidences(claims))
+    verdicts = np.array([e.verdict for e in episodes])
+    values["is_duplicate"] = (duplicate_of >= 0).astype(np.float64)
+    values["has_non_finite"] = (values["n_non_finite_steps"] > 0).astype(np.float64)
+    values["is_flagged"] = (verdicts != "PASS").astype(np.float64)
+    metric_summaries = summarize_episode_values(values, n_resamples=n_resamples, rng=rng)
+    n_dims = table.dead_dims.shape[1]
+    metric_summaries["action_entropy_bits"] = entropy_summary(
+        table.action_counts.reshape(lengths.size, n_dims, -1),
+        "action",
+        n_resamples=n_resamples,
+        rng=rng,
+    )
+    if table.state_counts is not None:
+        metric_summaries["state_entropy_bits"] = entropy_summary(
+            table.state_counts.reshape(lengths.size, sample.state.shape[1], -1),
+            "state",
+            n_resamples=n_resamples,
+            rng=rng,
+        )
+    metric_summaries["pca_explained_variance_1"] = first_component_summary(
+        table.moments, n_resamples=n_resamples, rng=rng
+    )
+    return DiagnosticReport(
+        dataset=_facts(sample, table, source, streaming),
+        metrics=metric_summaries,
+        episodes=episodes,
+        per_episode=values,
+        seed=rng,
+        claims_used=[c.id for c in claims.claims] + [c.id for c in claims.checks],
+        calibra_version=__version__,
+    )
