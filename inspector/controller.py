@@ -173,6 +173,8 @@ class Inspector:
     # -- opening ------------------------------------------------------------------------------
     def _on_recent(self) -> None:
         value = self.panel.gui_recent.value
+        if self._syncing:
+            return
         if value and value != "(none)" and value != self.panel.gui_path.value:
             self.panel.gui_path.value = value
             self.open(value)
@@ -196,7 +198,12 @@ class Inspector:
             self.panel.gui_progress.value = 85.0
             with self._lock:
                 self._show_session(session)
-            self.panel.gui_recent.options = self.recent.add(path)
+            previous, self._syncing = self._syncing, True
+            try:  # new options may move the dropdown's value: that is not the user picking
+                self.panel.gui_recent.options = self.recent.add(path)
+                self.panel.gui_path.value = path
+            finally:
+                self._syncing = previous
             self.panel.gui_status.content = (
                 f"Opened `{path}`: {session.n_episodes} episodes in "
                 f"{time.perf_counter() - started:.1f} s"
