@@ -1,0 +1,1 @@
+"""Reproducible coreset experiments: does selection help? (docs/experiments.md)."""
