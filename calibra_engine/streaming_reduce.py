@@ -15,10 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.metrics.coverage import entropy_bits_from_counts
+from calibra_engine.coverage_summary import entropy_summary, first_component_summary
 from calibra_engine.metrics.fingerprint import fingerprint_neighbors
-from calibra_engine.report import MetricSummary
-from calibra_engine.stats import bootstrap_statistic_ci
 
 __all__ = [
     "CrossChunkDuplicates",
@@ -28,7 +26,6 @@ __all__ = [
 ]
 
 NEAR_THRESHOLD = 0.03  # faults.duplicate_episodes' default (RMS range-scale units)
-_MAX_MOMENT_ENTRIES = 15_000_000  # as coverage_summary: skip the PCA CI past ~120 MB
 
 
 @dataclass(frozen=True)
@@ -103,78 +100,4 @@ def cross_chunk_duplicates(
         duplicate_of=np.where(is_exact, exact_twin, near_twin).astype(np.int64),
         is_exact_duplicate=is_exact,
         nearest_distance=neighbors.nearest_distance / scale,
-    )
-
-
-def _row_mean(per_dim: NDArray[np.float64]) -> NDArray[np.float64]:
-    finite = np.isfinite(per_dim)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(finite, per_dim, 0.0).sum(axis=-1) / finite.sum(axis=-1)
-
-
-def entropy_summary(
-    counts: NDArray[np.number], column: str, *, n_resamples: int, rng: int
-) -> MetricSummary:
-    """``<column>_entropy_bits`` from per-episode histogram counts (n_episodes, d, n_bins).
-
-    The estimate pools every episode's counts; the interval is the bootstrap spread
-    centred on it, exactly as :mod:`calibra_engine.coverage_summary` reports it.
-    """
-    n_episodes, n_dims, n_bins = counts.shape
-    flat = counts.reshape(n_episodes, n_dims * n_bins).astype(np.float32, copy=False)
-
-    def statistic(pooled: NDArray) -> NDArray[np.float64]:
-        return _row_mean(entropy_bits_from_counts(pooled.reshape(-1, n_dims, n_bins)))
-
-    ci = bootstrap_statistic_ci(flat, statistic, n_resamples=n_resamples, rng=rng)
-    estimate = float(ci.estimate)
-    half_width = 0.5 * (float(ci.high) - float(ci.low))
-    return MetricSummary(
-        f"{column}_entropy_bits",
-        estimate,
-        (max(estimate - half_width, 0.0), estimate + half_width),
-        "bits",
-        "coverage",
-        f"mean per-dimension entropy of the {column} marginals (32-bin histograms)",
-    )
-
-
-def _first_component_share(pooled: NDArray, n_dims: int) -> NDArray[np.float64]:
-    n = pooled[:, :1]
-    mean = pooled[:, 1 : 1 + n_dims] / np.maximum(n, 1)
-    second = pooled[:, 1 + n_dims :].reshape(-1, n_dims, n_dims) / np.maximum(n, 1)[:, :, None]
-    covariance = second - mean[:, :, None] * mean[:, None, :]
-    eigen = np.linalg.eigvalsh(covariance)
-    total = eigen.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(total > 0, eigen[:, -1] / total, np.nan)
-
-
-def first_component_summary(
-    moments: NDArray[np.float64], *, n_resamples: int, rng: int
-) -> MetricSummary:
-    """``pca_explained_variance_1`` from per-episode moments (n_episodes, 1 + d + d²).
-
-    The estimate is the exact share over every finite step (the in-memory value up to
-    rounding); the interval resamples episodes' moments, and is NaN past ~120 MB.
-    """
-    n_dims = round((-1 + float(np.sqrt(1 + 4 * (moments.shape[1] - 1)))) / 2)
-    total = moments.sum(axis=0, dtype=np.float64)[None, :]
-    estimate = float(_first_component_share(total, n_dims)[0]) if total[0, 0] >= 2 else np.nan
-    low = high = np.nan
-    if moments.size <= _MAX_MOMENT_ENTRIES and total[0, 0] >= 2:
-        ci = bootstrap_statistic_ci(
-            moments,
-            lambda pooled: _first_component_share(pooled, n_dims),
-            n_resamples=n_resamples,
-            rng=rng,
-        )
-        low, high = float(ci.low), float(ci.high)
-    return MetricSummary(
-        "pca_explained_variance_1",
-        estimate,
-        (low, high),
-        "ratio",
-        "coverage",
-        "variance share of the first principal component of range-normalized actions",
     )
