@@ -99,9 +99,17 @@ def start_rerun_server(
         "--server-memory-limit",
         memory_limit,
     ]
-    # output to a file, not a pipe: a chatty child never blocks on a full pipe
+    # output to a file, not a pipe: a chatty child never blocks on a full pipe. A session of
+    # its own keeps a terminal Ctrl-C from reaching the viewer before calibra has flushed
+    # to it; calibra stops it in close() (and on exit, via the app's shutdown path).
     with tempfile.TemporaryFile() as log:
-        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+        process = subprocess.Popen(
+            command,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=log,
+            start_new_session=True,
+        )
         if not (wait_for_port(host, grpc_port, timeout_s=20) and wait_for_port(host, web_port)):
             process.kill()
             process.wait(timeout=5)
