@@ -36,6 +36,7 @@ class AuditReference:
     moving_rate: NDArray[np.float64]
     dataset_dead: NDArray[np.bool_]
     n_episodes: int
+    final_speed_threshold: float = float("inf")
 
 
 def measure_reference(batch: EpisodeBatch) -> AuditReference:
@@ -56,6 +57,7 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
         moving_rate=dead.moving_rate,
         dataset_dead=dead.dataset_dead,
         n_episodes=batch.n_episodes,
+        final_speed_threshold=task.tukey_upper_fence(task.final_speed(batch, scales=scales)),
     )
 
 
@@ -118,13 +120,16 @@ def _task(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> None
         reference_final=ref.reference_final,
         distance_threshold=ref.final_distance_threshold,
     )
+    # truncated: short AND (ends far from the usual end state OR is cut off mid-motion)
+    ends_moving = task.final_speed(batch, scales=ref.scales) > ref.final_speed_threshold
+    is_truncated = truncation.truncated | (short & ends_moving)
     idle = task.idle_segments(batch, scales=ref.scales)
     idle_steps = np.maximum(idle.idle_start_steps, idle.idle_end_steps)
     out.values.update(
         length=lengths.astype(np.float64),
         duration_s=lengths * ref.scales.nominal_dt_s,
         short_episode=short.astype(np.float64),
-        truncated=truncation.truncated.astype(np.float64),
+        truncated=is_truncated.astype(np.float64),
         final_distance=truncation.final_distance,
         idle_start_s=idle.idle_start_s,
         idle_end_s=idle.idle_end_s,

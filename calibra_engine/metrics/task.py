@@ -24,11 +24,13 @@ __all__ = [
     "IdleSegments",
     "Truncation",
     "episode_length_flags",
+    "final_speed",
     "gripper_channel",
     "gripper_events",
     "gripper_scale",
     "idle_segments",
     "truncated",
+    "tukey_upper_fence",
 ]
 
 OPEN_LEVEL, CLOSED_LEVEL = 0.4, 0.6  # hysteresis band on the [0, 1] closedness
@@ -327,6 +329,53 @@ def truncated(
     return Truncation(
         np.asarray(short, bool) & is_far, distance, distance_threshold, reference_final
     )
+
+
+def final_speed(
+    batch: EpisodeBatch, *, scales: DatasetScales | None = None, n_steps: int = 5
+) -> NDArray[np.float64]:
+    """Mean speed over the last ``n_steps`` intervals of each episode, in typical steps.
+
+    Speed is ‖Δa / scales.action_step‖ per interval. A demonstration that was completed
+    usually ends at rest; a recording cut off mid-motion ends fast.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    scales : DatasetScales or None, default=None
+        Measured on ``batch`` when None.
+    n_steps : int, default=5
+        Intervals averaged at the end of each episode (fewer in shorter episodes).
+
+    Returns
+    -------
+    ndarray of shape (n_episodes,)
+        NaN for one-step episodes or when no final interval is finite.
+    """
+    if n_steps < 1:
+        raise OptionError(f"n_steps must be at least 1; found {n_steps}")
+    scales = _measured_scales(batch) if scales is None else scales
+    with np.errstate(invalid="ignore"):
+        speed = np.sqrt(
+            np.sum((step_diff(batch.action, batch.offsets) / scales.action_step) ** 2, 1)
+        )
+    finite = np.isfinite(speed)
+    cumulative = np.concatenate([[0.0], np.cumsum(np.where(finite, speed, 0.0))])
+    counted = np.concatenate([[0], np.cumsum(finite)])
+    stop = batch.offsets[1:]
+    start = np.maximum(batch.offsets[:-1] + 1, stop - n_steps)
+    n_finite = counted[stop] - counted[start]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n_finite > 0, (cumulative[stop] - cumulative[start]) / n_finite, np.nan)
+
+
+def tukey_upper_fence(values: NDArray[np.float64]) -> float:
+    """Q3 + 1.5·IQR of the finite ``values`` (inf when there are none)."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return float("inf")
+    q1, q3 = np.percentile(finite, [25, 75])
+    return float(q3 + 1.5 * (q3 - q1))
 
 
 def _finite_median(values: NDArray[np.float64]) -> float:

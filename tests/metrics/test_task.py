@@ -186,3 +186,24 @@ def test_non_finite_actions_never_warn(batch):
     assert truncated(batch, short=short).truncated.shape == (batch.n_episodes,)
     assert idle_segments(batch).idle_start_steps.shape == (batch.n_episodes,)
     assert gripper_events(batch).contact_density.shape == (batch.n_episodes,)
+
+
+def test_final_speed_matches_a_per_episode_loop_and_a_hand_value():
+    from calibra_engine.metrics.scales import dataset_scales
+    from calibra_engine.metrics.task import final_speed
+
+    ramp = np.arange(10, dtype=np.float32)[:, None] * np.array([[3.0, 4.0]], np.float32)
+    still = np.ones((4, 2), np.float32)
+    rng = np.random.default_rng(0)
+    walk = np.cumsum(rng.normal(size=(30, 2)), axis=0).astype(np.float32)
+    batch = batch_from_episodes([ramp, still, walk])
+    scales = dataset_scales(batch)
+    got = final_speed(batch, scales=scales, n_steps=5)
+    # hand value: every interval of the ramp moves (3, 4), i.e. (3, 4) / action_step
+    assert got[0] == pytest.approx(np.hypot(*(np.array([3.0, 4.0]) / scales.action_step)))
+    assert got[1] == 0.0
+    for position, episode in enumerate([ramp, still, walk]):
+        speeds = np.linalg.norm(
+            np.diff(episode.astype(np.float64), axis=0) / scales.action_step, axis=1
+        )
+        assert got[position] == pytest.approx(speeds[-5:].mean())

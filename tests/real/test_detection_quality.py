@@ -91,3 +91,12 @@ def test_clean_episodes_are_flagged_at_the_same_rate_at_any_length(g1, g1_baseli
         rates[n_steps] = float(np.mean(report.verdicts != "PASS"))
     spread = max(rates.values()) - min(rates.values())
     assert spread <= 0.02, rates
+
+
+@pytest.mark.parametrize("name", ["piper_act_pickplace/dataset", "so101_bimanual_cloth/dataset"])
+def test_truncations_that_end_mid_motion_are_flagged_truncated(name):
+    batch = load_dataset(shared_dataset(name))
+    plan = {p: "truncation" for p in range(5, batch.n_episodes, 10)}
+    report = audit_batch(inject_faults(batch, plan, {}, seed=0).batch, n_resamples=20)
+    kinds = _flag_kinds(report)
+    assert all("truncated" in kinds[p] for p in plan), [sorted(kinds[p]) for p in plan]
