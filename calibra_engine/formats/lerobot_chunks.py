@@ -25,20 +25,23 @@ from numpy.typing import NDArray
 from calibra_engine.batch import DatasetSource, EpisodeBatch
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
 from calibra_engine.formats._paths import relative_name, require_exists
-from calibra_engine.formats.lerobot import (
-    _check_episode_meta,
-    _check_totals,
-    _data_files,
-    _feature_names,
-    _fps_hz,
-    _gripper,
-    _Keys,
-    _matrix,
-    _read_info,
-    _resolve_keys,
-    _row_order,
-    _timestamps,
-    _vector,
+from calibra_engine.formats.arrow_columns import (
+    Keys,
+    column_matrix,
+    column_vector,
+    gripper_extras,
+    row_order,
+    schema_names,
+    step_timestamps,
+)
+from calibra_engine.formats.lerobot_layout import (
+    check_episode_meta,
+    check_totals,
+    data_files,
+    declared_fps_hz,
+    feature_names,
+    read_info,
+    resolve_keys,
 )
 
 __all__ = ["LeRobotChunks", "plan_lerobot"]
@@ -74,7 +77,7 @@ class LeRobotChunks:
     group_file: NDArray[np.int64]
     group_number: NDArray[np.int64]
     episode_offsets: NDArray[np.int64]
-    keys: _Keys
+    keys: Keys
     info: dict[str, Any]
     warnings: tuple[str, ...] = ()
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
@@ -111,8 +114,8 @@ class LeRobotChunks:
     def final_warnings(self, episode_index: NDArray[np.int64], lengths: NDArray) -> list[str]:
         """Metadata cross-checks of the in-memory loader, on the streamed episode table."""
         lengths = np.asarray(lengths, dtype=np.int64)
-        messages = _check_totals(self.info, int(episode_index.size), int(lengths.sum()))
-        return messages + _check_episode_meta(Path(self.root), self.layout, episode_index, lengths)
+        messages = check_totals(self.info, int(episode_index.size), int(lengths.sum()))
+        return messages + check_episode_meta(Path(self.root), self.layout, episode_index, lengths)
 
     # -- reading ------------------------------------------------------------------------------
     def _row_group(self, file_number: int, group: int) -> Any:
@@ -159,16 +162,18 @@ class LeRobotChunks:
         where = names[0] if names[0] == names[1] else f"{names[0]} .. {names[1]}"
         table = pa.concat_tables([piece for _, piece in pieces])
         keys = self.keys
-        vectors = {k: _vector(table.column(k), key=k, where=where) for k in keys.optional}
+        vectors = {k: column_vector(table.column(k), key=k, where=where) for k in keys.optional}
         if "episode_index" not in vectors:  # v2.1 without the column: one episode per file
             vectors["episode_index"] = np.concatenate(
                 [np.full(p.num_rows, _file_episode(self.files[n]), np.int64) for n, p in pieces]
             )
         episodes = vectors["episode_index"]
-        action = _matrix(table.column(keys.action), key=keys.action, where=where, episodes=episodes)
+        action = column_matrix(
+            table.column(keys.action), key=keys.action, where=where, episodes=episodes
+        )
         state = None
         if keys.state:
-            state = _matrix(
+            state = column_matrix(
                 table.column(keys.state), key=keys.state, where=where, episodes=episodes
             )
         return self._assemble(action, state, vectors, expected=lengths, where=where)
@@ -183,7 +188,7 @@ class LeRobotChunks:
         where: str,
     ) -> EpisodeBatch:
         warnings: list[str] = []
-        order = _row_order(vectors["episode_index"], vectors.get("frame_index"))
+        order = row_order(vectors["episode_index"], vectors.get("frame_index"))
         if order is not None:
             warnings.append("rows were not in (episode_index, frame_index) order; sorted them")
             vectors = {k: v[order] for k, v in vectors.items()}
@@ -200,12 +205,12 @@ class LeRobotChunks:
                 f"{np.diff(offsets)[:5].tolist()}...; audit without --max-memory",
                 path=self.root,
             )
-        fps_hz = _fps_hz(self.info, [])
-        timestamp_s, synthesized = _timestamps(vectors, offsets, fps_hz)
+        fps_hz = declared_fps_hz(self.info, [])
+        timestamp_s, synthesized = step_timestamps(vectors, offsets, fps_hz)
         features = self.info.get("features") if isinstance(self.info.get("features"), dict) else {}
-        action_names = _feature_names(features, self.keys.action, action.shape[1], [])
+        action_names = feature_names(features, self.keys.action, action.shape[1], [])
         state_names = (
-            () if state is None else _feature_names(features, self.keys.state, state.shape[1], [])
+            () if state is None else feature_names(features, self.keys.state, state.shape[1], [])
         )
         return EpisodeBatch(
             action=action,
@@ -218,13 +223,13 @@ class LeRobotChunks:
             timestamps_synthesized=synthesized,
             action_names=action_names,
             state_names=state_names,
-            extras=_gripper(action, action_names, state, state_names),
+            extras=gripper_extras(action, action_names, state, state_names),
             source=self.source,
             warnings=tuple(warnings),
         )
 
 
-def _wanted(keys: _Keys) -> list[str]:
+def _wanted(keys: Keys) -> list[str]:
     return [keys.action, *([keys.state] if keys.state else []), *keys.optional]
 
 
@@ -232,7 +237,7 @@ def _file_episode(name: str) -> int:
     return int(Path(name).stem.split("_")[-1])
 
 
-def _footers(root: Path, files: list[Path], keys: _Keys) -> list[tuple[int, ...]]:
+def _footers(root: Path, files: list[Path], keys: Keys) -> list[tuple[int, ...]]:
     """Rows per row group of every file; checks each has the columns of the first."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -269,7 +274,9 @@ def _episode_runs(root: Path, files: list[Path], groups: list[tuple[int, ...]]) 
         with pq.ParquetFile(file) as parquet:
             for group in range(len(file_groups)):
                 column = parquet.read_row_group(group, columns=["episode_index"]).column(0)
-                episodes = _vector(column, key="episode_index", where=relative_name(file, root))
+                episodes = column_vector(
+                    column, key="episode_index", where=relative_name(file, root)
+                )
                 if episodes.size == 0:
                     continue
                 change = np.r_[
@@ -318,13 +325,11 @@ def plan_lerobot(
     EpisodeError
         A v2.1 episode file with zero rows.
     """
-    from calibra_engine.formats.lerobot import _schema_names
-
     root = require_exists(path)
-    info = _read_info(root)
-    files, layout, warnings = _data_files(root, info)
-    keys = _resolve_keys(
-        _schema_names(files[0], root), files[0], root, action_key=action_key, state_key=state_key
+    info = read_info(root)
+    files, layout, warnings = data_files(root, info)
+    keys = resolve_keys(
+        schema_names(files[0], root), files[0], root, action_key=action_key, state_key=state_key
     )
     groups = _footers(root, files, keys)
     file_rows = np.array([sum(g) for g in groups], dtype=np.int64)

@@ -1,8 +1,8 @@
 """LeRobot episodes as they are recorded: v2.1 episode files and v3.0 announced episodes.
 
 Reading reuses the LeRobot adapter's column conventions (key resolution, list / fixed-size
-list columns, timestamps from ``frame_index / fps`` when absent, gripper extras) through its
-private helpers, so a watched episode is exactly what ``load_lerobot`` would give for it.
+list columns, timestamps from ``frame_index / fps`` when absent, gripper extras) through
+:mod:`calibra_engine.formats.lerobot_layout` and :mod:`calibra_engine.formats.arrow_columns`, so a watched episode is exactly what ``load_lerobot`` would give for it.
 See :mod:`calibra_engine.watch.sources` for the layouts.
 """
 
@@ -15,7 +15,21 @@ from typing import Any
 import numpy as np
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.formats import lerobot as adapter
+from calibra_engine.formats.arrow_columns import (
+    Keys,
+    Part,
+    column_matrix,
+    column_vector,
+    concat_parts,
+    schema_names,
+)
+from calibra_engine.formats.lerobot_layout import (
+    CHUNK_FILE,
+    EPISODE_FILE,
+    assemble,
+    read_part,
+    resolve_keys,
+)
 from calibra_engine.watch.completeness import file_signature
 from calibra_engine.watch.sources import (
     _READ_ERRORS,
@@ -37,7 +51,7 @@ class LeRobotEpisodes(EpisodeSource):
     def __init__(self, root: Path, gate: Any, **keys: str | None) -> None:
         super().__init__(root, gate, **keys)
         self._info: dict[str, Any] | None = None
-        self._keys: adapter._Keys | None = None
+        self._keys: Keys | None = None
         self._done: set[int] = set()
         self._done_files: set[Path] = set()
         self._announced: dict[int, tuple[Path, int | None]] = {}
@@ -63,24 +77,24 @@ class LeRobotEpisodes(EpisodeSource):
         else:
             yield from self._poll_v3(progress)
 
-    def _resolve(self, file: Path) -> adapter._Keys:
+    def _resolve(self, file: Path) -> Keys:
         if self._keys is None:
-            names = adapter._schema_names(file, self.root)
-            self._keys = adapter._resolve_keys(
+            names = schema_names(file, self.root)
+            self._keys = resolve_keys(
                 names, file, self.root, action_key=self.action_key, state_key=self.state_key
             )
         return self._keys
 
-    def _batch(self, parts: list[adapter._Part]) -> EpisodeBatch:
-        columns = adapter._concat(parts, self._keys)
-        return adapter._assemble(self.root, self._info or {}, self.layout, self._keys, columns, [])
+    def _batch(self, parts: list[Part]) -> EpisodeBatch:
+        columns = concat_parts(parts, self._keys)
+        return assemble(self.root, self._info or {}, self.layout, self._keys, columns, [])
 
     # -- v2.1: a complete episode_XXXXXX.parquet is one episode ---------------------------------
     def _poll_v21(self, progress: Progress) -> Iterator[EpisodeRead]:
         files = [
             f
             for f in self._files((".parquet",), self.root / "data")
-            if adapter._EPISODE_FILE.fullmatch(f.name)
+            if EPISODE_FILE.fullmatch(f.name)
         ]
         for n_done, file in enumerate(files, start=1):
             if file not in self._done_files and self.gate.ready(file, "parquet"):
@@ -91,7 +105,7 @@ class LeRobotEpisodes(EpisodeSource):
     def _read_v21(self, file: Path) -> Iterator[EpisodeRead]:
         try:
             keys = self._resolve(file)
-            part = adapter._read_part(file, keys=keys, root=self.root, layout="v2.1", warnings=[])
+            part = read_part(file, keys=keys, root=self.root, layout="v2.1", warnings=[])
             batch = self._batch([part])
         except _READ_ERRORS as err:
             self._failed(file, err)
@@ -111,7 +125,7 @@ class LeRobotEpisodes(EpisodeSource):
         data_files = [
             f
             for f in self._files((".parquet",), self.root / "data")
-            if adapter._CHUNK_FILE.fullmatch(f.name)
+            if CHUNK_FILE.fullmatch(f.name)
         ]
         pending = self._pending_by_file(data_files, has_index=bool(index_files))
         for n_done, file in enumerate(data_files, start=1):
@@ -169,9 +183,7 @@ class LeRobotEpisodes(EpisodeSource):
             table = pq.read_table(file, columns=columns, filters=filters)
             table_rows = table.num_rows
             where = self._rel(file)
-            vectors = {
-                k: adapter._vector(table.column(k), key=k, where=where) for k in keys.optional
-            }
+            vectors = {k: column_vector(table.column(k), key=k, where=where) for k in keys.optional}
             index = vectors.get("episode_index")
             if index is None or table_rows == 0:
                 return
@@ -181,11 +193,11 @@ class LeRobotEpisodes(EpisodeSource):
             ]
             if not ready:
                 return
-            action = adapter._matrix(table.column(keys.action), key=keys.action, where=where)
+            action = column_matrix(table.column(keys.action), key=keys.action, where=where)
             state = None
             if keys.state:
-                state = adapter._matrix(table.column(keys.state), key=keys.state, where=where)
-            part = adapter._Part(table_rows, where, action, state, vectors)
+                state = column_matrix(table.column(keys.state), key=keys.state, where=where)
+            part = Part(table_rows, where, action, state, vectors)
             batch = self._batch([part])
         except _READ_ERRORS as err:
             self._failed(file, err)

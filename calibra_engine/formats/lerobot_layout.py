@@ -1,0 +1,397 @@
+"""LeRobot dataset layout: ``meta/info.json``, data-file discovery, column keys, metadata checks.
+
+Shared by :mod:`calibra_engine.formats.lerobot` (in memory),
+:mod:`calibra_engine.formats.lerobot_chunks` (streaming) and
+:mod:`calibra_engine.watch.lerobot_source` (live recording). Files are trusted over ``meta/``:
+disagreements become warnings.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine.batch import DatasetSource, EpisodeBatch
+from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
+from calibra_engine.formats._paths import relative_name, walk_files
+from calibra_engine.formats.arrow_columns import (
+    Columns,
+    Keys,
+    Part,
+    column_matrix,
+    column_vector,
+    gripper_extras,
+    row_order,
+    step_timestamps,
+)
+
+__all__ = [
+    "ACTION_KEYS",
+    "CHUNK_FILE",
+    "EPISODE_FILE",
+    "STATE_KEYS",
+    "assemble",
+    "check_episode_meta",
+    "check_totals",
+    "data_files",
+    "declared_fps_hz",
+    "feature_names",
+    "read_info",
+    "read_part",
+    "resolve_keys",
+]
+
+ACTION_KEYS = ("action", "actions")
+STATE_KEYS = ("observation.state", "state", "observation.states")
+EPISODE_FILE = re.compile(r"episode_(\d+)\.parquet")
+CHUNK_FILE = re.compile(r"file-(\d+)\.parquet")
+_NUMBER = re.compile(r"(\d+)")
+
+
+def read_info(root: Path) -> dict[str, Any]:
+    """Parsed ``meta/info.json`` of a LeRobot dataset root.
+
+    Raises
+    ------
+    DatasetError
+        The file is missing, unreadable, not valid JSON, or not a JSON object.
+    """
+    info_path = root / "meta" / "info.json"
+    if not root.is_dir():
+        raise DatasetError(
+            f"expected a LeRobot dataset directory (holding meta/info.json); {root} is a file",
+            path=root,
+        )
+    if not info_path.is_file():
+        found = sorted(p.name + ("/" if p.is_dir() else "") for p in root.iterdir())[:12]
+        raise DatasetError(
+            f"meta/info.json is missing in {root}: a LeRobot dataset needs it (codebase_version, "
+            f"fps, features); found top-level entries {found}",
+            path=info_path,
+        )
+    try:
+        info = json.loads(info_path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as err:
+        raise DatasetError(
+            f"meta/info.json in {root} is not valid JSON: {err.msg} at line {err.lineno} "
+            f"column {err.colno}",
+            path=info_path,
+        ) from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise DatasetError(f"cannot read meta/info.json in {root}: {err}", path=info_path) from err
+    if not isinstance(info, dict):
+        raise DatasetError(
+            f"meta/info.json in {root} must hold a JSON object; found {type(info).__name__}",
+            path=info_path,
+        )
+    return info
+
+
+def _numbers(path: Path) -> tuple[int, ...]:
+    return tuple(int(n) for n in _NUMBER.findall(path.as_posix()))
+
+
+def data_files(root: Path, info: dict[str, Any]) -> tuple[list[Path], str, list[str]]:
+    """Sorted data files, their layout (``"v2.1"`` or ``"v3.0"``) and warnings about them."""
+    data_dir = root / "data"
+    if not data_dir.is_dir():
+        raise DatasetError(f"expected a data/ directory in {root} next to meta/", path=root)
+    parquet = [f for f in walk_files(data_dir, root=root, max_depth=4) if f.suffix == ".parquet"]
+    per_episode = [f for f in parquet if EPISODE_FILE.fullmatch(f.name)]
+    multi = [f for f in parquet if CHUNK_FILE.fullmatch(f.name)]
+    declared = str(info.get("codebase_version", ""))
+    warnings: list[str] = []
+    if multi and (declared.startswith("v3") or not per_episode):
+        files, layout = sorted(multi, key=lambda f: (_numbers(f.relative_to(data_dir)), f)), "v3.0"
+    elif per_episode:
+        files, layout = sorted(per_episode, key=lambda f: (_numbers(Path(f.name)), f)), "v2.1"
+    else:
+        raise DatasetError(
+            f"no episode parquet files under data/ in {root}: expected "
+            "data/chunk-*/episode_*.parquet (v2.1) or data/chunk-*/file-*.parquet (v3.0); "
+            f"found {len(parquet)} other parquet files",
+            path=data_dir,
+        )
+    if declared and declared[:2] != layout[:2]:
+        warnings.append(
+            f"info.json declares codebase_version {declared}; files are {layout} layout"
+        )
+    n_ignored = len(parquet) - len(files)
+    if n_ignored:
+        warnings.append(f"ignored {n_ignored} parquet files under data/ not in the {layout} layout")
+    return files, layout, warnings
+
+
+def resolve_keys(
+    names: Sequence[str],
+    file: Path,
+    root: Path,
+    *,
+    action_key: str | None,
+    state_key: str | None,
+) -> Keys:
+    """Action, state and optional columns to read, checked against ``names``."""
+    where = relative_name(file, root)
+    if action_key is None:
+        action_key = next((k for k in ACTION_KEYS if k in names), None)
+        if action_key is None:
+            raise SchemaError(
+                f"no action column: expected one of {list(ACTION_KEYS)} (or pass action_key); "
+                f"found columns {list(names)} in {where}",
+                path=file,
+            )
+    elif action_key not in names:
+        raise SchemaError(
+            f"action_key '{action_key}' not found; columns in {where}: {list(names)}", path=file
+        )
+    if state_key is None:
+        state_key = next((k for k in STATE_KEYS if k in names), None)
+    elif state_key not in names:
+        raise SchemaError(
+            f"state_key '{state_key}' not found; columns in {where}: {list(names)}", path=file
+        )
+    optional = ("timestamp", "frame_index", "episode_index", "task_index")
+    return Keys(action_key, state_key, tuple(k for k in optional if k in names))
+
+
+def read_part(file: Path, *, keys: Keys, root: Path, layout: str, warnings: list[str]) -> Part:
+    """The ``keys`` columns of one data file (raises on a 0-row v2.1 episode file)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    where = relative_name(file, root)
+    wanted = [keys.action, *([keys.state] if keys.state else []), *keys.optional]
+    try:
+        with pq.ParquetFile(file) as parquet:
+            names = parquet.schema_arrow.names
+            missing = [c for c in wanted if c not in names]
+            if missing:
+                raise SchemaError(
+                    f"expected columns {missing} (present in the first data file); missing in "
+                    f"{where}, which has {names}",
+                    path=file,
+                )
+            # small per-episode files read faster without pyarrow's thread pool
+            table = parquet.read(columns=wanted, use_threads=layout != "v2.1")
+    except (pa.ArrowException, OSError) as err:
+        raise DatasetError(
+            f"cannot read {where}: {err}; expected a complete parquet file", path=file
+        ) from err
+    name_index = EPISODE_FILE.fullmatch(file.name)
+    if layout == "v2.1" and table.num_rows == 0:
+        episode = int(name_index.group(1)) if name_index else -1
+        raise EpisodeError(
+            f"episode {episode} in {where} has 0 rows; every episode needs at least one step",
+            episode_index=episode,
+        )
+    if layout == "v3.0" and table.num_rows == 0:
+        warnings.append(f"{where} has 0 rows")
+    vectors = {k: column_vector(table.column(k), key=k, where=where) for k in keys.optional}
+    if "episode_index" not in vectors and layout == "v2.1" and name_index:
+        vectors["episode_index"] = np.full(table.num_rows, int(name_index.group(1)), np.int64)
+    elif "episode_index" not in vectors:
+        raise SchemaError(
+            f"expected an 'episode_index' column in {where} (many episodes per file); found "
+            f"{table.column_names}",
+            path=file,
+        )
+    episodes = vectors["episode_index"]
+    action = column_matrix(
+        table.column(keys.action), key=keys.action, where=where, episodes=episodes
+    )
+    state = None
+    if keys.state:
+        state = column_matrix(
+            table.column(keys.state), key=keys.state, where=where, episodes=episodes
+        )
+    return Part(table.num_rows, where, action, state, vectors)
+
+
+def assemble(
+    root: Path,
+    info: dict[str, Any],
+    layout: str,
+    keys: Keys,
+    columns: Columns,
+    warnings: list[str],
+) -> EpisodeBatch:
+    """One EpisodeBatch from concatenated ``columns``: sorted, timed, named, cross-checked."""
+    vectors = dict(columns.vectors)
+    action, state = columns.action, columns.state
+    order = row_order(vectors["episode_index"], vectors.get("frame_index"))
+    if order is not None:
+        warnings.append("rows were not in (episode_index, frame_index) order; sorted them")
+        vectors = {k: v[order] for k, v in vectors.items()}
+        action = action[order]
+        state = None if state is None else state[order]
+    episodes = vectors["episode_index"].astype(np.int64, copy=False)
+    starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
+    offsets = np.r_[starts, columns.n_rows].astype(np.int64)
+    fps_hz = declared_fps_hz(info, warnings)
+    timestamp_s, synthesized = step_timestamps(vectors, offsets, fps_hz)
+    features = info.get("features") if isinstance(info.get("features"), dict) else {}
+    action_names = feature_names(features, keys.action, action.shape[1], warnings)
+    state_names = (
+        () if state is None else feature_names(features, keys.state, state.shape[1], warnings)
+    )
+    batch_episodes = episodes[starts]
+    lengths = np.diff(offsets)
+    warnings.extend(check_totals(info, batch_episodes.size, columns.n_rows))
+    warnings.extend(check_episode_meta(root, layout, batch_episodes, lengths))
+    return EpisodeBatch(
+        action=action,
+        state=state,
+        timestamp_s=timestamp_s,
+        offsets=offsets,
+        episode_index=batch_episodes,
+        task_index=vectors["task_index"][starts] if "task_index" in vectors else None,
+        fps_hz=fps_hz,
+        timestamps_synthesized=synthesized,
+        action_names=action_names,
+        state_names=state_names,
+        extras=gripper_extras(action, action_names, state, state_names),
+        source=DatasetSource("lerobot", str(root), str(info.get("codebase_version") or layout)),
+        warnings=tuple(warnings),
+    )
+
+
+def declared_fps_hz(info: dict[str, Any], warnings: list[str]) -> float | None:
+    """``info["fps"]`` in hertz, or None (with a warning) when missing or not positive."""
+    fps = info.get("fps")
+    if isinstance(fps, (int, float)) and not isinstance(fps, bool) and fps > 0:
+        return float(fps)
+    warnings.append(f"info.json declares no valid fps (found {fps!r}); fps_hz is unknown")
+    return None
+
+
+# -- metadata cross-checks: meta/ is a hint, the files are the truth -------------------------
+
+
+def feature_names(
+    features: dict[str, Any], key: str, width: int, warnings: list[str]
+) -> tuple[str, ...]:
+    """Names from ``features[key]["names"]``: flat list, nested ``[[...]]`` or ``{"motors": [...]}``."""
+    raw = features.get(key, {}).get("names") if isinstance(features.get(key), dict) else None
+    if isinstance(raw, dict):
+        raw = [
+            name for group in raw.values() for name in (group if isinstance(group, list) else [])
+        ]
+    elif isinstance(raw, list) and raw and all(isinstance(group, list) for group in raw):
+        raw = [name for group in raw for name in group]
+    if not isinstance(raw, list) or not raw:
+        return ()
+    if len(raw) != width:
+        warnings.append(
+            f"info.json features['{key}'] lists {len(raw)} names; the data has {width} values "
+            "per step; using generated names"
+        )
+        return ()
+    return tuple(str(name) for name in raw)
+
+
+def check_totals(info: dict[str, Any], n_episodes: int, n_steps: int) -> list[str]:
+    """Warnings where ``total_episodes`` / ``total_frames`` in info.json differ from the data."""
+    messages = []
+    for key, found, word in (
+        ("total_episodes", n_episodes, "episodes"),
+        ("total_frames", n_steps, "frames"),
+    ):
+        declared = info.get(key)
+        if isinstance(declared, int) and declared != found:
+            messages.append(f"info.json declares {declared} {word}, {found} found")
+    return messages
+
+
+def check_episode_meta(
+    root: Path, layout: str, episodes: NDArray[np.int64], lengths: NDArray[np.int64]
+) -> list[str]:
+    """Compare ``meta/episodes.jsonl`` (v2.1) or ``meta/episodes/*.parquet`` (v3.0) with the data."""
+    if layout == "v2.1":
+        source, table = "meta/episodes.jsonl", _episodes_jsonl(root / "meta" / "episodes.jsonl")
+    else:
+        source, table = (
+            "meta/episodes/*.parquet",
+            _episodes_parquet(root / "meta" / "episodes", root),
+        )
+    if isinstance(table, str):
+        return [table]
+    if table is None:
+        return []
+    meta_episodes, meta_lengths = table
+    messages = []
+    missing = np.setdiff1d(meta_episodes, episodes)
+    if missing.size or meta_episodes.size != episodes.size:
+        messages.append(
+            f"{source} lists {meta_episodes.size} episodes, {episodes.size} found in data/"
+            + (f" (missing: {_first(missing)})" if missing.size else "")
+        )
+    extra = np.setdiff1d(episodes, meta_episodes)
+    if extra.size:
+        messages.append(f"data/ holds episodes not listed in {source}: {_first(extra)}")
+    _, meta_at, data_at = np.intersect1d(meta_episodes, episodes, return_indices=True)
+    differ = np.flatnonzero(meta_lengths[meta_at] != lengths[data_at])
+    if differ.size:
+        shown = ", ".join(
+            f"episode {int(episodes[data_at[i]])}: {int(meta_lengths[meta_at[i]])} declared, "
+            f"{int(lengths[data_at[i]])} found"
+            for i in differ[:5]
+        )
+        more = f" and {differ.size - 5} more" if differ.size > 5 else ""
+        messages.append(
+            f"{source} lengths differ from the data for {differ.size} episodes ({shown}{more})"
+        )
+    return messages
+
+
+def _first(values: NDArray, n_shown: int = 10) -> str:
+    shown = ", ".join(str(int(v)) for v in values[:n_shown])
+    return shown + (f" and {values.size - n_shown} more" if values.size > n_shown else "")
+
+
+def _episodes_jsonl(path: Path) -> tuple[NDArray, NDArray] | str | None:
+    if not path.is_file():
+        return None
+    episodes, lengths = [], []
+    with path.open(encoding="utf-8") as lines:
+        for line_number, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
+            try:
+                record = json.loads(line)
+                episodes.append(int(record["episode_index"]))
+                lengths.append(int(record["length"]))
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+                return (
+                    f"meta/episodes.jsonl line {line_number} is not an episode record "
+                    f"({type(err).__name__}: {err}); episode lengths not cross-checked"
+                )
+    return np.asarray(episodes, np.int64), np.asarray(lengths, np.int64)
+
+
+def _episodes_parquet(directory: Path, root: Path) -> tuple[NDArray, NDArray] | str | None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not directory.is_dir():
+        return None
+    episodes, lengths = [], []
+    for file in (
+        f for f in walk_files(directory, root=root, max_depth=4) if f.suffix == ".parquet"
+    ):
+        try:
+            table = pq.read_table(file, columns=["episode_index", "length"])
+        except (pa.ArrowException, OSError, KeyError) as err:
+            return f"cannot read {relative_name(file, root)} ({err}); episode lengths not cross-checked"
+        episodes.append(
+            column_vector(table.column("episode_index"), key="episode_index", where=str(file))
+        )
+        lengths.append(column_vector(table.column("length"), key="length", where=str(file)))
+    if not episodes:
+        return None
+    return np.concatenate(episodes).astype(np.int64), np.concatenate(lengths).astype(np.int64)
