@@ -29,17 +29,13 @@ from calibra_engine.formats.arrow_columns import (
     Keys,
     column_matrix,
     column_vector,
-    gripper_extras,
-    row_order,
     schema_names,
-    step_timestamps,
 )
 from calibra_engine.formats.lerobot_layout import (
+    batch_from_rows,
     check_episode_meta,
     check_totals,
     data_files,
-    declared_fps_hz,
-    feature_names,
     read_info,
     resolve_keys,
 )
@@ -187,45 +183,27 @@ class LeRobotChunks:
         expected: NDArray,
         where: str,
     ) -> EpisodeBatch:
-        warnings: list[str] = []
-        order = row_order(vectors["episode_index"], vectors.get("frame_index"))
-        if order is not None:
-            warnings.append("rows were not in (episode_index, frame_index) order; sorted them")
-            vectors = {k: v[order] for k, v in vectors.items()}
-            action = action[order]
-            state = None if state is None else state[order]
-        episodes = vectors["episode_index"].astype(np.int64, copy=False)
-        starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
-        offsets = np.r_[starts, episodes.size].astype(np.int64)
         planned = np.asarray(expected)
-        if not np.array_equal(np.diff(offsets), planned):
-            raise DatasetError(
-                f"episodes in {where} are not contiguous runs of rows: expected "
-                f"{planned.size} episodes of {planned[:5].tolist()}... steps, found runs of "
-                f"{np.diff(offsets)[:5].tolist()}...; audit without --max-memory",
-                path=self.root,
-            )
-        fps_hz = declared_fps_hz(self.info, [])
-        timestamp_s, synthesized = step_timestamps(vectors, offsets, fps_hz)
-        features = self.info.get("features") if isinstance(self.info.get("features"), dict) else {}
-        action_names = feature_names(features, self.keys.action, action.shape[1], [])
-        state_names = (
-            () if state is None else feature_names(features, self.keys.state, state.shape[1], [])
-        )
-        return EpisodeBatch(
-            action=action,
-            state=state,
-            timestamp_s=timestamp_s,
-            offsets=offsets,
-            episode_index=episodes[starts],
-            task_index=vectors["task_index"][starts] if "task_index" in vectors else None,
-            fps_hz=fps_hz,
-            timestamps_synthesized=synthesized,
-            action_names=action_names,
-            state_names=state_names,
-            extras=gripper_extras(action, action_names, state, state_names),
+
+        def check_contiguous(_: NDArray[np.int64], lengths: NDArray[np.int64]) -> None:
+            if not np.array_equal(lengths, planned):
+                raise DatasetError(
+                    f"episodes in {where} are not contiguous runs of rows: expected "
+                    f"{planned.size} episodes of {planned[:5].tolist()}... steps, found runs "
+                    f"of {lengths[:5].tolist()}...; audit without --max-memory",
+                    path=self.root,
+                )
+
+        return batch_from_rows(
+            action,
+            state,
+            vectors,
+            info=self.info,
+            keys=self.keys,
             source=self.source,
-            warnings=tuple(warnings),
+            warnings=[],
+            metadata_warnings=False,
+            check_episodes=check_contiguous,
         )
 
 

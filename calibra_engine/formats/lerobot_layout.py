@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -213,17 +213,24 @@ def read_part(file: Path, *, keys: Keys, root: Path, layout: str, warnings: list
     return Part(table.num_rows, where, action, state, vectors)
 
 
-def assemble(
-    root: Path,
+def batch_from_rows(
+    action: NDArray,
+    state: NDArray | None,
+    vectors: dict[str, NDArray],
+    *,
     info: dict[str, Any],
-    layout: str,
     keys: Keys,
-    columns: Columns,
+    source: DatasetSource,
     warnings: list[str],
+    metadata_warnings: bool = True,
+    check_episodes: Callable[[NDArray[np.int64], NDArray[np.int64]], None] | None = None,
 ) -> EpisodeBatch:
-    """One EpisodeBatch from concatenated ``columns``: sorted, timed, named, cross-checked."""
-    vectors = dict(columns.vectors)
-    action, state = columns.action, columns.state
+    """One EpisodeBatch from concatenated rows: sorted, split into episodes, timed, named.
+
+    ``check_episodes(episode_index, lengths)`` runs once the episodes are known (it may add to
+    ``warnings`` or raise). ``metadata_warnings=False`` keeps info.json complaints (fps,
+    names) out of ``warnings``, for readers that call this once per chunk.
+    """
     order = row_order(vectors["episode_index"], vectors.get("frame_index"))
     if order is not None:
         warnings.append("rows were not in (episode_index, frame_index) order; sorted them")
@@ -232,32 +239,57 @@ def assemble(
         state = None if state is None else state[order]
     episodes = vectors["episode_index"].astype(np.int64, copy=False)
     starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
-    offsets = np.r_[starts, columns.n_rows].astype(np.int64)
-    fps_hz = declared_fps_hz(info, warnings)
+    offsets = np.r_[starts, episodes.size].astype(np.int64)
+    info_warnings = warnings if metadata_warnings else []
+    fps_hz = declared_fps_hz(info, info_warnings)
     timestamp_s, synthesized = step_timestamps(vectors, offsets, fps_hz)
     features = info.get("features") if isinstance(info.get("features"), dict) else {}
-    action_names = feature_names(features, keys.action, action.shape[1], warnings)
+    action_names = feature_names(features, keys.action, action.shape[1], info_warnings)
     state_names = (
-        () if state is None else feature_names(features, keys.state, state.shape[1], warnings)
+        () if state is None else feature_names(features, keys.state, state.shape[1], info_warnings)
     )
-    batch_episodes = episodes[starts]
-    lengths = np.diff(offsets)
-    warnings.extend(check_totals(info, batch_episodes.size, columns.n_rows))
-    warnings.extend(check_episode_meta(root, layout, batch_episodes, lengths))
+    if check_episodes is not None:
+        check_episodes(episodes[starts], np.diff(offsets))
     return EpisodeBatch(
         action=action,
         state=state,
         timestamp_s=timestamp_s,
         offsets=offsets,
-        episode_index=batch_episodes,
+        episode_index=episodes[starts],
         task_index=vectors["task_index"][starts] if "task_index" in vectors else None,
         fps_hz=fps_hz,
         timestamps_synthesized=synthesized,
         action_names=action_names,
         state_names=state_names,
         extras=gripper_extras(action, action_names, state, state_names),
-        source=DatasetSource("lerobot", str(root), str(info.get("codebase_version") or layout)),
+        source=source,
         warnings=tuple(warnings),
+    )
+
+
+def assemble(
+    root: Path,
+    info: dict[str, Any],
+    layout: str,
+    keys: Keys,
+    columns: Columns,
+    warnings: list[str],
+) -> EpisodeBatch:
+    """One EpisodeBatch from concatenated ``columns``, cross-checked against the metadata."""
+
+    def cross_check(episode_index: NDArray[np.int64], lengths: NDArray[np.int64]) -> None:
+        warnings.extend(check_totals(info, episode_index.size, columns.n_rows))
+        warnings.extend(check_episode_meta(root, layout, episode_index, lengths))
+
+    return batch_from_rows(
+        columns.action,
+        columns.state,
+        dict(columns.vectors),
+        info=info,
+        keys=keys,
+        source=DatasetSource("lerobot", str(root), str(info.get("codebase_version") or layout)),
+        warnings=warnings,
+        check_episodes=cross_check,
     )
 
 
