@@ -31,7 +31,6 @@ __all__ = [
     "ChunkContext",
     "ChunkSummary",
     "EpisodeSource",
-    "histogram_counts",
     "measure_context",
     "score_chunk",
 ]
@@ -192,35 +191,6 @@ class ChunkSummary:
     warnings: tuple[str, ...]
 
 
-def histogram_counts(
-    values: NDArray, offsets: NDArray[np.int64], low: NDArray, high: NDArray
-) -> NDArray[np.int32]:
-    """Per-episode counts on ``N_BINS`` equal bins over ``[low, high]`` per dimension.
-
-    The binning of :func:`calibra_engine.metrics.coverage.marginal_histograms` with a
-    given range: outliers go to the edge bins, a constant dimension to bin 0, non-finite
-    values are not counted.
-
-    Returns
-    -------
-    ndarray of shape (n_episodes, d, N_BINS), int32
-    """
-    n_episodes = offsets.size - 1
-    lengths = np.diff(offsets)
-    episode_bin = np.repeat(np.arange(n_episodes, dtype=np.int64) * N_BINS, lengths)
-    width = high - low
-    counts = np.empty((n_episodes, values.shape[1], N_BINS), dtype=np.int32)
-    for dim in range(values.shape[1]):  # loop over dimensions only; steps are vectorized
-        x = values[:, dim].astype(np.float64)
-        finite = np.isfinite(x)
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            scaled = np.where(width[dim] > 0, (x - low[dim]) / width[dim] * N_BINS, 0.0)
-        bins = np.clip(np.where(finite, scaled, 0.0), 0, N_BINS - 1).astype(np.int64)
-        flat = np.bincount((episode_bin + bins)[finite], minlength=n_episodes * N_BINS)
-        counts[:, dim, :] = flat.reshape(n_episodes, N_BINS)
-    return counts
-
-
 def _moments(batch: EpisodeBatch, context: ChunkContext) -> NDArray[np.float64]:
     """Per-episode [count, Σx, Σxxᵀ] of finite, range-normalized, centred actions."""
     values = batch.action.astype(np.float64) / context.reference.scales.action_range
@@ -265,7 +235,9 @@ def score_chunk(
         fingerprints = fingerprints @ context.fingerprint_basis
     state_counts = None
     if batch.state is not None and context.state_bins is not None:
-        state_counts = histogram_counts(batch.state, batch.offsets, *context.state_bins)
+        state_counts = coverage.histogram_counts(
+            batch.state, batch.offsets, *context.state_bins, n_bins=N_BINS
+        )
     return ChunkSummary(
         start=start,
         episode_index=np.asarray(batch.episode_index),
@@ -275,7 +247,9 @@ def score_chunk(
         dead_dims=np.asarray(metrics.dead_dims),
         content_hash=content_hash(batch),
         fingerprints=fingerprints.astype(np.float32),
-        action_counts=histogram_counts(batch.action, batch.offsets, *context.action_bins),
+        action_counts=coverage.histogram_counts(
+            batch.action, batch.offsets, *context.action_bins, n_bins=N_BINS
+        ),
         state_counts=state_counts,
         moments=_moments(batch, context),
         timestamps_synthesized=bool(batch.timestamps_synthesized),

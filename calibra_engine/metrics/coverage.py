@@ -27,6 +27,7 @@ __all__ = [
     "entropy_bits_from_counts",
     "entropy_bootstrap",
     "episode_novelty",
+    "histogram_counts",
     "marginal_histograms",
     "pca_explained_variance",
     "state_entropy_bits",
@@ -90,6 +91,46 @@ def _percentile_range(values: NDArray) -> tuple[NDArray[np.float64], NDArray[np.
     return low, high
 
 
+def histogram_counts(
+    values: NDArray,
+    offsets: NDArray[np.int64],
+    low: NDArray[np.float64],
+    high: NDArray[np.float64],
+    *,
+    n_bins: int = 32,
+) -> NDArray[np.int32]:
+    """Per-episode counts on ``n_bins`` equal bins over ``[low, high]`` per dimension.
+
+    Outliers land in the edge bins, a dimension with an empty range (constant) in bin 0;
+    non-finite values are not counted. :func:`marginal_histograms` takes the range from the
+    data; the streaming audit passes the range of its reference sample.
+
+    Parameters
+    ----------
+    values : ndarray of shape (n_steps, d)
+    offsets : ndarray of shape (n_episodes + 1,)
+    low, high : ndarray of shape (d,)
+    n_bins : int, default=32
+
+    Returns
+    -------
+    ndarray of shape (n_episodes, d, n_bins), int32
+    """
+    n_episodes = offsets.size - 1
+    episode_bin = np.repeat(np.arange(n_episodes, dtype=np.int64) * n_bins, np.diff(offsets))
+    width = high - low
+    counts = np.empty((n_episodes, values.shape[1], n_bins), dtype=np.int32)
+    for dim in range(values.shape[1]):  # loop over dimensions only; steps are vectorized
+        x = values[:, dim].astype(np.float64)
+        finite = np.isfinite(x)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            scaled = np.where(width[dim] > 0, (x - low[dim]) / width[dim] * n_bins, 0.0)
+        bins = np.clip(np.where(finite, scaled, 0.0), 0, n_bins - 1).astype(np.int64)
+        flat = np.bincount((episode_bin + bins)[finite], minlength=n_episodes * n_bins)
+        counts[:, dim, :] = flat.reshape(n_episodes, n_bins)
+    return counts
+
+
 def marginal_histograms(
     batch: EpisodeBatch, *, n_bins: int = 32, column: str = "action"
 ) -> MarginalHistograms:
@@ -120,17 +161,7 @@ def marginal_histograms(
         raise OptionError(f"n_bins must be at least 1; found {n_bins}")
     values = column_values(batch, column)
     low, high = _percentile_range(values)
-    width = high - low
-    episode_bin = batch.step_episode_position * n_bins
-    counts = np.empty((batch.n_episodes, values.shape[1], n_bins), dtype=np.int32)
-    for dim in range(values.shape[1]):  # loop over dimensions only; steps are vectorized
-        x = values[:, dim].astype(np.float64)
-        finite = np.isfinite(x)
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            scaled = np.where(width[dim] > 0, (x - low[dim]) / width[dim] * n_bins, 0.0)
-        bins = np.clip(np.where(finite, scaled, 0.0), 0, n_bins - 1).astype(np.int64)
-        flat = np.bincount((episode_bin + bins)[finite], minlength=batch.n_episodes * n_bins)
-        counts[:, dim, :] = flat.reshape(batch.n_episodes, n_bins)
+    counts = histogram_counts(values, batch.offsets, low, high, n_bins=n_bins)
     return MarginalHistograms(counts, low, high)
 
 
