@@ -93,13 +93,11 @@ class ChunkContext:
 
 
 def _absolute_fingerprints(batch: EpisodeBatch, reference: AuditReference) -> NDArray[np.float64]:
-    """Fingerprints on a common origin (trajectory_fingerprint centres on the batch median)."""
-    fingerprints = trajectory_fingerprint(
-        batch, n_points=N_FINGERPRINT_POINTS, scales=reference.scales
+    """Fingerprints on one origin (0) for every chunk, so chunks compare with each other."""
+    n_dims = batch.action.shape[1]
+    return trajectory_fingerprint(
+        batch, n_points=N_FINGERPRINT_POINTS, scales=reference.scales, center=np.zeros(n_dims)
     )
-    shift = dataset_median(batch.action) / reference.scales.action_range
-    fingerprints += np.tile(shift, N_FINGERPRINT_POINTS)
-    return fingerprints
 
 
 def _fingerprint_basis(fingerprints: NDArray[np.float64], n_components: int) -> NDArray:

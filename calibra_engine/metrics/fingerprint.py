@@ -96,6 +96,7 @@ def trajectory_fingerprint(
     n_points: int = 32,
     column: str = "action",
     scales: DatasetScales | None = None,
+    center: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """Resampled, normalized trajectory of every episode, flattened to one row each.
 
@@ -115,6 +116,10 @@ def trajectory_fingerprint(
         Per-step column of shape (n_steps, d).
     scales : DatasetScales or None, default=None
         Dataset scales; measured on ``batch`` when None.
+    center : ndarray of shape (d,) or None, default=None
+        Per-dimension origin subtracted before scaling; the median of ``batch`` when None.
+        Callers that compare fingerprints of different batches (watch, streaming) pass
+        one origin for all of them.
 
     Returns
     -------
@@ -148,7 +153,7 @@ def trajectory_fingerprint(
         samples -= low_values  # in place: (n_episodes, n_points, d) can be large
         samples *= fraction
         samples += low_values
-        samples -= dataset_median(values)
+        samples -= dataset_median(values) if center is None else center
         samples /= column_range(scales, column, n_dims)
     samples[bad] = np.nan
     return samples.reshape(batch.n_episodes, n_points * n_dims)

@@ -139,17 +139,10 @@ class IncrementalScorer:
         if so_far is None:
             self._index.rebuild(np.zeros((0, 0)), np.zeros(0, np.uint64))
         else:
-            fingerprints = trajectory_fingerprint(so_far, scales=self.reference.scales)
-            fingerprints += self._shift(so_far, fingerprints.shape[1])
+            fingerprints = trajectory_fingerprint(
+                so_far, scales=self.reference.scales, center=self._center
+            )
             self._index.rebuild(fingerprints, content_hash(so_far))
-
-    def _shift(self, batch: EpisodeBatch, n_features: int) -> NDArray[np.float64]:
-        """Re-centre fingerprints (centred on ``batch``'s median) on the reference median."""
-        from calibra_engine.metrics.fingerprint import dataset_median
-
-        n_dims = batch.action.shape[1]
-        shift = (dataset_median(batch.action) - self._center) / self.reference.scales.action_range
-        return np.tile(shift, n_features // n_dims)
 
     def score(self, batch: EpisodeBatch) -> list[EpisodeScore]:
         """Score every episode of ``batch`` (new episodes, in order) and add them.
@@ -169,8 +162,9 @@ class IncrementalScorer:
         report = audit_batch(
             batch, claims=self.claims, reference=self.reference, dataset_metrics=False
         )
-        fingerprints = trajectory_fingerprint(batch, scales=self.reference.scales)
-        fingerprints += self._shift(batch, fingerprints.shape[1])
+        fingerprints = trajectory_fingerprint(
+            batch, scales=self.reference.scales, center=self._center
+        )
         hashes = content_hash(batch)
         scores = []
         for position, result in enumerate(report.episodes):
