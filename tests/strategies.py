@@ -6,7 +6,6 @@ build the arrays with a seeded numpy generator, so examples are cheap and reprod
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -65,16 +64,8 @@ def batch_from_episodes(
 
 
 def batch_scales(batch: EpisodeBatch) -> DatasetScales:
-    """``dataset_scales(batch)`` without numpy's RuntimeWarnings (a scales.py bug).
-
-    scales.py's ``np.errstate`` does not silence ``nanmedian``'s ``warnings.warn`` for
-    batches with no moving step (all one-step episodes, constant columns), and its
-    ``step_diff`` of ±inf runs outside the errstate; reported to the lead. Remove this
-    wrapper once scales.py handles both.
-    """
-    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
-        warnings.filterwarnings("ignore", "All-NaN slice encountered", RuntimeWarning)
-        return dataset_scales(batch)
+    """``dataset_scales(batch)`` (kept as the tests' one entry point to the scales)."""
+    return dataset_scales(batch)
 
 
 def smooth_actions(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,7 +102,7 @@ def smoothness_scales(
     Watch mode should measure these once on the dataset so far and pass them to
     :func:`jerk_spikes` / :func:`velocity_discontinuities`, like ``DatasetScales``.
     """
-    scales = _measured_scales(batch) if scales is None else scales
+    scales = dataset_scales(batch) if scales is None else scales
     step, _ = _column_scales(batch, column, scales)
     values = _values(batch, column)
     third = np.abs(_third_difference(values, batch.offsets))
@@ -115,13 +114,6 @@ def smoothness_scales(
     speed_scale = _finite_quantile(speed, SPEED_QUANTILE)
     speed_scale = speed_scale if np.isfinite(speed_scale) and speed_scale > 0 else 1.0
     return SmoothnessScales(step=np.asarray(step, np.float64), jerk=jerk, speed=speed_scale)
-
-
-def _measured_scales(batch: EpisodeBatch) -> DatasetScales:
-    """``dataset_scales`` with its ±inf / all-NaN RuntimeWarnings silenced (scales.py bug)."""
-    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
-        warnings.filterwarnings("ignore", "All-NaN slice encountered", RuntimeWarning)
-        return dataset_scales(batch)
 
 
 # -- LDLJ ------------------------------------------------------------------------------------
@@ -221,7 +213,7 @@ def ldlj(
     """
     if window_s is not None:
         return ldlj_windowed(batch, column=column, scales=scales, window_s=window_s)
-    scales = _measured_scales(batch) if scales is None else scales
+    scales = dataset_scales(batch) if scales is None else scales
     _, range_scale = _column_scales(batch, column, scales)
     values = _values(batch, column) / range_scale
     return ldlj_segments(values, batch.timestamp_s, batch.offsets)
@@ -268,7 +260,7 @@ def ldlj_windowed(
     """
     if not window_s > 0:
         raise OptionError(f"window_s must be > 0 seconds; found {window_s}")
-    scales = _measured_scales(batch) if scales is None else scales
+    scales = dataset_scales(batch) if scales is None else scales
     _, range_scale = _column_scales(batch, column, scales)
     window_steps = max(round(window_s / scales.nominal_dt_s), 4)
     lengths = batch.lengths

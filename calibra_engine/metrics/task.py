@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,13 +33,6 @@ __all__ = [
 ]
 
 OPEN_LEVEL, CLOSED_LEVEL = 0.4, 0.6  # hysteresis band on the [0, 1] closedness
-
-
-def _measured_scales(batch: EpisodeBatch) -> DatasetScales:
-    """``dataset_scales`` with its ±inf / all-NaN RuntimeWarnings silenced (scales.py bug)."""
-    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
-        warnings.filterwarnings("ignore", "All-NaN slice encountered", RuntimeWarning)
-        return dataset_scales(batch)
 
 
 # -- gripper ----------------------------------------------------------------------------------
@@ -201,7 +193,7 @@ def gripper_events(
         return GripperEvents(
             nan, nan.copy(), np.full(n_episodes, -1), StepRanges.empty(), False, None
         )
-    scales = _measured_scales(batch) if scales is None else scales
+    scales = dataset_scales(batch) if scales is None else scales
     pooled = gripper_scale(values) if pooled is None else pooled
     closedness = np.clip((values - pooled.low) / (pooled.high - pooled.low), 0.0, 1.0)
     closedness = closedness if pooled.closed_is_high else 1.0 - closedness
@@ -311,7 +303,7 @@ def truncated(
     """
     if np.shape(short) != (batch.n_episodes,):
         raise SchemaError(f"short must have shape ({batch.n_episodes},); found {np.shape(short)}")
-    scales = _measured_scales(batch) if scales is None else scales
+    scales = dataset_scales(batch) if scales is None else scales
     if column == "state" and (batch.state is None or scales.state_range is None):
         raise SchemaError("expected a state column for truncation; the batch has none")
     values = batch.action if column == "action" else batch.state
@@ -354,7 +346,7 @@ def final_speed(
     """
     if n_steps < 1:
         raise OptionError(f"n_steps must be at least 1; found {n_steps}")
-    scales = _measured_scales(batch) if scales is None else scales
+    scales = dataset_scales(batch) if scales is None else scales
     with np.errstate(invalid="ignore"):
         speed = np.sqrt(
             np.sum((step_diff(batch.action, batch.offsets) / scales.action_step) ** 2, 1)
@@ -442,7 +434,7 @@ def idle_segments(
     """
     if speed_threshold < 0:
         raise OptionError(f"speed_threshold must be ≥ 0; found {speed_threshold}")
-    scales = _measured_scales(batch) if scales is None else scales
+    scales = dataset_scales(batch) if scales is None else scales
     offsets, lengths = batch.offsets, batch.lengths
     step = step_diff(_finite(batch.action), offsets) / scales.action_step
     speed = np.sqrt(np.sum(step**2, axis=1))
