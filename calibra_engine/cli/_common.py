@@ -8,9 +8,22 @@ import sys
 from calibra_engine.atomic import write_text_atomic
 from calibra_engine.batch import EpisodeBatch
 
-__all__ = ["add_dataset_arguments", "load_with_progress", "write_text_atomic"]
+__all__ = ["add_command", "add_dataset_arguments", "load_with_progress", "write_text_atomic"]
 
 FORMATS = ("auto", "lerobot", "hdf5", "mcap", "rlds")
+
+
+def add_command(
+    commands: argparse._SubParsersAction, name: str, *, help: str, epilog: str
+) -> argparse.ArgumentParser:
+    """A sub-command whose ``--help`` shows ``help`` and the examples in ``epilog`` verbatim."""
+    return commands.add_parser(
+        name,
+        help=help,
+        description=help,
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:

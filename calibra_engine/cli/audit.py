@@ -6,7 +6,12 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from calibra_engine.cli._common import add_dataset_arguments, load_with_progress, write_text_atomic
+from calibra_engine.cli._common import (
+    add_command,
+    add_dataset_arguments,
+    load_with_progress,
+    write_text_atomic,
+)
 
 if TYPE_CHECKING:
     from calibra_engine.report import DiagnosticReport
@@ -30,13 +35,7 @@ exit codes: 0 audit ran (whatever it found), 2 the dataset or an option is unusa
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``audit`` sub-command."""
-    parser = commands.add_parser(
-        "audit",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "audit", help=HELP, epilog=EPILOG)
     add_dataset_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the full JSON report to stdout")
     parser.add_argument("--out", metavar="FILE.json", help="write the full JSON report to a file")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from calibra_engine.cli._common import add_command
 from calibra_engine.cli._scoring import POLICY_CHOICES
 
 __all__ = ["register"]
@@ -22,13 +23,7 @@ latest version (--weights default|latest|VERSION).
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``calibrate`` sub-command."""
-    parser = commands.add_parser(
-        "calibrate",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "calibrate", help=HELP, epilog=EPILOG)
     parser.add_argument("--policy", choices=POLICY_CHOICES, help="default: every eligible one")
     parser.set_defaults(handler=run)
 

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from calibra_engine.cli._common import add_dataset_arguments, load_with_progress
+from calibra_engine.cli._common import add_command, add_dataset_arguments, load_with_progress
 from calibra_engine.cli._scoring import add_policy_arguments
 
 __all__ = ["register"]
@@ -25,13 +25,7 @@ exit codes: 0 pass, 1 fail (the failed claims are listed), 2 error.
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``certify`` sub-command."""
-    parser = commands.add_parser(
-        "certify",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "certify", help=HELP, epilog=EPILOG)
     add_dataset_arguments(parser)
     add_policy_arguments(parser, policy_help="policy family for --min-score")
     parser.add_argument("--min-score", type=float, help="minimum predicted score (0-100)")

@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from calibra_engine.cli._common import add_command
+
 __all__ = ["register"]
 
 HELP = "list claims with evidence (recomputed from the reference profiles) and confidence"
@@ -24,13 +26,7 @@ exit codes: 0 listed, 2 a claim/profile file is malformed or the ratio rule is b
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``claims`` sub-command."""
-    parser = commands.add_parser(
-        "claims",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "claims", help=HELP, epilog=EPILOG)
     parser.add_argument("--json", action="store_true", help="print JSON")
     parser.add_argument("--verbose", "-v", action="store_true", help="show every evidence line")
     parser.set_defaults(handler=run)

@@ -7,6 +7,8 @@ import json
 import sys
 from types import SimpleNamespace
 
+from calibra_engine.cli._common import add_command
+
 __all__ = ["register"]
 
 HELP = "compare two datasets: per-metric difference B - A with a 95 percent bootstrap CI"
@@ -21,13 +23,7 @@ Episodes of A and B are resampled independently; '*' marks a CI that excludes ze
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``compare`` sub-command."""
-    parser = commands.add_parser(
-        "compare",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "compare", help=HELP, epilog=EPILOG)
     parser.add_argument("path_a", metavar="A", help="first dataset")
     parser.add_argument("path_b", metavar="B", help="second dataset")
     parser.add_argument("--format", default="auto", help="format of both (default auto)")

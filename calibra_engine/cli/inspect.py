@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from calibra_engine.cli._common import FORMATS
+from calibra_engine.cli._common import FORMATS, add_command
 
 __all__ = ["register"]
 
@@ -24,13 +24,7 @@ its gRPC server on --rerun-port + 1. Both bind 127.0.0.1 by default. Ctrl-C stop
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``inspect`` sub-command."""
-    parser = commands.add_parser(
-        "inspect",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "inspect", help=HELP, epilog=EPILOG)
     parser.add_argument(
         "path", metavar="PATH", nargs="?", help="dataset directory or file (default: the demo)"
     )

@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from calibra_engine.cli._common import add_command
+
 __all__ = ["register"]
 
 HELP = "list, export or import recorded training outcomes (JSONL)"
@@ -20,13 +22,7 @@ examples:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``outcomes`` sub-command."""
-    parser = commands.add_parser(
-        "outcomes",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "outcomes", help=HELP, epilog=EPILOG)
     parser.add_argument("action", choices=("list", "export", "import"))
     parser.add_argument("file", nargs="?", metavar="FILE.jsonl", help="for export/import")
     parser.add_argument("--json", action="store_true", help="list: print JSON lines")

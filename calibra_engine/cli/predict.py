@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from calibra_engine.cli._common import add_dataset_arguments, load_with_progress
+from calibra_engine.cli._common import add_command, add_dataset_arguments, load_with_progress
 from calibra_engine.cli._scoring import POLICY_CHOICES, add_policy_arguments, format_prediction
 
 __all__ = ["register"]
@@ -26,13 +26,7 @@ exit codes: 0 ok, 2 the dataset or an option is unusable.
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``predict`` sub-command."""
-    parser = commands.add_parser(
-        "predict",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "predict", help=HELP, epilog=EPILOG)
     add_dataset_arguments(parser)
     add_policy_arguments(parser, policy_help="policy family (default: all four)")
     parser.add_argument("--k", type=int, default=5, help="nearest outcomes to blend (default 5)")

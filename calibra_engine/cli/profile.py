@@ -9,7 +9,12 @@ import re
 import sys
 from pathlib import Path
 
-from calibra_engine.cli._common import add_dataset_arguments, load_with_progress, write_text_atomic
+from calibra_engine.cli._common import (
+    add_command,
+    add_dataset_arguments,
+    load_with_progress,
+    write_text_atomic,
+)
 
 __all__ = ["register"]
 
@@ -28,13 +33,7 @@ _NAME = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``profile`` sub-command."""
-    parser = commands.add_parser(
-        "profile",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "profile", help=HELP, epilog=EPILOG)
     add_dataset_arguments(parser)
     parser.add_argument("--name", required=True, help="profile name (lowercase, digits, _ . -)")
     parser.add_argument(

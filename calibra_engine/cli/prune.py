@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from calibra_engine.cli._common import add_dataset_arguments, load_with_progress
+from calibra_engine.cli._common import add_command, add_dataset_arguments, load_with_progress
 from calibra_engine.coreset.strategies import STRATEGIES
 
 __all__ = ["parse_keep", "register"]
@@ -38,13 +38,7 @@ def parse_keep(text: str) -> float | int:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``prune`` sub-command."""
-    parser = commands.add_parser(
-        "prune",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "prune", help=HELP, epilog=EPILOG)
     add_dataset_arguments(parser)
     parser.add_argument(
         "--keep", type=parse_keep, default=0.3, help="fraction or count to keep (default 0.3)"

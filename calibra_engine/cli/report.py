@@ -5,7 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from calibra_engine.cli._common import add_dataset_arguments, load_with_progress, write_text_atomic
+from calibra_engine.cli._common import (
+    add_command,
+    add_dataset_arguments,
+    load_with_progress,
+    write_text_atomic,
+)
 from calibra_engine.cli._scoring import POLICY_CHOICES, add_class_argument
 
 __all__ = ["register"]
@@ -19,13 +24,7 @@ examples:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``report`` sub-command."""
-    parser = commands.add_parser(
-        "report",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "report", help=HELP, epilog=EPILOG)
     add_dataset_arguments(parser)
     parser.add_argument("--html", required=True, metavar="OUT.html", help="file to write")
     add_class_argument(parser)

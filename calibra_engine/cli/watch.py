@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from calibra_engine.cli._common import add_command
+
 __all__ = ["register", "run"]
 
 HELP = "score each new episode as it is recorded and tell the operator what to fix"
@@ -25,13 +27,7 @@ SUMMARY_EVERY_N = 10
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``watch`` sub-command."""
-    parser = commands.add_parser(
-        "watch",
-        help=HELP,
-        description=HELP,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(commands, "watch", help=HELP, epilog=EPILOG)
     parser.add_argument("path", metavar="DIR", nargs="?", help="directory being recorded into")
     parser.add_argument(
         "--format",
