@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent))
 
 from calibra_engine.batch import DatasetSource, EpisodeBatch, offsets_from_lengths  # noqa: E402
-from calibra_engine.faultinject import inject  # noqa: E402
+from calibra_engine.faultinject import DETECTED_BY, inject  # noqa: E402
 from calibra_engine.formats.lerobot_write import write_lerobot_v3  # noqa: E402
 
 FPS_HZ = 30.0
@@ -44,19 +44,7 @@ FAULTS = {
     58: "idle_start",
 }
 TWINS = {37: 3, 41: 10}
-EXPECTED_FLAG = {
-    "jerk_spikes": "jerk_spikes",
-    "dropped_frames": "dropped_frames",
-    "timestamp_jitter": "timestamp_jitter",
-    "frozen_block": "frozen_block",
-    "zeroed_block": "zeroed_block",
-    "near_duplicate": "near_duplicate",
-    "exact_duplicate": "exact_duplicate",
-    "truncation": "truncated",
-    "nan_values": "non_finite",
-    "dead_dimension": "dead_dimension",
-    "idle_start": "idle",
-}
+EXPECTED_FLAG = {kind: flags[0] for kind, flags in DETECTED_BY.items()} | {"idle_start": "idle"}
 
 
 def minimum_jerk(n_steps: int) -> np.ndarray:

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "DETECTED_BY",
     "FAULT_KINDS",
     "Injected",
     "inject",
@@ -31,6 +32,23 @@ FAULT_KINDS = (
     "nan_values",
     "dead_dimension",
 )
+
+
+# fault kind -> the audit flag kinds any of which detects it (the first is the specific one).
+# A truncated episode is always short; whether it is also "truncated" (ends far from the usual
+# end state, or mid-motion) depends on how much the dataset's endings vary.
+DETECTED_BY = {
+    "jerk_spikes": ("jerk_spikes",),
+    "dropped_frames": ("dropped_frames",),
+    "timestamp_jitter": ("timestamp_jitter",),
+    "frozen_block": ("frozen_block",),
+    "zeroed_block": ("zeroed_block",),
+    "near_duplicate": ("near_duplicate",),
+    "exact_duplicate": ("exact_duplicate",),
+    "truncation": ("truncated", "short_episode"),
+    "nan_values": ("non_finite",),
+    "dead_dimension": ("dead_dimension",),
+}
 
 
 @dataclass(frozen=True)

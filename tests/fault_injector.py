@@ -12,23 +12,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.faultinject import FAULT_KINDS, inject
+from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject
 
-# fault kind -> the audit flag kinds any of which detects it. A truncated episode is always
-# short; whether it is also "truncated" (ends far from the usual end state) depends on how
-# much the dataset's end states vary (G1's vary as much as its truncations do).
-EXPECTED_FLAG = {
-    "jerk_spikes": ("jerk_spikes",),
-    "dropped_frames": ("dropped_frames",),
-    "timestamp_jitter": ("timestamp_jitter",),
-    "frozen_block": ("frozen_block",),
-    "zeroed_block": ("zeroed_block",),
-    "near_duplicate": ("near_duplicate",),
-    "exact_duplicate": ("exact_duplicate",),
-    "truncation": ("truncated", "short_episode"),
-    "nan_values": ("non_finite",),
-    "dead_dimension": ("dead_dimension",),
-}
+EXPECTED_FLAG = DETECTED_BY
 assert set(EXPECTED_FLAG) == set(FAULT_KINDS)
 
 
