@@ -126,12 +126,19 @@ def run(args: argparse.Namespace) -> int:
     document = coreset_document(
         plan, selection, dataset_path=args.path, keep=args.keep, summary=summary
     )
+    n_kept = len(selection.selected)
     if args.out:
-        write_coreset_list(
+        written = write_coreset_list(
             plan, selection, args.out, dataset_path=args.path, keep=args.keep, summary=summary
         )
+        sys.stderr.write(f"wrote the {n_kept} kept episode indices to {written}\n")
     if args.export_dataset:
-        export_filtered_dataset(args.path, batch, selection, args.export_dataset, force=args.force)
+        out_dir = export_filtered_dataset(
+            args.path, batch, selection, args.export_dataset, force=args.force
+        )
+        sys.stderr.write(
+            f"wrote a copy of the dataset with the {n_kept} kept episodes to {out_dir}\n"
+        )
     if args.json:
         sys.stdout.write(json.dumps(document, indent=2, allow_nan=False) + "\n")
     else:

@@ -17,6 +17,31 @@ def _fmt(value: float | None) -> str:
     return f"{value:.4g}"
 
 
+def _metrics_table(report: DiagnosticReport) -> object:
+    """Metrics grouped under one heading row per axis; metric names are never cut.
+
+    Without an axis column the table fits 80 columns (the longest name,
+    ``velocity_discontinuity_rate``, plus value, CI and unit take 76); the CI wraps at
+    its comma on narrower terminals.
+    """
+    from itertools import groupby
+
+    from rich.table import Table
+
+    table = Table(title="dataset metrics (mean over episodes, 95% bootstrap CI over episodes)")
+    table.add_column("axis / metric", no_wrap=True)
+    table.add_column("value", justify="right", no_wrap=True)
+    table.add_column("95% CI", justify="right")
+    table.add_column("unit")
+    ordered = sorted(report.metrics.items(), key=lambda kv: (kv[1].axis, kv[0]))
+    for axis, group in groupby(ordered, key=lambda kv: kv[1].axis):
+        table.add_row(f"[bold]{axis}[/bold]", "", "", "")
+        for name, m in group:
+            ci = f"[{_fmt(m.ci95[0])}, {_fmt(m.ci95[1])}]"
+            table.add_row(f"  {name}", _fmt(m.value), ci, m.unit)
+    return table
+
+
 def print_audit(report: DiagnosticReport, *, n_worst: int = 10) -> None:
     """Print the audit summary: dataset facts, metrics per axis with CIs, worst episodes."""
     from rich.console import Console
@@ -31,13 +56,7 @@ def print_audit(report: DiagnosticReport, *, n_worst: int = 10) -> None:
     )
     for warning in d.get("warnings", []):
         console.print(f"[yellow]warning:[/yellow] {warning}")
-    table = Table(title="dataset metrics (mean over episodes, 95% bootstrap CI over episodes)")
-    for column in ("axis", "metric", "value", "95% CI", "unit"):
-        table.add_column(column, justify="right" if column in ("value", "95% CI") else "left")
-    for name, m in sorted(report.metrics.items(), key=lambda kv: (kv[1].axis, kv[0])):
-        ci = f"[{_fmt(m.ci95[0])}, {_fmt(m.ci95[1])}]"
-        table.add_row(m.axis, name, _fmt(m.value), ci, m.unit)
-    console.print(table)
+    console.print(_metrics_table(report))
     counts = report.verdict_counts()
     console.print(
         "verdicts: " + "  ".join(f"[{_VERDICT_STYLE[v]}]{v} {n}[/]" for v, n in counts.items())
