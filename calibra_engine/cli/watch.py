@@ -122,18 +122,27 @@ def run(args: argparse.Namespace) -> int:
         options=options,
     )
     watcher.on_message(_note)
-    watcher.on_episode(_printer(args.json))
+    show = _printer(args.json)
     n_shown = 0
+
+    def on_episode(scored: object) -> None:
+        # the running summary is printed as the episodes are scored, so each one says how
+        # far the scan got; --once prints only the final one
+        nonlocal n_shown
+        show(scored)
+        n_shown += 1
+        if not args.once and n_shown % SUMMARY_EVERY_N == 0:
+            _show_summary(watcher.summary(), as_json=args.json)
+
+    watcher.on_episode(on_episode)
     try:
         for _ in watcher.episodes(once=args.once, progress=_scan_progress):
-            n_shown += 1
-            if n_shown % SUMMARY_EVERY_N == 0:
-                _show_summary(watcher.summary(), as_json=args.json)
+            pass
     except KeyboardInterrupt:
         _note("stopped")
     finally:
         watcher.close()
-    if n_shown % SUMMARY_EVERY_N or n_shown == 0:  # not just printed
+    if args.once or n_shown % SUMMARY_EVERY_N or n_shown == 0:  # not just printed
         _show_summary(watcher.summary(), as_json=args.json)
     return 0
 

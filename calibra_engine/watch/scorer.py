@@ -68,6 +68,11 @@ class WatchSummary:
         }
 
 
+def _ordinal(n: int) -> str:
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def _number(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
@@ -103,6 +108,8 @@ class IncrementalScorer:
         self._center = np.zeros(0)
         self._index = FingerprintIndex()
         self._spike_rates: list[float] = []
+        self._sources: list[str] = []  # per scored episode, in index order ("" when unknown)
+        self._indices: list[int] = []  # per scored episode: its source episode_index
         self._verdicts: dict[str, int] = {"PASS": 0, "WARN": 0, "FAIL": 0}
 
     @property
@@ -144,8 +151,12 @@ class IncrementalScorer:
             )
             self._index.rebuild(fingerprints, content_hash(so_far))
 
-    def score(self, batch: EpisodeBatch) -> list[EpisodeScore]:
+    def score(self, batch: EpisodeBatch, *, sources: list[str] | None = None) -> list[EpisodeScore]:
         """Score every episode of ``batch`` (new episodes, in order) and add them.
+
+        ``sources`` names where each episode came from (a file, relative to the watched
+        directory); a duplicate message names the earlier twin's file whenever its episode
+        number alone is ambiguous (a copied file keeps its internal episode number).
 
         Raises
         ------
@@ -167,6 +178,7 @@ class IncrementalScorer:
         )
         hashes = content_hash(batch)
         scores = []
+        names = list(sources) if sources is not None else [""] * batch.n_episodes
         for position, result in enumerate(report.episodes):
             values = {name: float(v[position]) for name, v in report.per_episode.items()}
             result = self._with_prior_duplicates(
@@ -175,6 +187,8 @@ class IncrementalScorer:
             scores.append(EpisodeScore(result, values, f"{int(hashes[position]):016x}"))
         for position in range(batch.n_episodes):
             self._index.add(fingerprints[position], int(hashes[position]))
+            self._sources.append(names[position])
+            self._indices.append(int(batch.episode_index[position]))
             self.record(scores[position].result, scores[position].values)
         self._parts.append(batch)
         return scores
@@ -192,15 +206,29 @@ class IncrementalScorer:
             index_position -= part.n_episodes
         raise IndexError(index_position)
 
+    def twin_name(self, index_position: int, episode_index: int) -> str:
+        """How a duplicate message names the earlier episode at ``index_position``.
+
+        Its episode number, plus its file when the number alone is ambiguous: the new
+        episode (``episode_index``) has the same number, or several earlier episodes do.
+        """
+        number = self._indices[index_position]
+        ambiguous = number == episode_index or self._indices.count(number) > 1
+        source = self._sources[index_position]
+        if not ambiguous:
+            return str(number)
+        where = source or f"the {_ordinal(index_position + 1)} episode scored"
+        return f"{number} ({where})"
+
     def _exact_twin(self, action: NDArray[np.float32], content_hash: int) -> int | None:
         bits = (action + np.float32(0)).view(np.uint32)  # -0.0 == 0.0, as content_hash
         for candidate in self._index.same_hash(content_hash):
-            other, episode_index = self._episode_action(candidate)
+            other, _ = self._episode_action(candidate)
             if (
                 other.shape == action.shape
                 and ((other + np.float32(0)).view(np.uint32) == bits).all()
             ):
-                return episode_index
+                return candidate
         return None
 
     def _with_prior_duplicates(
@@ -222,16 +250,18 @@ class IncrementalScorer:
             scale = typical if math.isfinite(typical) and typical > 0 else 1.0
             values["novelty"] = nearest.distance / scale
         flag = None
+        episode_index = int(batch.episode_index[position])
         if twin is not None:
             values["is_exact_duplicate"] = 1.0
-            flag = self._flag("is_exact_duplicate", batch, position, 1.0, twin)
+            name = self.twin_name(twin, episode_index)
+            flag = self._flag("is_exact_duplicate", batch, position, 1.0, name)
         elif nearest.distance <= self._index.near_radius:
             previous = values.get("near_duplicate_distance", math.inf)
             if nearest.distance < previous:
                 values["near_duplicate_distance"] = nearest.distance
-                _, twin_index = self._episode_action(nearest.position)
+                name = self.twin_name(nearest.position, episode_index)
                 flag = self._flag(
-                    "near_duplicate_distance", batch, position, nearest.distance, twin_index
+                    "near_duplicate_distance", batch, position, nearest.distance, name
                 )
         if flag is None:
             return result
@@ -241,7 +271,7 @@ class IncrementalScorer:
         return replace(result, verdict=verdict, flags=tuple(flags))
 
     def _flag(
-        self, metric: str, batch: EpisodeBatch, position: int, value: float, twin: int
+        self, metric: str, batch: EpisodeBatch, position: int, value: float, twin: str
     ) -> Flag | None:
         claim = self.claims.for_metric(metric)
         check = next((c for c in self.claims.checks if c.metric == metric), None)

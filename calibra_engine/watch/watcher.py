@@ -146,6 +146,7 @@ class Watcher:
         self.log = None if log is None else EpisodeLog(log)
         self.layout: str | None = None
         self._source = None
+        self._seen_indices: set[int] = set()
         self.feed = ChangeFeed()
         self.mode = "not started"
 
@@ -183,23 +184,26 @@ class Watcher:
                 scored.append(episode)
         return scored
 
-    def _label(self, read: EpisodeRead) -> str:
+    def _label(self, read: EpisodeRead, *, repeated: bool) -> str:
+        """``ep 12``; with the file name unless the layout's numbers are unique (LeRobot)."""
         index = int(read.batch.episode_index[0])
-        return (
-            f"ep {index}" if self.layout == "lerobot" else f"ep {index} ({Path(read.source).name})"
-        )
+        if self.layout == "lerobot" and not repeated:
+            return f"ep {index}"
+        return f"ep {index} ({Path(read.source).name})"
 
     def _score(self, read: EpisodeRead) -> ScoredEpisode | None:
         index = int(read.batch.episode_index[0])
+        repeated = index in self._seen_indices  # e.g. a copied file keeps its episode number
         try:
-            score = self.scorer.score(read.batch)[0]
+            score = self.scorer.score(read.batch, sources=[read.source])[0]
         except CalibraError as err:
             self._message(f"skipped {read.source} (episode {index}): {err}")
             return None
         if self.log is not None and (read.source, index, score.content_hash) in self.log:
             return None  # logged before a restart: part of the dataset so far, not reported again
+        self._seen_indices.add(index)
         line = operator_line(
-            self._label(read),
+            self._label(read, repeated=repeated),
             score.result,
             score.values,
             timestamp_s=read.batch.timestamp_s,
