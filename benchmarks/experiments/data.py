@@ -115,9 +115,13 @@ def resample_to_length(batch: EpisodeBatch, n_steps: int) -> EpisodeBatch:
 
 
 def inject_pool_faults(
-    pool: EpisodeBatch, *, seed: int, rate: float = 0.2
+    pool: EpisodeBatch,
+    *,
+    seed: int,
+    rate: float = 0.2,
+    kinds: tuple[str, ...] = POOL_FAULT_KINDS,
 ) -> tuple[EpisodeBatch, NDArray[np.int64]]:
-    """Replace ``rate`` of the pool's episodes by faulty versions (``POOL_FAULT_KINDS``).
+    """Replace ``rate`` of the pool's episodes by faulty versions (``kinds`` in turn).
 
     Duplicates copy an earlier untouched episode's action AND state, so they are genuine
     copies. Returns the new pool and the injected positions.
@@ -125,7 +129,7 @@ def inject_pool_faults(
     from calibra_engine.faultinject import inject
 
     rng = np.random.default_rng([seed, 11])
-    n_inject = max(len(POOL_FAULT_KINDS), round(rate * pool.n_episodes))
+    n_inject = max(len(kinds), round(rate * pool.n_episodes))
     chosen = np.sort(rng.choice(np.arange(1, pool.n_episodes), size=n_inject, replace=False))
     untouched = np.setdiff1d(np.arange(pool.n_episodes), chosen)
     q25, q75 = np.percentile(pool.action.astype(np.float64), [25, 75], axis=0)
@@ -135,7 +139,7 @@ def inject_pool_faults(
         rows = pool.episode_rows(position)
         action, state = pool.action[rows], pool.state[rows]
         if position in chosen:
-            kind = POOL_FAULT_KINDS[int(np.searchsorted(chosen, position)) % len(POOL_FAULT_KINDS)]
+            kind = kinds[int(np.searchsorted(chosen, position)) % len(kinds)]
             twin_position = int(rng.choice(untouched[untouched < position]))
             twin_rows = pool.episode_rows(twin_position)
             twin = pool.action[twin_rows]
