@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibra_engine.coverage_summary import _first_component_share, _moments, coverage_summaries
+from calibra_engine.audit.coverage_summary import (
+    _first_component_share,
+    _moments,
+    coverage_summaries,
+)
 from calibra_engine.metrics.coverage import pca_explained_variance
 from calibra_engine.metrics.scales import dataset_scales
 from tests.strategies import batch_from_episodes

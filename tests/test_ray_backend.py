@@ -9,18 +9,18 @@ from pathlib import Path
 
 import pytest
 
-from calibra_engine.chunk_scoring import measure_context
+from calibra_engine.audit.chunk_scoring import measure_context
+from calibra_engine.audit.streaming import audit_streaming, chunk_bounds, open_source
 from calibra_engine.claims import load_claims
 from calibra_engine.cli import main
 from calibra_engine.errors import DatasetError, MissingDependencyError
-from calibra_engine.streaming import audit_streaming, chunk_bounds, open_source
 
 DEMO = Path(__file__).resolve().parents[1] / "assets" / "demo"
 NEEDS_RAY = "needs Ray Data, the optional extra: pip install 'calibra[ray]'"
 
 
 def test_missing_ray_names_the_extra(monkeypatch):
-    from calibra_engine.distributed import ray_map_chunks
+    from calibra_engine.audit.distributed import ray_map_chunks
 
     monkeypatch.setitem(sys.modules, "ray", None)  # import raises ImportError
     with pytest.raises(MissingDependencyError, match=r"pip install 'calibra\[ray\]'"):
@@ -43,7 +43,7 @@ def without_backend(report: dict) -> str:
 
 @pytest.mark.slow
 def test_ray_report_equals_local(ray_instance):
-    from calibra_engine.distributed import ray_map_chunks
+    from calibra_engine.audit.distributed import ray_map_chunks
 
     claims = load_claims()
     options = {"claims": claims, "max_chunk_steps": 2000, "max_reference_steps": 10**6}
@@ -68,7 +68,7 @@ def test_cli_backend_ray_equals_local(ray_instance, capsys):
 
 @pytest.mark.slow
 def test_a_worker_dataset_error_reaches_the_driver(ray_instance, tmp_path):
-    from calibra_engine.distributed import ray_map_chunks
+    from calibra_engine.audit.distributed import ray_map_chunks
 
     root = tmp_path / "demo"
     shutil.copytree(DEMO, root)

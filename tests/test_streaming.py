@@ -10,15 +10,9 @@ import numpy as np
 import pytest
 
 from calibra_engine.audit import audit_batch
-from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.chunk_scoring import measure_context, score_chunk
-from calibra_engine.claims import load_claims
-from calibra_engine.cli import main
-from calibra_engine.distributed import summary_from_bytes, summary_to_bytes
-from calibra_engine.errors import DatasetError, OptionError
-from calibra_engine.formats.lerobot import load_lerobot
-from calibra_engine.formats.lerobot_chunks import plan_lerobot
-from calibra_engine.streaming import (
+from calibra_engine.audit.chunk_scoring import measure_context, score_chunk
+from calibra_engine.audit.distributed import summary_from_bytes, summary_to_bytes
+from calibra_engine.audit.streaming import (
     BatchSource,
     audit_streaming,
     chunk_bounds,
@@ -26,6 +20,12 @@ from calibra_engine.streaming import (
     parse_memory,
     reference_positions,
 )
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
+from calibra_engine.claims import load_claims
+from calibra_engine.cli import main
+from calibra_engine.errors import DatasetError, OptionError
+from calibra_engine.formats.lerobot import load_lerobot
+from calibra_engine.formats.lerobot_chunks import plan_lerobot
 from tests.fault_injector import inject_faults, plan_injections
 from tests.formats.lerobot_fixtures import write_lerobot_v3, write_lerobot_v21
 

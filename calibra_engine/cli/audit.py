@@ -83,7 +83,7 @@ def _audit(args: argparse.Namespace) -> DiagnosticReport:
 
         batch = load_with_progress(args, quiet=args.json)
         return audit_batch(batch, rng=args.seed, n_resamples=args.n_resamples)
-    from calibra_engine.streaming import (
+    from calibra_engine.audit.streaming import (
         DEFAULT_MAX_MEMORY_BYTES,
         audit_streaming,
         open_source,
@@ -92,7 +92,7 @@ def _audit(args: argparse.Namespace) -> DiagnosticReport:
 
     map_chunks = None
     if args.backend == "ray":
-        from calibra_engine.distributed import ray_map_chunks
+        from calibra_engine.audit.distributed import ray_map_chunks
 
         map_chunks = ray_map_chunks(address=args.address)
     source = open_source(

@@ -14,8 +14,8 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.audit.verdicts import fill_advice
 from calibra_engine.report import EpisodeResult, Flag
-from calibra_engine.verdicts import fill_advice
 
 __all__ = ["fill_advice", "operator_line", "summary_line"]
 

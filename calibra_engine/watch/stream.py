@@ -227,8 +227,8 @@ class StreamScorer:
         return score.result, score.values, score.content_hash
 
     def _score_metrics(self, parsed: StreamMetrics, index: int, text: str) -> tuple:
-        from calibra_engine.episode_metrics import EpisodeMetrics
-        from calibra_engine.verdicts import episode_verdicts
+        from calibra_engine.audit.episode_metrics import EpisodeMetrics
+        from calibra_engine.audit.verdicts import episode_verdicts
 
         claims = self.scorer.claims
         length = parsed.metrics.get("length", math.nan)

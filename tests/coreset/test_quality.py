@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from calibra_engine.audit.verdicts import FLAG_KIND
 from calibra_engine.coreset.quality import (
     BENIGN_KINDS,
     POISON_KINDS,
@@ -13,7 +14,6 @@ from calibra_engine.coreset.quality import (
     quality_scores,
 )
 from calibra_engine.report import DiagnosticReport, EpisodeResult, Flag
-from calibra_engine.verdicts import FLAG_KIND
 
 
 def flag(kind: str, severity: str, claim: str, episode: int = 0) -> Flag:

@@ -13,19 +13,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine import __version__
-from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
-from calibra_engine.dataset_metrics import summarize_episode_values
-from calibra_engine.episode_metrics import EpisodeMetrics
-from calibra_engine.evidence import claim_confidences
-from calibra_engine.metrics._segments import StepRanges
-from calibra_engine.report import DiagnosticReport
-from calibra_engine.streaming_reduce import (
+from calibra_engine.audit.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
+from calibra_engine.audit.dataset_metrics import summarize_episode_values
+from calibra_engine.audit.episode_metrics import EpisodeMetrics
+from calibra_engine.audit.streaming_reduce import (
     cross_chunk_duplicates,
     entropy_summary,
     first_component_summary,
 )
-from calibra_engine.verdicts import episode_verdicts
+from calibra_engine.audit.verdicts import episode_verdicts
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
+from calibra_engine.evidence import claim_confidences
+from calibra_engine.metrics._segments import StepRanges
+from calibra_engine.report import DiagnosticReport
 
 __all__ = ["gathered_report"]
 
@@ -115,7 +115,7 @@ def _duplicate_values(
 def _facts(
     sample: EpisodeBatch, table: _Table, source: EpisodeSource, streaming: Mapping[str, object]
 ) -> dict:
-    from calibra_engine.audit import dataset_facts
+    from calibra_engine.audit.run import dataset_facts
 
     facts = dataset_facts(sample)
     facts.update(

@@ -7,9 +7,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from calibra_engine.audit.episode_metrics import EpisodeMetrics
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import Check, Claim, ClaimSet
-from calibra_engine.episode_metrics import EpisodeMetrics
 from calibra_engine.errors import ClaimError
 from calibra_engine.metrics._segments import StepRanges
 from calibra_engine.report import VERDICT_RANK, EpisodeResult, Flag

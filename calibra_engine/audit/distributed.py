@@ -1,7 +1,7 @@
 """Ray Data backend of the streaming audit: the per-chunk metric pass on Ray workers.
 
 The driver plans the chunks and measures the reference sample exactly as the local
-streaming audit does; Ray Data maps :func:`calibra_engine.chunk_scoring.score_chunk` over
+streaming audit does; Ray Data maps :func:`calibra_engine.audit.chunk_scoring.score_chunk` over
 a dataset of ``(start, stop)`` chunk rows (``map_batches``, one chunk per call), and the
 driver gathers the per-episode summaries and reduces them (duplicates, verdicts, dataset
 metrics, selection). Same function, same chunks, same reference: the report equals the
@@ -22,7 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from calibra_engine.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource, score_chunk
+from calibra_engine.audit.chunk_scoring import (
+    ChunkContext,
+    ChunkSummary,
+    EpisodeSource,
+    score_chunk,
+)
 from calibra_engine.errors import CalibraError, MissingDependencyError
 from calibra_engine.metrics._segments import StepRanges
 
@@ -107,7 +112,7 @@ def _reraise_worker_error(rows: list[dict[str, Any]]) -> None:
 
 
 def ray_map_chunks(*, address: str | None = None, num_cpus: int | None = None) -> Any:
-    """A ``map_chunks`` for :func:`calibra_engine.streaming.audit_streaming` that uses Ray.
+    """A ``map_chunks`` for :func:`calibra_engine.audit.streaming.audit_streaming` that uses Ray.
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """One chunk of whole episodes scored against a fixed reference, kept as a compact summary.
 
-The streaming audit (:mod:`calibra_engine.streaming`) and its Ray backend
-(:mod:`calibra_engine.distributed`) both call :func:`score_chunk`; a chunk's summary holds
+The streaming audit (:mod:`calibra_engine.audit.streaming`) and its Ray backend
+(:mod:`calibra_engine.audit.distributed`) both call :func:`score_chunk`; a chunk's summary holds
 only per-episode values and what the dataset-level reductions need later (content hashes,
 fingerprints, histogram counts, covariance moments), never its steps.
 """
@@ -14,13 +14,13 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.batch import EpisodeBatch
-from calibra_engine.claims import ClaimSet
-from calibra_engine.episode_metrics import (
+from calibra_engine.audit.episode_metrics import (
     AuditReference,
     compute_episode_metrics,
     measure_reference,
 )
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.claims import ClaimSet
 from calibra_engine.metrics import coverage
 from calibra_engine.metrics._segments import StepRanges
 from calibra_engine.metrics.fingerprint import content_hash, dataset_median, trajectory_fingerprint

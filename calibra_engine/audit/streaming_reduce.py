@@ -5,7 +5,7 @@ from every chunk: duplicates from content hashes and fingerprints
 (:func:`calibra_engine.metrics.faults.duplicate_episodes`), marginal entropies from
 per-episode histogram counts (:func:`calibra_engine.metrics.coverage.entropy_bootstrap`),
 the first principal component's share from per-episode covariance moments
-(:mod:`calibra_engine.coverage_summary`).
+(:mod:`calibra_engine.audit.coverage_summary`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.coverage_summary import entropy_summary, first_component_summary
+from calibra_engine.audit.coverage_summary import entropy_summary, first_component_summary
 from calibra_engine.metrics.fingerprint import fingerprint_neighbors
 
 __all__ = [

@@ -7,7 +7,7 @@ Two passes over the data, never holding all steps:
    sample also fixes the entropy histogram bins, the fingerprint origin and, when the full
    fingerprints would not fit the budget, a PCA basis for them.
 2. **Chunks.** Episodes are read in chunks sized from ``max_memory_bytes`` and scored with
-   :func:`calibra_engine.chunk_scoring.score_chunk`; only per-episode values and compact
+   :func:`calibra_engine.audit.chunk_scoring.score_chunk`; only per-episode values and compact
    summaries are kept. Duplicates, novelty, entropies and the PCA share are then reduced
    over all episodes, and verdicts and dataset metrics come from the per-episode table as
    in :func:`calibra_engine.audit.audit_batch`.
@@ -30,12 +30,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.audit.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
+from calibra_engine.audit.streaming_report import gathered_report
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.errors import OptionError
 from calibra_engine.report import DiagnosticReport
-from calibra_engine.streaming_report import gathered_report
 
 __all__ = [
     "BatchSource",
@@ -214,7 +214,7 @@ def map_chunks_locally(
     source: EpisodeSource, bounds: Sequence[tuple[int, int]], context: ChunkContext
 ) -> Iterable[ChunkSummary]:
     """Score the chunks one after another in this process."""
-    from calibra_engine.chunk_scoring import score_chunk
+    from calibra_engine.audit.chunk_scoring import score_chunk
 
     for start, stop in bounds:
         yield score_chunk(source, start, stop, context)
@@ -254,7 +254,7 @@ def audit_streaming(
     map_chunks : callable or None, default=None
         ``(source, [(start, stop), ...], context) -> iterable of ChunkSummary`` in chunk
         order; None scores them in this process (:func:`map_chunks_locally`). The Ray
-        backend passes :func:`calibra_engine.distributed.ray_map_chunks`.
+        backend passes :func:`calibra_engine.audit.distributed.ray_map_chunks`.
     backend : str, default="local"
         Name recorded in the report.
 
@@ -268,7 +268,7 @@ def audit_streaming(
     OptionError
         ``n_resamples`` < 10, or a budget too small for the per-episode tables.
     """
-    from calibra_engine.chunk_scoring import measure_context
+    from calibra_engine.audit.chunk_scoring import measure_context
 
     if n_resamples < 10:
         raise OptionError(f"n_resamples must be at least 10; got {n_resamples}")
