@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT.parent))
 
 from calibra_engine.batch import DatasetSource, EpisodeBatch, offsets_from_lengths  # noqa: E402
 from calibra_engine.faultinject import DETECTED_BY, inject  # noqa: E402
-from calibra_engine.formats.lerobot_write import write_lerobot_v3  # noqa: E402
+from calibra_engine.formats.lerobot.write import write_lerobot_v3  # noqa: E402
 
 FPS_HZ = 30.0
 N_EPISODES = 60

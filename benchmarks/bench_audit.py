@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths  # noqa: E402
-from calibra_engine.formats.lerobot_write import write_lerobot_v3  # noqa: E402
+from calibra_engine.formats.lerobot.write import write_lerobot_v3  # noqa: E402
 
 N_DIMS = 7
 RAW_READ = """

@@ -25,7 +25,7 @@ from calibra_engine.audit import audit_batch
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.coreset.plan import plan_coreset
 from calibra_engine.formats import load_dataset
-from calibra_engine.formats.lerobot_write import write_lerobot_v3
+from calibra_engine.formats.lerobot.write import write_lerobot_v3
 from inspector.controller import Inspector
 from inspector.ports import free_port
 from inspector.recent import RecentDatasets

@@ -10,6 +10,7 @@ import numpy as np
 from calibra_engine import __version__
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
+from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.coverage_summary import coverage_summaries
 from calibra_engine.dataset_metrics import summarize_episode_values
 from calibra_engine.episode_metrics import (
@@ -19,8 +20,7 @@ from calibra_engine.episode_metrics import (
     measure_reference,
 )
 from calibra_engine.errors import OptionError
-from calibra_engine.evidence import claim_confidences
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 from calibra_engine.verdicts import episode_verdicts
 
 __all__ = ["AuditReference", "audit_batch", "audit_path", "dataset_facts", "measure_reference"]

@@ -9,7 +9,7 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics import coverage
 from calibra_engine.metrics.fingerprint import column_values
 from calibra_engine.metrics.scales import DatasetScales
-from calibra_engine.report import MetricSummary
+from calibra_engine.reports import MetricSummary
 from calibra_engine.stats import bootstrap_statistic_ci
 
 __all__ = ["coverage_summaries", "entropy_summary", "first_component_summary"]

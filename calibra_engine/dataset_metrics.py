@@ -7,7 +7,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.report import MetricSummary
+from calibra_engine.reports import MetricSummary
 from calibra_engine.stats import block_sums, resample_counts
 
 __all__ = ["DATASET_METRICS", "summarize_episode_values"]

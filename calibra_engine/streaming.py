@@ -34,7 +34,7 @@ from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.errors import OptionError
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 from calibra_engine.streaming_report import gathered_report
 
 __all__ = [
@@ -115,10 +115,10 @@ def open_source(
     OptionError
         The dataset is not LeRobot (other adapters load whole files).
     DatasetError, SchemaError
-        From detection or :func:`~calibra_engine.formats.lerobot_chunks.plan_lerobot`.
+        From detection or :func:`~calibra_engine.formats.lerobot.chunks.plan_lerobot`.
     """
     from calibra_engine.formats.detect import detect_format
-    from calibra_engine.formats.lerobot_chunks import plan_lerobot
+    from calibra_engine.formats.lerobot.chunks import plan_lerobot
 
     chosen = detect_format(path) if format == "auto" else format
     if chosen != "lerobot":

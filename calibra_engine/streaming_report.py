@@ -15,11 +15,11 @@ from numpy.typing import NDArray
 from calibra_engine import __version__
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
+from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.dataset_metrics import summarize_episode_values
 from calibra_engine.episode_metrics import EpisodeMetrics
-from calibra_engine.evidence import claim_confidences
 from calibra_engine.metrics._segments import StepRanges
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 from calibra_engine.streaming_reduce import (
     cross_chunk_duplicates,
     entropy_summary,

@@ -12,7 +12,7 @@ from calibra_engine.claims import Check, Claim, ClaimSet
 from calibra_engine.episode_metrics import EpisodeMetrics
 from calibra_engine.errors import ClaimError
 from calibra_engine.metrics._segments import StepRanges
-from calibra_engine.report import VERDICT_RANK, EpisodeResult, Flag
+from calibra_engine.reports import VERDICT_RANK, EpisodeResult, Flag
 
 __all__ = ["FLAG_KIND", "episode_verdicts", "fill_advice"]
 

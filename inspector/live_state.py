@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch, concat_batches
-from calibra_engine.report import DiagnosticReport, EpisodeResult
+from calibra_engine.reports import DiagnosticReport, EpisodeResult
 
 __all__ = ["LiveDataset", "LiveSnapshot", "align_signs"]
 

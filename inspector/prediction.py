@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 from calibra_engine.errors import CalibraError
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["POLICIES", "prediction_markdown"]
 

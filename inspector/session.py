@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.coreset.strategies import STRATEGIES
 from calibra_engine.errors import CalibraError, MissingDependencyError, OptionError
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 from inspector.classes import SelectionIndex
 
 __all__ = [

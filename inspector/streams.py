@@ -13,7 +13,7 @@ import rerun as rr
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.report import DiagnosticReport, EpisodeResult
+from calibra_engine.reports import DiagnosticReport, EpisodeResult
 from inspector.classes import (
     SELECTION_CLASSES,
     VERDICT_CLASS_IDS,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from calibra_engine.cli import main
-from calibra_engine.compare import compare_reports
-from calibra_engine.report import DiagnosticReport, EpisodeResult
+from calibra_engine.reports import DiagnosticReport, EpisodeResult
+from calibra_engine.reports.compare import compare_reports
 from tests.conftest import REPO_ROOT
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from calibra_engine.cli import main
-from calibra_engine.html_report import histogram_svg, render_html
-from calibra_engine.report import DiagnosticReport, EpisodeResult, Flag
+from calibra_engine.reports import DiagnosticReport, EpisodeResult, Flag
+from calibra_engine.reports.html import histogram_svg, render_html
 from tests.conftest import REPO_ROOT
 
 CHROMIUM = Path("/usr/bin/chromium")

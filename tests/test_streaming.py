@@ -16,8 +16,8 @@ from calibra_engine.claims import load_claims
 from calibra_engine.cli import main
 from calibra_engine.distributed import summary_from_bytes, summary_to_bytes
 from calibra_engine.errors import DatasetError, OptionError
-from calibra_engine.formats.lerobot import load_lerobot
-from calibra_engine.formats.lerobot_chunks import plan_lerobot
+from calibra_engine.formats.lerobot.chunks import plan_lerobot
+from calibra_engine.formats.lerobot.read import load_lerobot
 from calibra_engine.streaming import (
     BatchSource,
     audit_streaming,

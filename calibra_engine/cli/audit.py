@@ -14,7 +14,7 @@ from calibra_engine.cli._common import (
 )
 
 if TYPE_CHECKING:
-    from calibra_engine.report import DiagnosticReport
+    from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["register"]
 

@@ -65,7 +65,7 @@ def _print(evidence: dict, ratio: dict, *, verbose: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     """Load claims and profiles, recompute evidence, check the ratio rule, print."""
     from calibra_engine.claims import load_claims, load_profiles
-    from calibra_engine.evidence import check_ratio_rule, claim_evidence
+    from calibra_engine.claims.evidence import check_ratio_rule, claim_evidence
 
     claims = load_claims()
     profiles = load_profiles()

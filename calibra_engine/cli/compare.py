@@ -41,8 +41,8 @@ def run(args: argparse.Namespace) -> int:
     """Load and audit both, compare, print."""
     from calibra_engine.audit import audit_batch
     from calibra_engine.cli._common import load_with_progress
-    from calibra_engine.compare import compare_reports
     from calibra_engine.errors import OptionError
+    from calibra_engine.reports.compare import compare_reports
 
     if args.n_resamples < 10:
         raise OptionError(f"--n-resamples must be at least 10; got {args.n_resamples}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from calibra_engine.report import DiagnosticReport, worst_episodes
+from calibra_engine.reports import DiagnosticReport, worst_episodes
 
 __all__ = ["print_audit"]
 

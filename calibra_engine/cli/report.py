@@ -37,8 +37,8 @@ def run(args: argparse.Namespace) -> int:
     """Audit, predict for every policy, render, write atomically."""
     from calibra_engine.audit import audit_batch
     from calibra_engine.claims import load_claims
-    from calibra_engine.html_report import render_html
     from calibra_engine.predict.api import claim_confidences, predict_report
+    from calibra_engine.reports.html import render_html
 
     claims = load_claims()
     confidences = claim_confidences(claims)

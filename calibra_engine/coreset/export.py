@@ -201,7 +201,7 @@ def _check_destination(source: Path, out_dir: Path, *, force: bool) -> None:
 def _write(source: Path, batch: EpisodeBatch, staging: Path, kept: NDArray[np.int64]) -> int:
     fmt, version = batch.source.format, str(batch.source.version or "")
     if fmt == "lerobot":
-        from calibra_engine.coreset import export_lerobot
+        from calibra_engine.formats.lerobot import export as export_lerobot
 
         if version.startswith("v3"):
             return export_lerobot.export_lerobot_v3(source, staging, kept)

@@ -31,7 +31,7 @@ from calibra_engine.errors import OptionError
 from calibra_engine.metrics.coverage import entropy_bits_from_counts, marginal_histograms
 from calibra_engine.metrics.fingerprint import trajectory_fingerprint
 from calibra_engine.metrics.scales import dataset_scales
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["BLOCK_WEIGHTS", "EpisodeFeatures", "episode_features", "load_embeddings"]
 

@@ -8,7 +8,7 @@ from scipy.stats import rankdata
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics.coverage import entropy_bits_from_counts, marginal_histograms
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["influence_weights", "weighted_farthest_point_order"]
 

@@ -21,7 +21,7 @@ from calibra_engine.coreset.features import EpisodeFeatures, episode_features
 from calibra_engine.coreset.quality import quality_filter, quality_scores
 from calibra_engine.coreset.strategies import FILTERING_STRATEGIES, STRATEGIES
 from calibra_engine.errors import OptionError
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = [
     "DIVERSITY_STRATEGIES",

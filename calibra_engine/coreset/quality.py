@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import rankdata
 
-from calibra_engine.report import DiagnosticReport, EpisodeResult
+from calibra_engine.reports import DiagnosticReport, EpisodeResult
 
 __all__ = [
     "BENIGN_KINDS",

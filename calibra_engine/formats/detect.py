@@ -20,7 +20,7 @@ __all__ = ["FORMATS", "detect_format", "load_dataset"]
 
 #: Format name -> (module, loader function); modules are imported only when used.
 FORMATS: dict[str, tuple[str, str]] = {
-    "lerobot": ("calibra_engine.formats.lerobot", "load_lerobot"),
+    "lerobot": ("calibra_engine.formats.lerobot.read", "load_lerobot"),
     "hdf5": ("calibra_engine.formats.hdf5", "load_hdf5"),
     "mcap": ("calibra_engine.formats.mcap", "load_mcap"),
     "rlds": ("calibra_engine.formats.rlds", "load_rlds"),

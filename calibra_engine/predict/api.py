@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from calibra_engine.claims import ClaimSet, load_claims
+from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.errors import OptionError
-from calibra_engine.evidence import claim_confidences
 from calibra_engine.predict.blend import Blend, blend_outcomes
 from calibra_engine.predict.fingerprint import diagnostic_fingerprint
 from calibra_engine.predict.rubric import (
@@ -22,7 +22,7 @@ from calibra_engine.predict.store import Outcome, OutcomeStore
 
 if TYPE_CHECKING:
     from calibra_engine.batch import EpisodeBatch
-    from calibra_engine.report import DiagnosticReport
+    from calibra_engine.reports import DiagnosticReport
 
 __all__ = [
     "Prediction",
@@ -183,7 +183,7 @@ def predict_policies(
     """
     from dataclasses import replace
 
-    from calibra_engine.evidence import data_fingerprint
+    from calibra_engine.claims.evidence import data_fingerprint
 
     claims = options.pop("claims", None) or load_claims()
     if options.get("confidences") is None:

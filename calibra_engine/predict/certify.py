@@ -14,11 +14,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from calibra_engine.claims import ClaimSet
-from calibra_engine.evidence import claim_statistics
+from calibra_engine.claims.evidence import claim_statistics
 
 if TYPE_CHECKING:
     from calibra_engine.predict.api import Prediction
-    from calibra_engine.report import DiagnosticReport
+    from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["Certification", "ClaimCheck", "certify_report"]
 

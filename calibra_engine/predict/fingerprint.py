@@ -8,7 +8,7 @@ episodes with any flag. Every value is a rate in [0, 1].
 from __future__ import annotations
 
 from calibra_engine.claims import ClaimSet
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["FINGERPRINT_VERSION", "diagnostic_fingerprint"]
 

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibra_engine.claims import Claim, ClaimSet
+from calibra_engine.claims.evidence import episode_values
 from calibra_engine.errors import OptionError
-from calibra_engine.evidence import episode_values
 from calibra_engine.predict.store import POLICIES
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = [
     "DATASET_CLASSES",

@@ -1,6 +1,6 @@
 """Operator feedback: one line per scored episode, and the running summary line.
 
-The advice text is the :class:`~calibra_engine.report.Flag` ``message`` that the audit fills
+The advice text is the :class:`~calibra_engine.reports.Flag` ``message`` that the audit fills
 from each claim's ``advice`` template (``claims/*.json``); this module only orders the
 messages, adds *where* in the episode a localized fault is (``at 3.1 s``), prefixes
 ``RE-RECORD:`` on a FAIL and appends the key numbers.
@@ -14,7 +14,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.report import EpisodeResult, Flag
+from calibra_engine.reports import EpisodeResult, Flag
 from calibra_engine.verdicts import fill_advice
 
 __all__ = ["fill_advice", "operator_line", "summary_line"]

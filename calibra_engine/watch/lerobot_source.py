@@ -2,7 +2,9 @@
 
 Reading reuses the LeRobot adapter's column conventions (key resolution, list / fixed-size
 list columns, timestamps from ``frame_index / fps`` when absent, gripper extras) through
-:mod:`calibra_engine.formats.lerobot_layout` and :mod:`calibra_engine.formats.arrow_columns`, so a watched episode is exactly what ``load_lerobot`` would give for it.
+:mod:`calibra_engine.formats.lerobot.layout` and
+:mod:`calibra_engine.formats.lerobot.arrow_columns`, so a watched episode is exactly what
+``load_lerobot`` would give for it.
 See :mod:`calibra_engine.watch.sources` for the layouts.
 """
 
@@ -15,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.formats.arrow_columns import (
+from calibra_engine.formats.lerobot.arrow_columns import (
     Keys,
     Part,
     column_matrix,
@@ -23,7 +25,7 @@ from calibra_engine.formats.arrow_columns import (
     concat_parts,
     schema_names,
 )
-from calibra_engine.formats.lerobot_layout import (
+from calibra_engine.formats.lerobot.layout import (
     CHUNK_FILE,
     EPISODE_FILE,
     assemble,

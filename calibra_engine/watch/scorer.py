@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch, concat_batches
 from calibra_engine.claims import ClaimSet, load_claims
-from calibra_engine.report import VERDICT_RANK, EpisodeResult, Flag
+from calibra_engine.reports import VERDICT_RANK, EpisodeResult, Flag
 from calibra_engine.watch.advice import fill_advice
 from calibra_engine.watch.neighbors import FingerprintIndex
 

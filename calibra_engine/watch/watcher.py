@@ -12,7 +12,7 @@ from typing import Any
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
 from calibra_engine.errors import CalibraError, DatasetError
-from calibra_engine.report import EpisodeResult
+from calibra_engine.reports import EpisodeResult
 from calibra_engine.watch.advice import operator_line
 from calibra_engine.watch.completeness import FileGate
 from calibra_engine.watch.log import EpisodeLog
@@ -63,7 +63,7 @@ class ScoredEpisode:
 
     def to_record(self) -> dict[str, Any]:
         """The JSON log record (docs/watch.md)."""
-        from calibra_engine.report import _number
+        from calibra_engine.reports.report import _number
 
         return {
             "source": self.source,

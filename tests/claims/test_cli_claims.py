@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from calibra_engine.claims import claims_dir, load_claims, load_profiles
+from calibra_engine.claims.evidence import claim_evidence
 from calibra_engine.cli import main
-from calibra_engine.evidence import claim_evidence
 from tests.conftest import REPO_ROOT
 
 

@@ -10,7 +10,7 @@ from calibra_engine.coreset.plan import STRATEGIES, n_for_keep, plan_coreset
 from calibra_engine.coreset.select import greedy_permutation, kcenter_radius
 from calibra_engine.coreset.summary import coreset_summary, reason_kinds
 from calibra_engine.errors import OptionError
-from calibra_engine.report import DiagnosticReport, EpisodeResult, Flag
+from calibra_engine.reports import DiagnosticReport, EpisodeResult, Flag
 from tests.coreset.test_features import make_batch, wavy_batch
 
 

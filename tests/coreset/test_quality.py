@@ -12,7 +12,7 @@ from calibra_engine.coreset.quality import (
     quality_filter,
     quality_scores,
 )
-from calibra_engine.report import DiagnosticReport, EpisodeResult, Flag
+from calibra_engine.reports import DiagnosticReport, EpisodeResult, Flag
 from calibra_engine.verdicts import FLAG_KIND
 
 

@@ -15,7 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
-from calibra_engine.formats.lerobot import is_lerobot, load_lerobot
+from calibra_engine.formats.lerobot.read import is_lerobot, load_lerobot
 from tests.formats.lerobot_fixtures import write_lerobot_v3, write_lerobot_v21
 
 

@@ -12,7 +12,7 @@ import viser
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.coreset.plan import plan_coreset
-from calibra_engine.formats.lerobot_write import write_lerobot_v3
+from calibra_engine.formats.lerobot.write import write_lerobot_v3
 from inspector.classes import SELECTED
 from inspector.controller import Inspector
 from inspector.ports import free_port

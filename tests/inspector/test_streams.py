@@ -120,7 +120,7 @@ def test_episode_without_state_or_flags_says_why(recording, tmp_path):
         offsets=offsets_from_lengths([10]),
         episode_index=np.array([4]),
     )
-    from calibra_engine.report import DiagnosticReport, EpisodeResult
+    from calibra_engine.reports import DiagnosticReport, EpisodeResult
 
     report = DiagnosticReport({}, {}, [EpisodeResult(4, 10, "PASS", ())])
     notes = streams.log_episode(rec, batch, report, 0)

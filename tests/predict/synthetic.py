@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from calibra_engine.claims import load_claims
-from calibra_engine.report import DiagnosticReport, EpisodeResult, Flag, MetricSummary
+from calibra_engine.reports import DiagnosticReport, EpisodeResult, Flag, MetricSummary
 
 
 def make_report(

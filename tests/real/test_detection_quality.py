@@ -8,7 +8,7 @@ import pytest
 from calibra_engine.audit import audit_batch
 from calibra_engine.faultinject import FAULT_KINDS
 from calibra_engine.formats.detect import load_dataset
-from calibra_engine.formats.lerobot_write import write_lerobot_v3
+from calibra_engine.formats.lerobot.write import write_lerobot_v3
 from tests.conftest import shared_dataset
 from tests.fault_injector import EXPECTED_FLAG, inject_faults, plan_injections, resample_episodes
 

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from calibra_engine.formats.detect import detect_format, load_dataset
-from calibra_engine.formats.lerobot import load_lerobot
+from calibra_engine.formats.lerobot.read import load_lerobot
 from tests.conftest import shared_dataset
 
 pytestmark = pytest.mark.real_data

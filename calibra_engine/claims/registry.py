@@ -27,7 +27,7 @@ __all__ = [
 
 PROFILE_SCHEMA_VERSION = "1.0"
 
-_PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+_PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
 
 def claims_dir() -> Path:

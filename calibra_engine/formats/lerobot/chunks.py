@@ -4,7 +4,7 @@
 and returns a picklable :class:`LeRobotChunks` that knows every episode's row range. Its
 ``read_range`` / ``read_positions`` then decode just the row groups holding the requested
 episodes (images and videos are never read), so each chunk is an ordinary ``EpisodeBatch``
-equal to the same episodes of :func:`~calibra_engine.formats.lerobot.load_lerobot`.
+equal to the same episodes of :func:`~calibra_engine.formats.lerobot.read.load_lerobot`.
 
 Streaming needs each episode's rows to be contiguous and episodes in increasing
 ``episode_index`` order across the sorted data files (how LeRobot writes them); rows out of
@@ -25,13 +25,13 @@ from numpy.typing import NDArray
 from calibra_engine.batch import DatasetSource, EpisodeBatch
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
 from calibra_engine.formats._paths import relative_name, require_exists
-from calibra_engine.formats.arrow_columns import (
+from calibra_engine.formats.lerobot.arrow_columns import (
     Keys,
     column_matrix,
     column_vector,
     schema_names,
 )
-from calibra_engine.formats.lerobot_layout import (
+from calibra_engine.formats.lerobot.layout import (
     batch_from_rows,
     check_episode_meta,
     check_totals,
@@ -288,7 +288,7 @@ def plan_lerobot(
     path : path-like
         Dataset root (holding ``meta/info.json`` and ``data/``).
     action_key, state_key : str, optional
-        As in :func:`~calibra_engine.formats.lerobot.load_lerobot`.
+        As in :func:`~calibra_engine.formats.lerobot.read.load_lerobot`.
 
     Returns
     -------

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from calibra_engine.report import DiagnosticReport, worst_episodes
+from calibra_engine.reports import DiagnosticReport, worst_episodes
 
 if TYPE_CHECKING:
     from calibra_engine.predict.api import Prediction

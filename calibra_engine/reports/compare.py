@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["MetricDifference", "compare_reports"]
 

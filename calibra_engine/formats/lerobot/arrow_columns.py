@@ -1,6 +1,6 @@
 """Arrow columns to numpy arrays, and the row-level pieces shared by the LeRobot readers.
 
-Used by :mod:`calibra_engine.formats.lerobot`, :mod:`calibra_engine.formats.lerobot_chunks`
+Used by :mod:`calibra_engine.formats.lerobot`, :mod:`calibra_engine.formats.lerobot.chunks`
 and :mod:`calibra_engine.watch.lerobot_source`; nothing here knows the LeRobot file layout.
 """
 

@@ -39,7 +39,7 @@ from calibra_engine.errors import ClaimError
 
 if TYPE_CHECKING:
     from calibra_engine.batch import EpisodeBatch
-    from calibra_engine.report import DiagnosticReport
+    from calibra_engine.reports import DiagnosticReport
 
 __all__ = [
     "CONFIDENCE_CUTS",

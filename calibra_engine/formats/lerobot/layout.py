@@ -1,7 +1,7 @@
 """LeRobot dataset layout: ``meta/info.json``, data-file discovery, column keys, metadata checks.
 
 Shared by :mod:`calibra_engine.formats.lerobot` (in memory),
-:mod:`calibra_engine.formats.lerobot_chunks` (streaming) and
+:mod:`calibra_engine.formats.lerobot.chunks` (streaming) and
 :mod:`calibra_engine.watch.lerobot_source` (live recording). Files are trusted over ``meta/``:
 disagreements become warnings.
 """
@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import DatasetSource, EpisodeBatch
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
 from calibra_engine.formats._paths import relative_name, walk_files
-from calibra_engine.formats.arrow_columns import (
+from calibra_engine.formats.lerobot.arrow_columns import (
     Columns,
     Keys,
     Part,

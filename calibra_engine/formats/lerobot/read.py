@@ -13,8 +13,8 @@ from pathlib import Path
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import DatasetError
 from calibra_engine.formats._paths import require_exists
-from calibra_engine.formats.arrow_columns import concat_parts, schema_names
-from calibra_engine.formats.lerobot_layout import (
+from calibra_engine.formats.lerobot.arrow_columns import concat_parts, schema_names
+from calibra_engine.formats.lerobot.layout import (
     ACTION_KEYS,
     STATE_KEYS,
     assemble,
