@@ -23,9 +23,9 @@ from calibra_engine.audit.streaming_reduce import (
 )
 from calibra_engine.audit.verdicts import episode_verdicts
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.evidence import claim_confidences
+from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.metrics._segments import StepRanges
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["gathered_report"]
 

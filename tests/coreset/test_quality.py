@@ -13,7 +13,7 @@ from calibra_engine.coreset.quality import (
     quality_filter,
     quality_scores,
 )
-from calibra_engine.report import DiagnosticReport, EpisodeResult, Flag
+from calibra_engine.reports import DiagnosticReport, EpisodeResult, Flag
 
 
 def flag(kind: str, severity: str, claim: str, episode: int = 0) -> Flag:
