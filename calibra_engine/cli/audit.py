@@ -108,12 +108,23 @@ def _audit(args: argparse.Namespace) -> DiagnosticReport:
     )
 
 
+def _warn_ratio_rule() -> None:
+    """A warning on stderr while the claims outnumber their profiled reference datasets."""
+    from calibra_engine.claims import load_claims
+    from calibra_engine.predict.certify import ratio_rule_problem
+
+    problem = ratio_rule_problem(load_claims())
+    if problem:
+        sys.stderr.write(f"calibra: warning: {problem}\n")
+
+
 def run(args: argparse.Namespace) -> int:
     """Load, audit, print/write."""
     from calibra_engine.errors import OptionError
 
     if args.n_resamples < 10:
         raise OptionError(f"--n-resamples must be at least 10; got {args.n_resamples}")
+    _warn_ratio_rule()
     report = _audit(args)
     if args.out:
         write_text_atomic(args.out, report.to_json() + "\n")

@@ -16,6 +16,8 @@ examples:
   calibra calibrate --policy act
   calibra calibrate                 every policy with at least 10 recorded outcomes
 
+Both errors are held out: the default weights are fitted to nothing; the refit is scored
+leave-one-out (each outcome predicted by weights fitted on the others).
 Weights are stored versioned in $CALIBRA_HOME/outcomes.sqlite; calibra predict uses the
 latest version (--weights default|latest|VERSION).
 """
@@ -52,11 +54,18 @@ def run(args: argparse.Namespace) -> int:
             )
     for policy in policies:
         calibration, saved = calibrate_store(store, claims, policy=policy)
+        c = calibration
         sys.stdout.write(
-            f"{policy}: weights v{saved.version} from {calibration.n_outcomes} outcomes; "
-            f"mean abs error (score points) before {calibration.loo_mae_before:.2f} "
-            f"(default weights), after {calibration.loo_mae_after:.2f} (leave-one-out)\n"
+            f"{policy}: weights v{saved.version} from {c.n_outcomes} outcomes; held-out mean "
+            f"absolute error (score points): default weights {c.loo_mae_before:.2f} (fitted "
+            f"to nothing, so every outcome is held out), refit {c.loo_mae_after:.2f} "
+            f"(leave-one-out)\n"
         )
+        if c.recorded_mae is not None:
+            sys.stdout.write(
+                f"  predictions recorded before training: mean absolute error "
+                f"{c.recorded_mae:.2f} over {c.n_recorded} outcome(s)\n"
+            )
         for claim_id in sorted(calibration.weights):
             fitted = "fitted" if claim_id in calibration.fitted else "default (no signal)"
             sys.stdout.write(f"  {claim_id:42s} {calibration.weights[claim_id]:8.2f}  {fitted}\n")

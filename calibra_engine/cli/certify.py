@@ -18,7 +18,8 @@ examples:
   calibra certify mydata --policy act --min-score 70
 
 A claim fails when the dataset breaks the claim's own reference rule (e.g. more than 10%
-of episodes flagged by it).
+of episodes flagged by it). Certification also fails while the ratio rule is broken
+(more active claims than profiled reference datasets: the claims lack evidence).
 exit codes: 0 pass, 1 fail (the failed claims are listed), 2 error.
 """
 
@@ -38,13 +39,16 @@ def run(args: argparse.Namespace) -> int:
     from calibra_engine.claims import load_claims
     from calibra_engine.errors import OptionError
     from calibra_engine.predict.api import audit_for_prediction, claim_confidences, predict_report
-    from calibra_engine.predict.certify import certify_report
+    from calibra_engine.predict.certify import certify_report, ratio_rule_problem
 
     if args.min_score is not None and not (0 <= args.min_score <= 100):
         raise OptionError(f"--min-score must be in [0, 100]; got {args.min_score}")
     if args.min_score is not None and args.policy is None:
         raise OptionError("--min-score needs --policy (the score is per policy family)")
     claims = load_claims()
+    problem = ratio_rule_problem(claims)
+    if problem:
+        sys.stderr.write(f"calibra: warning: {problem}; certification fails\n")
     confidences = claim_confidences(claims)
     batch = load_with_progress(args, quiet=args.json)
     report = audit_for_prediction(batch, claims)
@@ -59,7 +63,12 @@ def run(args: argparse.Namespace) -> int:
             weights=args.weights,
         )
     result = certify_report(
-        report, claims, confidences=confidences, prediction=prediction, min_score=args.min_score
+        report,
+        claims,
+        confidences=confidences,
+        prediction=prediction,
+        min_score=args.min_score,
+        ratio_problem=problem,
     )
     if args.json:
         document = {
@@ -68,9 +77,12 @@ def run(args: argparse.Namespace) -> int:
             "checks": [{"claim": c.claim_id, "reason": c.reason()} for c in result.checks],
             "score": None if prediction is None else prediction.score,
             "min_score": args.min_score,
+            "ratio_rule": problem or "holds",
         }
         sys.stdout.write(json.dumps(document, indent=2) + "\n")
     else:
+        if problem:
+            sys.stdout.write(f"FAILED ratio rule: {problem}\n")
         for c in result.failed_claims:
             sys.stdout.write(f"FAILED {c.claim_id} [{c.confidence}]: {c.reason()}\n")
         if prediction is not None:

@@ -10,10 +10,10 @@ from calibra_engine.cli._common import add_command
 
 __all__ = ["register"]
 
-HELP = "list, export or import recorded training outcomes (JSONL)"
+HELP = "list (predicted vs observed, with the error), export or import recorded outcomes"
 EPILOG = """\
 examples:
-  calibra outcomes list
+  calibra outcomes list                             predicted score, observed success, error
   calibra outcomes export outcomes.jsonl
   calibra outcomes export rescued.jsonl --salvage   read what is readable from a damaged store
   calibra outcomes import outcomes.jsonl            bad lines are skipped and counted
@@ -33,17 +33,41 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def _list(store: object, as_json: bool) -> None:
+    from calibra_engine.predict.predictions import recorded_predictions
+
     outcomes = store.outcomes()
+    used = {o.prediction_id for o in outcomes if o.prediction_id is not None}
+    waiting = [p for p in recorded_predictions(store) if p.id not in used]
     if as_json:
         for o in outcomes:
-            sys.stdout.write(json.dumps({"id": o.id, **o.to_json_dict()}, sort_keys=True) + "\n")
+            record = {"id": o.id, **o.to_json_dict(), "error": o.error}
+            sys.stdout.write(json.dumps(record, sort_keys=True) + "\n")
         return
     sys.stdout.write(f"{len(outcomes)} outcome(s) in {store.path}\n")
-    for o in outcomes:
+    if outcomes:
         sys.stdout.write(
-            f"#{o.id}  {o.recorded_at}  {o.policy or '-':9s}  success {o.success:.2f}  "
-            f"{o.dataset_path}  {o.note}\n"
+            "   id  recorded             policy     predicted  observed   error  dataset  note\n"
         )
+    for o in outcomes:
+        predicted = "-" if o.predicted_score is None else f"{o.predicted_score:.1f}"
+        error = "-" if o.error is None else f"{o.error:+.1f}"
+        sys.stdout.write(
+            f"{'#' + str(o.id):>5}  {o.recorded_at[:19]:19s}  {o.policy or '-':9s}  "
+            f"{predicted:>9}  {100 * o.success:8.1f}  {error:>6}  {o.dataset_path}  {o.note}\n"
+        )
+    errors = [abs(o.error) for o in outcomes if o.error is not None]
+    if errors:
+        sys.stdout.write(
+            f"mean absolute error of the predictions: {sum(errors) / len(errors):.1f} score "
+            f"points over {len(errors)} outcome(s) (predicted - 100 x observed success)\n"
+        )
+    if waiting:
+        sys.stdout.write(f"{len(waiting)} recorded prediction(s) without an outcome yet:\n")
+        for p in waiting:
+            sys.stdout.write(
+                f"{'p' + str(p.id):>5}  {p.recorded_at[:19]:19s}  {p.policy or '-':9s}  "
+                f"{p.score:9.1f}  {p.dataset_path}  {p.note}\n"
+            )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -8,6 +8,7 @@ from calibra_engine.predict.api import (
     predict_policies,
     predict_report,
     record_outcome,
+    record_prediction,
     resolve_weights,
 )
 from calibra_engine.predict.blend import Blend, Match, blend_outcomes
@@ -17,7 +18,8 @@ from calibra_engine.predict.calibrate import (
     calibrate_store,
     fit_weights,
 )
-from calibra_engine.predict.certify import Certification, certify_report
+from calibra_engine.predict.certify import Certification, certify_report, ratio_rule_problem
+from calibra_engine.predict.predictions import RecordedPrediction, recorded_predictions
 from calibra_engine.predict.rubric import Deduction, penalty_features, score_rubric
 from calibra_engine.predict.store import Outcome, OutcomeStore, OutcomeStoreError
 
@@ -32,6 +34,7 @@ __all__ = [
     "OutcomeStore",
     "OutcomeStoreError",
     "Prediction",
+    "RecordedPrediction",
     "blend_outcomes",
     "calibrate_store",
     "certify_report",
@@ -42,7 +45,10 @@ __all__ = [
     "predict_dataset",
     "predict_policies",
     "predict_report",
+    "ratio_rule_problem",
     "record_outcome",
+    "record_prediction",
+    "recorded_predictions",
     "resolve_weights",
     "score_rubric",
 ]

@@ -16,6 +16,7 @@ from calibra_engine.predict.rubric import (
     Deduction,
     check_policy,
     penalty_features,
+    rubric_version,
     score_rubric,
 )
 from calibra_engine.predict.store import Outcome, OutcomeStore
@@ -33,6 +34,7 @@ __all__ = [
     "predict_policies",
     "predict_report",
     "record_outcome",
+    "record_prediction",
     "resolve_weights",
 ]
 
@@ -52,11 +54,14 @@ class Prediction:
     features: dict[str, float]
     dataset_path: str = ""
     data_fingerprint: str = ""
+    rubric_version: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (what ``calibra predict --json`` prints)."""
         return {
             "policy": self.policy,
+            "rubric_version": self.rubric_version,
+            "data_fingerprint": self.data_fingerprint,
             "dataset_class": self.dataset_class,
             "dataset_path": self.dataset_path,
             "score": self.score,
@@ -164,6 +169,7 @@ def predict_report(
         fingerprint=fingerprint,
         features=features,
         dataset_path=str(report.dataset.get("path", "")),
+        rubric_version=rubric_version(claims, source),
     )
 
 
@@ -225,15 +231,49 @@ def predict_dataset(
     return predict_batch(batch, **options)
 
 
+def record_prediction(prediction: Prediction, *, store: OutcomeStore, note: str = "") -> int:
+    """Store ``prediction`` (score, fingerprint, policy, rubric version); returns its row id.
+
+    Raises
+    ------
+    OutcomeStoreError
+        The store cannot be written (nothing is half-written).
+    """
+    from calibra_engine import __version__
+    from calibra_engine.predict.predictions import RecordedPrediction
+    from calibra_engine.predict.predictions import record_prediction as store_prediction
+
+    return store_prediction(
+        store,
+        RecordedPrediction(
+            policy=prediction.policy,
+            score=prediction.score,
+            heuristic_score=prediction.heuristic_score,
+            rubric_version=prediction.rubric_version,
+            fingerprint=prediction.fingerprint,
+            features=prediction.features,
+            dataset_class=prediction.dataset_class,
+            dataset_path=prediction.dataset_path,
+            data_fingerprint=prediction.data_fingerprint,
+            calibra_version=__version__,
+            note=note,
+        ),
+    )
+
+
 def record_outcome(
     prediction: Prediction, success: float, *, store: OutcomeStore, note: str = ""
-) -> int:
-    """Store the observed ``success`` (in [0, 1]) with the prediction's fingerprint.
+) -> Outcome:
+    """Store the observed ``success`` (in [0, 1]) next to the predicted score.
+
+    The predicted score is that of the latest prediction recorded (``--record``) for the
+    same data and policy, made before the outcome was known; without one, ``prediction``'s
+    own score. Fingerprint and rubric features are ``prediction``'s (what calibrate fits on).
 
     Returns
     -------
-    int
-        The outcome's row id.
+    Outcome
+        As stored, with its row id (``prediction_id`` names the recorded prediction used).
 
     Raises
     ------
@@ -242,8 +282,15 @@ def record_outcome(
     OutcomeStoreError
         The store cannot be written (nothing is half-written).
     """
-    from calibra_engine import __version__
+    from dataclasses import replace
 
+    from calibra_engine import __version__
+    from calibra_engine.predict.predictions import latest_prediction
+
+    earlier = latest_prediction(
+        store, data_fingerprint=prediction.data_fingerprint, policy=prediction.policy
+    )
+    source = prediction if earlier is None else earlier
     outcome = Outcome(
         success=success,
         fingerprint=prediction.fingerprint,
@@ -253,5 +300,9 @@ def record_outcome(
         dataset_path=prediction.dataset_path,
         data_fingerprint=prediction.data_fingerprint,
         calibra_version=__version__,
+        predicted_score=source.score,
+        heuristic_score=source.heuristic_score,
+        rubric_version=source.rubric_version,
+        prediction_id=None if earlier is None else earlier.id,
     )
-    return store.record(outcome)
+    return replace(outcome, id=store.record(outcome))

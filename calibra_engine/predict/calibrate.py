@@ -4,8 +4,11 @@ Model: ``100 * (1 - success_i) ~= sum_c w[c] * x[i, c]`` with ``x`` the penalty 
 stored with each outcome (rubric.py) and ``w >= 0`` (a fault never raises the score).
 A feature that is zero in every outcome carries no information: its claim keeps the
 default weight rather than being fitted to zero. Error is the mean absolute error in
-score points: of the default weights on all outcomes ("before"), and leave-one-out of the
-refit ("after"), so the two are honest out-of-sample numbers.
+score points, held out in both cases: the default weights are fitted to nothing, so their
+error on every outcome is already out-of-sample ("before"); the refit is scored
+leave-one-out, each outcome predicted by weights fitted on the others ("after"). The
+predictions recorded before training (``predict --record``) get their own error too: what
+the loop actually predicted, blend included.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ class Calibration:
     loo_mae_before: float
     loo_mae_after: float
     fitted: tuple[str, ...]
+    recorded_mae: float | None = None
+    n_recorded: int = 0
 
 
 def _scores(features: NDArray[np.float64], weights: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -114,6 +119,7 @@ def fit_weights(
         live = features[:, informative]
         weights[informative] = _nnls(live, 100.0 - target_score)
         after = _loo_mae(live, target_score)
+    recorded = [abs(o.error) for o in outcomes if o.error is not None]
     return Calibration(
         policy=policy,
         weights={n: float(w) for n, w in zip(names, weights, strict=True)},
@@ -121,6 +127,8 @@ def fit_weights(
         loo_mae_before=before,
         loo_mae_after=after,
         fitted=tuple(n for n, live in zip(names, informative, strict=True) if live),
+        recorded_mae=float(np.mean(recorded)) if recorded else None,
+        n_recorded=len(recorded),
     )
 
 

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from calibra_engine.predict.api import Prediction
     from calibra_engine.reports import DiagnosticReport
 
-__all__ = ["Certification", "ClaimCheck", "certify_report"]
+__all__ = ["Certification", "ClaimCheck", "certify_report", "ratio_rule_problem"]
 
 _OPS = {"<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
 
@@ -51,6 +51,7 @@ class Certification:
     checks: tuple[ClaimCheck, ...]
     prediction: Prediction | None
     min_score: float | None
+    ratio_problem: str | None = None
 
     @property
     def failed_claims(self) -> tuple[ClaimCheck, ...]:
@@ -66,8 +67,26 @@ class Certification:
 
     @property
     def passed(self) -> bool:
-        """No failed claim and the score gate (if any) met."""
-        return not self.failed_claims and self.score_passed
+        """No failed claim, the ratio rule holding, and the score gate (if any) met."""
+        return not self.failed_claims and self.ratio_problem is None and self.score_passed
+
+
+def ratio_rule_problem(claims: ClaimSet, profiles: object = None) -> str | None:
+    """Why the ratio rule (active claims <= profiled reference datasets) is broken, or None.
+
+    ``profiles`` defaults to the claims directory's ``profiles/``. ``predict`` and ``audit``
+    print this as a warning; ``certify`` fails on it: certifying against claims with too
+    little evidence behind them would certify nothing.
+    """
+    from calibra_engine.claims import load_profiles
+    from calibra_engine.claims.evidence import check_ratio_rule
+    from calibra_engine.errors import ClaimError
+
+    try:
+        check_ratio_rule(claims, load_profiles() if profiles is None else profiles)
+    except ClaimError as err:
+        return str(err)
+    return None
 
 
 def certify_report(
@@ -77,6 +96,7 @@ def certify_report(
     confidences: dict[str, str],
     prediction: Prediction | None = None,
     min_score: float | None = None,
+    ratio_problem: str | None = None,
 ) -> Certification:
     """Apply every claim's rule to ``report``; a statistic that cannot be measured passes.
 
@@ -89,6 +109,8 @@ def certify_report(
         Needed for ``min_score``.
     min_score : float, optional
         Minimum predicted score in [0, 100].
+    ratio_problem : str, optional
+        :func:`ratio_rule_problem`'s message; the certification fails while it is set.
     """
     stats = claim_statistics(report, claims)
     checks = []
@@ -107,4 +129,4 @@ def certify_report(
                 passed=not measurable or _OPS[rule["op"]](value, rule["value"]),
             )
         )
-    return Certification(tuple(checks), prediction, min_score)
+    return Certification(tuple(checks), prediction, min_score, ratio_problem)

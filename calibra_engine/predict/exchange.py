@@ -12,8 +12,8 @@ from typing import Any
 
 from calibra_engine.atomic import write_text_atomic
 from calibra_engine.errors import CalibraError, OptionError
+from calibra_engine.predict._schema import outcome_columns
 from calibra_engine.predict.store import (
-    _OUTCOME_COLUMNS,
     POLICIES,
     Outcome,
     OutcomeStore,
@@ -69,11 +69,24 @@ def outcome_from_json(document: Any) -> Outcome:
     for key, value in text.items():
         if not isinstance(value, str):
             raise OptionError(f"'{key}' must be a string; got {value!r}")
+    scores = {k: document.get(k) for k in ("predicted_score", "heuristic_score")}
+    for key, value in scores.items():
+        if value is not None and (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise OptionError(f"'{key}' must be a finite number or null; got {value!r}")
+    rubric_version = document.get("rubric_version", "")
+    if not isinstance(rubric_version, str):
+        raise OptionError(f"'rubric_version' must be a string; got {rubric_version!r}")
     return Outcome(
         success=validate_success(document["success"]),
         fingerprint=_numbers(document.get("fingerprint"), "fingerprint"),
         features=_numbers(document.get("features", {}), "features"),
         policy=policy,
+        rubric_version=rubric_version,
+        **scores,
         **text,
     )
 
@@ -126,8 +139,9 @@ def _readable_rows(connection: sqlite3.Connection) -> tuple[list[Outcome], int]:
         connection.execute("SELECT count(*) FROM sqlite_master").fetchone()
     except sqlite3.DatabaseError:
         return [], 0  # not a database at all: nothing is readable
+    columns = outcome_columns(connection)
     try:
-        rows = connection.execute(f"SELECT {_OUTCOME_COLUMNS} FROM outcomes ORDER BY id")
+        rows = connection.execute(f"SELECT {columns} FROM outcomes ORDER BY id")
         return [_row_to_outcome(r) for r in rows.fetchall()], 0
     except sqlite3.DatabaseError:
         pass
@@ -136,7 +150,7 @@ def _readable_rows(connection: sqlite3.Connection) -> tuple[list[Outcome], int]:
         row_id += 1
         try:
             row = connection.execute(
-                f"SELECT {_OUTCOME_COLUMNS} FROM outcomes WHERE id = ?", (row_id,)
+                f"SELECT {columns} FROM outcomes WHERE id = ?", (row_id,)
             ).fetchone()
         except sqlite3.DatabaseError:
             n_lost, misses = n_lost + 1, misses + 1

@@ -26,15 +26,36 @@ from calibra_engine.reports import DiagnosticReport
 
 __all__ = [
     "DATASET_CLASSES",
+    "RUBRIC_VERSION",
     "Deduction",
     "check_policy",
     "default_weights",
     "penalty_features",
     "policy_threshold",
+    "rubric_version",
     "score_rubric",
 ]
 
 DATASET_CLASSES = ("real", "sim", "scripted")
+# the scoring formula (module docstring); bump it when the formula changes
+RUBRIC_VERSION = "1"
+
+
+def rubric_version(claims: ClaimSet, weights_source: str) -> str:
+    """``rubric 1, weights v3, claims 1a2b3c4d``: what a score was computed with.
+
+    The claims part is a digest of every claim's id, metric, thresholds, direction and
+    ``policy_penalties``, so a prediction made under other claim files is recognisable.
+    """
+    import hashlib
+    import json
+
+    parts = [
+        [c.id, c.metric, c.threshold, c.fail_threshold, c.direction, c.policy_penalties]
+        for c in sorted(claims, key=lambda c: c.id)
+    ]
+    digest = hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+    return f"rubric {RUBRIC_VERSION}, weights {weights_source}, claims {digest[:8]}"
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from calibra_engine.errors import CalibraError, OptionError
+from calibra_engine.predict._schema import SCHEMA, migrate, outcome_columns
 
 __all__ = [
     "POLICIES",
@@ -33,29 +34,6 @@ __all__ = [
 
 POLICIES = ("act", "diffusion", "bc-mlp", "vla")
 _BUSY_TIMEOUT_S = 30.0
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS outcomes (
-    id INTEGER PRIMARY KEY,
-    recorded_at TEXT NOT NULL,
-    policy TEXT,
-    success REAL NOT NULL CHECK (success >= 0 AND success <= 1),
-    note TEXT NOT NULL DEFAULT '',
-    dataset_path TEXT NOT NULL DEFAULT '',
-    data_fingerprint TEXT NOT NULL DEFAULT '',
-    fingerprint_json TEXT NOT NULL,
-    features_json TEXT NOT NULL,
-    calibra_version TEXT NOT NULL DEFAULT ''
-);
-CREATE TABLE IF NOT EXISTS weights (
-    version INTEGER PRIMARY KEY,
-    created_at TEXT NOT NULL,
-    policy TEXT NOT NULL,
-    n_outcomes INTEGER NOT NULL,
-    weights_json TEXT NOT NULL,
-    loo_mae_before REAL,
-    loo_mae_after REAL
-);
-"""
 
 
 class OutcomeStoreError(CalibraError):
@@ -103,11 +81,23 @@ class Outcome:
     calibra_version: str = ""
     recorded_at: str = ""
     id: int | None = field(default=None, compare=False)
+    predicted_score: float | None = None
+    heuristic_score: float | None = None
+    rubric_version: str = ""
+    prediction_id: int | None = field(default=None, compare=False)
+
+    @property
+    def error(self) -> float | None:
+        """Predicted minus observed, in score points (None without a predicted score)."""
+        if self.predicted_score is None:
+            return None
+        return self.predicted_score - 100.0 * self.success
 
     def to_json_dict(self) -> dict[str, Any]:
-        """The JSONL export form (without the store's row id)."""
+        """The JSONL export form (without the store's row ids)."""
         document = asdict(self)
         document.pop("id")
+        document.pop("prediction_id")
         document["fingerprint"] = dict(self.fingerprint)
         document["features"] = dict(self.features)
         return document
@@ -131,7 +121,8 @@ def _now() -> str:
 
 
 def _row_to_outcome(row: Sequence[Any]) -> Outcome:
-    (id_, recorded_at, policy, success, note, path, data_fp, fp_json, feat_json, version) = row
+    (id_, recorded_at, policy, success, note, path, data_fp, fp_json, feat_json, version) = row[:10]
+    predicted, heuristic, rubric, prediction_id = (tuple(row[10:]) + (None,) * 4)[:4]
     return Outcome(
         success=float(success),
         fingerprint=json.loads(fp_json),
@@ -143,13 +134,11 @@ def _row_to_outcome(row: Sequence[Any]) -> Outcome:
         calibra_version=version,
         recorded_at=recorded_at,
         id=int(id_),
+        predicted_score=None if predicted is None else float(predicted),
+        heuristic_score=None if heuristic is None else float(heuristic),
+        rubric_version=rubric or "",
+        prediction_id=None if prediction_id is None else int(prediction_id),
     )
-
-
-_OUTCOME_COLUMNS = (
-    "id, recorded_at, policy, success, note, dataset_path, data_fingerprint, "
-    "fingerprint_json, features_json, calibra_version"
-)
 
 
 class OutcomeStore:
@@ -202,9 +191,10 @@ class OutcomeStore:
             if write:
                 connection.execute("PRAGMA journal_mode=WAL")
                 connection.execute("BEGIN IMMEDIATE")
-                for statement in _SCHEMA.split(";"):
+                for statement in SCHEMA.split(";"):
                     if statement.strip():
                         connection.execute(statement)
+                migrate(connection)
             yield connection
             if write:
                 connection.execute("COMMIT")
@@ -245,8 +235,9 @@ class OutcomeStore:
             for row in rows:
                 cursor = connection.execute(
                     "INSERT INTO outcomes (recorded_at, policy, success, note, dataset_path, "
-                    "data_fingerprint, fingerprint_json, features_json, calibra_version) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "data_fingerprint, fingerprint_json, features_json, calibra_version, "
+                    "predicted_score, heuristic_score, rubric_version, prediction_id) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     row,
                 )
                 ids.append(int(cursor.lastrowid))
@@ -259,7 +250,7 @@ class OutcomeStore:
         with self._connect(write=False) as connection:
             if not self._has_tables(connection):
                 return []
-            query = f"SELECT {_OUTCOME_COLUMNS} FROM outcomes"
+            query = f"SELECT {outcome_columns(connection)} FROM outcomes"
             params: tuple[Any, ...] = ()
             if policy is not None:
                 query, params = query + " WHERE policy = ?", (policy,)
@@ -328,4 +319,16 @@ def _outcome_row(outcome: Outcome) -> tuple[Any, ...]:
         json.dumps(dict(outcome.fingerprint), sort_keys=True),
         json.dumps(dict(outcome.features), sort_keys=True),
         outcome.calibra_version,
+        _finite_or_none(outcome.predicted_score, "predicted_score"),
+        _finite_or_none(outcome.heuristic_score, "heuristic_score"),
+        outcome.rubric_version,
+        outcome.prediction_id,
     )
+
+
+def _finite_or_none(value: float | None, name: str) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise OptionError(f"'{name}' must be a finite number or null; got {value!r}")
+    return float(value)
