@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import subprocess
 import sys
 import types
 from pathlib import Path
@@ -175,3 +176,134 @@ def test_cli_audits_a_hub_id_found_under_root(tmp_path, hf_home, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["dataset"]["episodes"] == 60
     assert report["dataset"]["path"] == str(tmp_path / "acme" / "demo")
+
+
+# -- a real download from a local Hub stand-in (tests/hub_server.py) --------------------------
+
+REPO_ID = "user/dataset"
+VIDEO = "videos/chunk-000/observation.images.top/file-000.mp4"
+DATA_FILE = "data/chunk-000/file-000.parquet"
+PADDING = "meta/padding.bin"  # a file the LeRobot reader does not read
+
+
+@pytest.fixture
+def hub_state():
+    from tests.hub_server import HubState, repo_files
+
+    extra = {VIDEO: b"\0" * 4096, "README.md": b"# a dataset\n"}
+    return HubState(REPO_ID, repo_files(DEMO, extra=extra))
+
+
+def _hub_env(tmp_path: Path, url: str | None, *, offline: bool = False) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("HF_", "HUGGINGFACE_"))}
+    env |= {
+        "PYTHONPATH": str(DEMO.parents[1]),
+        "HF_HOME": str(tmp_path / "hf"),
+        "HF_HUB_DISABLE_TELEMETRY": "1",
+        "HF_HUB_DISABLE_PROGRESS_BARS": "1",
+        "CALIBRA_HOME": str(tmp_path / "calibra"),
+        # a stopped server must not be mistaken for a reachable one
+        "HF_ENDPOINT": url or "http://127.0.0.1:9",
+    }
+    if offline:
+        env["HF_HUB_OFFLINE"] = "1"
+    return env
+
+
+def _calibra(env: dict[str, str], *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "calibra_engine.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+
+
+def _audited(result: subprocess.CompletedProcess) -> dict:
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    return json.loads(result.stdout)
+
+
+def test_audit_downloads_meta_and_data_only_then_works_offline(tmp_path, hub_state):
+    from tests.hub_server import COMMIT, HubServer
+
+    with HubServer(hub_state) as url:
+        report = _audited(_calibra(_hub_env(tmp_path, url), "audit", REPO_ID, "--json"))
+    snapshot = tmp_path / "hf" / "hub" / "datasets--user--dataset" / "snapshots" / COMMIT
+    assert report["dataset"]["path"] == str(snapshot)
+    assert report["dataset"]["episodes"] == 60
+    wanted = {n for n in hub_state.files if n.startswith(("meta/", "data/"))}
+    assert set(hub_state.requested("GET")) == wanted  # no video, no README
+    assert VIDEO not in hub_state.requested("HEAD")
+    assert not (snapshot / "videos").exists()
+    n_requests = len(hub_state.requests)
+    # second run, server gone: from the cache, with or without HF_HUB_OFFLINE
+    for offline in (False, True):
+        again = _audited(
+            _calibra(_hub_env(tmp_path, None, offline=offline), "audit", REPO_ID, "--json")
+        )
+        assert again["dataset"] == report["dataset"]
+    assert len(hub_state.requests) == n_requests
+
+
+def test_every_dataset_command_takes_the_hub_id(tmp_path, hub_state):
+    from tests.hub_server import HubServer
+
+    with HubServer(hub_state) as url:
+        assert _calibra(_hub_env(tmp_path, url), "audit", REPO_ID, "--json").returncode == 0
+    env = _hub_env(tmp_path, None, offline=True)
+    runs = {
+        "predict": ("predict", REPO_ID, "--policy", "act", "--json"),
+        "certify": ("certify", REPO_ID, "--json"),
+        "prune": ("prune", REPO_ID, "--out", str(tmp_path / "keep.json")),
+        "compare": ("compare", REPO_ID, str(DEMO), "--json"),
+        "profile": ("profile", REPO_ID, "--name", "hub_demo", "--out-dir", str(tmp_path / "p")),
+        "report": ("report", REPO_ID, "--html", str(tmp_path / "r.html")),
+    }
+    for name, args in runs.items():
+        result = _calibra(env, *args)
+        assert result.returncode in (0, 1), f"{name}: {result.stderr}"  # certify may fail claims
+        assert "Traceback" not in result.stderr and "error" not in result.stderr.lower(), name
+    assert json.loads((tmp_path / "keep.json").read_text())["selected"]
+
+
+def test_a_transfer_cut_short_is_resumed_with_a_range_request(tmp_path, hub_state):
+    from tests.hub_server import HubServer
+
+    # huggingface_hub writes what it received in 10 MiB chunks and, when the connection
+    # drops, asks for the rest with a Range request (within the same run, a few retries)
+    chunk = 10 * 1024 * 1024
+    hub_state.files[PADDING] = bytes(range(256)) * (11 * 1024 * 1024 // 256)
+    hub_state.truncate[PADDING] = chunk + chunk // 20
+    with HubServer(hub_state) as url:
+        report = _audited(_calibra(_hub_env(tmp_path, url), "audit", REPO_ID, "--json"))
+    assert report["dataset"]["episodes"] == 60
+    gets = [r for m, p, r in hub_state.requests if m == "GET" and p.endswith(PADDING)]
+    assert gets == [None, f"bytes={chunk}-"]
+    assert (Path(report["dataset"]["path"]) / PADDING).read_bytes() == hub_state.files[PADDING]
+
+
+def test_an_interrupted_download_fails_clearly_and_the_next_run_completes_it(tmp_path, hub_state):
+    from tests.hub_server import HubServer
+
+    hub_state.truncate[DATA_FILE] = len(hub_state.files[DATA_FILE]) // 2
+    hub_state.unavailable.add(DATA_FILE)  # the cut transfer cannot be completed in this run
+    with HubServer(hub_state) as url:
+        failed = _calibra(_hub_env(tmp_path, url), "audit", REPO_ID)
+        assert failed.returncode == 2
+        assert "calibra: error: cannot download dataset 'user/dataset'" in failed.stderr
+        assert "run the command again (online) to resume" in failed.stderr
+        assert "Traceback" not in failed.stderr
+        offline = _calibra(_hub_env(tmp_path, None, offline=True), "audit", REPO_ID)
+        assert offline.returncode == 2
+        assert "the cached copy is incomplete" in offline.stderr
+        assert DATA_FILE in offline.stderr
+        hub_state.unavailable.clear()
+        report = _audited(_calibra(_hub_env(tmp_path, url), "audit", REPO_ID, "--json"))
+    assert report["dataset"]["episodes"] == 60
+    # the files completed by the failed run are not fetched again; the cut one is
+    gets = hub_state.requested("GET")
+    assert gets.count(DATA_FILE) == 3  # cut, refused retry, then the next run
+    assert gets.count("meta/info.json") == 1

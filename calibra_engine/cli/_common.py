@@ -8,7 +8,13 @@ import sys
 from calibra_engine.atomic import write_text_atomic
 from calibra_engine.batch import EpisodeBatch
 
-__all__ = ["add_command", "add_dataset_arguments", "load_with_progress", "write_text_atomic"]
+__all__ = [
+    "add_command",
+    "add_dataset_arguments",
+    "load_with_progress",
+    "resolve_dataset_argument",
+    "write_text_atomic",
+]
 
 FORMATS = ("auto", "lerobot", "hdf5", "mcap", "rlds")
 
@@ -28,7 +34,9 @@ def add_command(
 
 def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     """PATH, --format, --action-key, --state-key."""
-    parser.add_argument("path", metavar="PATH", help="dataset directory or file")
+    parser.add_argument(
+        "path", metavar="PATH", help="dataset directory or file, or a Hub id (org/name)"
+    )
     parser.add_argument(
         "--format",
         choices=FORMATS,
@@ -44,10 +52,25 @@ def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def resolve_dataset_argument(args: argparse.Namespace) -> None:
+    """Replace a Hub id in ``args.path`` by its local copy (downloading meta/ and data/).
+
+    The one place every command's dataset argument is resolved (formats/hub.py), so
+    ``user/dataset`` works wherever a path does; ``--root`` is used when the command has it.
+    """
+    from calibra_engine.formats.hub import resolve_dataset_path
+
+    args.path = str(resolve_dataset_path(args.path, root=getattr(args, "root", None)))
+
+
 def load_with_progress(args: argparse.Namespace, *, quiet: bool = False) -> EpisodeBatch:
-    """Load the dataset named by ``args`` with a progress bar on stderr (if it is a terminal)."""
+    """Load the dataset named by ``args`` with a progress bar on stderr (if it is a terminal).
+
+    A Hub id in ``args.path`` is resolved first (:func:`resolve_dataset_argument`).
+    """
     from calibra_engine.formats.detect import load_dataset
 
+    resolve_dataset_argument(args)
     show = not quiet and sys.stderr.isatty()
     if not show:
         return load_dataset(

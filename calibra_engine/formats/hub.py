@@ -1,19 +1,30 @@
 """Hugging Face Hub dataset ids (``lerobot/pusht``) resolved to a local LeRobot dataset root.
 
-Resolution never needs ``huggingface_hub``: a path that exists is used as is; an argument that
-does not exist and looks like ``org/name`` is looked up, in order, in
+Every command that takes a dataset resolves it here (``calibra_engine.cli._common``), so an
+id works wherever a path does. A path that exists is used as is; an argument that does not
+exist and looks like ``org/name`` is looked up, in order, in
 
 1. ``root`` (``--root``): the directory itself when it holds ``meta/info.json``, else
    ``root/<org>/<name>``;
 2. the LeRobot cache ``$HF_LEROBOT_HOME/<org>/<name>`` (default ``$HF_HOME/lerobot``,
    ``~/.cache/huggingface/lerobot``), where ``LeRobotDataset`` keeps its downloads;
 3. the Hub cache ``$HF_HUB_CACHE/datasets--<org>--<name>/snapshots/<revision>/`` (default
-   ``$HF_HOME/hub``): the revision ``refs/main`` names, else the newest snapshot.
+   ``$HF_HOME/hub``): the revision ``refs/main`` names, else the newest snapshot. When
+   ``huggingface_hub`` is installed, a snapshot is used only if its cached file listing says
+   it is complete (an interrupted download leaves a partial snapshot behind), checked
+   without the network.
 
-Only when none holds ``meta/info.json`` does it download, and then only ``meta/`` and
-``data/`` (never ``videos/``), through ``huggingface_hub`` imported lazily (extra
-``calibra[hub]``). Offline (``HF_HUB_OFFLINE=1`` or ``download=False``) it raises a
-``DatasetError`` that lists every directory it looked in.
+Otherwise it downloads ``meta/`` and ``data/`` only (never ``videos/``) with
+``huggingface_hub.snapshot_download`` (imported lazily, extra ``calibra[hub]``; ``HF_ENDPOINT``
+selects the server). That call lists the repository (``/api/datasets/<id>/revision/main``,
+``/tree/<commit>``), then fetches each file with a ``HEAD`` (``X-Repo-Commit``, ``ETag``,
+``Content-Length``) and a ``GET`` of ``/datasets/<id>/resolve/<commit>/<file>``. A transfer
+cut short is resumed by ``huggingface_hub`` within the same call with a ``Range`` request
+from the last 10 MiB chunk it wrote (a few retries); if it still fails, a ``DatasetError``
+(exit 2) says so, and the next run fetches only the files still missing (the completed ones
+stay in the cache). Both are tested against a local stand-in server (tests/hub_server.py).
+Offline (``HF_HUB_OFFLINE=1`` or ``download=False``) a missing or
+incomplete copy is a ``DatasetError`` that lists every directory it looked in.
 """
 
 from __future__ import annotations
@@ -27,6 +38,7 @@ from calibra_engine.errors import DatasetError, MissingDependencyError
 
 __all__ = [
     "HubLookup",
+    "cached_snapshot_problem",
     "download_hub_dataset",
     "find_local",
     "is_hub_id",
@@ -115,16 +127,49 @@ def _download_errors(hub: object) -> tuple[type[BaseException], ...]:
     """Exception types a failed download raises (network, missing repo, offline mode)."""
     errors: list[type[BaseException]] = [OSError, ValueError]
     hub_errors = getattr(hub, "errors", None)
-    http_error = getattr(hub_errors, "HfHubHTTPError", None)
-    if isinstance(http_error, type) and issubclass(http_error, BaseException):
-        errors.append(http_error)
-    try:
-        import httpx  # huggingface_hub >= 1.0 talks HTTP through httpx
-    except ImportError:
-        pass
-    else:
-        errors.append(httpx.HTTPError)
+    for name in ("HfHubHTTPError", "LocalEntryNotFoundError", "IncompleteSnapshotError"):
+        error = getattr(hub_errors, name, None)
+        if isinstance(error, type) and issubclass(error, BaseException):
+            errors.append(error)
+    import contextlib
+    import importlib
+
+    for client in ("httpx", "httpx2"):  # huggingface_hub >= 1.0 talks HTTP through one of them
+        with contextlib.suppress(ImportError, AttributeError):
+            errors.append(importlib.import_module(client).HTTPError)
     return tuple(errors)
+
+
+def _cache_dir(repo_id: str) -> Path:
+    org, name = repo_id.split("/")
+    return _env_dir("HF_HUB_CACHE", _hf_home() / "hub") / f"datasets--{org}--{name}"
+
+
+def cached_snapshot_problem(repo_id: str) -> str | None:
+    """Why the Hub-cache snapshot of ``repo_id`` must not be used, or None (no network).
+
+    ``huggingface_hub`` keeps the repository's file listing next to the snapshot; when a
+    download was interrupted, files of ``meta/`` or ``data/`` in that listing are missing
+    from the snapshot. Without ``huggingface_hub`` or without a cached listing nothing can
+    be checked, and None is returned.
+    """
+    try:
+        import huggingface_hub as hub
+        from huggingface_hub.errors import IncompleteSnapshotError
+    except ImportError:
+        return None
+    try:
+        hub.snapshot_download(
+            repo_id,
+            repo_type="dataset",
+            allow_patterns=list(ALLOW_PATTERNS),
+            local_files_only=True,
+        )
+    except IncompleteSnapshotError as err:
+        return str(err)
+    except _download_errors(hub):  # no refs or listing to check against: nothing to say
+        return None
+    return None
 
 
 def download_hub_dataset(repo_id: str, *, lookup: HubLookup | None = None) -> Path:
@@ -150,10 +195,12 @@ def download_hub_dataset(repo_id: str, *, lookup: HubLookup | None = None) -> Pa
             repo_id, repo_type="dataset", allow_patterns=list(ALLOW_PATTERNS)
         )
     except _download_errors(hub) as err:
+        endpoint = os.environ.get("HF_ENDPOINT") or "https://huggingface.co"
         raise DatasetError(
-            f"cannot download dataset {repo_id!r} (meta/ and data/) from the Hugging Face Hub: "
-            f"{type(err).__name__}: {err}; no local copy either ({lookup.describe()}). Pass a "
-            "local path or --root DIR",
+            f"cannot download dataset {repo_id!r} (meta/ and data/) from {endpoint}: "
+            f"{type(err).__name__}: {err}. What was downloaded stays in {_cache_dir(repo_id)}: "
+            f"run the command again (online) to resume. No complete local copy either "
+            f"({lookup.describe()}); or pass a local path or --root DIR",
             path=repo_id,
         ) from err
     if not _is_dataset_root(Path(local)):
@@ -198,15 +245,22 @@ def resolve_dataset_path(
     if os.path.lexists(text) or not is_hub_id(text):
         return Path(text)
     lookup = find_local(text, root=root)
-    if lookup.found is not None:
+    incomplete = None
+    if lookup.found is not None and lookup.found.is_relative_to(_cache_dir(text)):
+        incomplete = cached_snapshot_problem(text)
+    if lookup.found is not None and incomplete is None:
         return lookup.found
     offline = os.environ.get("HF_HUB_OFFLINE", "").strip().lower() in ("1", "true", "yes", "on")
     if offline or not download:
         why = "HF_HUB_OFFLINE is set" if offline else "downloads are off"
+        found = (
+            f"the cached copy is incomplete ({incomplete})"
+            if incomplete
+            else f"no local copy holds meta/info.json ({lookup.describe()})"
+        )
         raise DatasetError(
-            f"{text!r} is not a local path and looks like a Hugging Face Hub dataset id, but no "
-            f"local copy holds meta/info.json ({lookup.describe()}) and {why}. Pass a local "
-            "path, --root DIR, or go online",
+            f"{text!r} is not a local path and looks like a Hugging Face Hub dataset id, but "
+            f"{found} and {why}. Pass a local path, --root DIR, or go online",
             path=text,
         )
     return download_hub_dataset(text, lookup=lookup)
