@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 __all__ = [
     "SCHEMA_VERSION",
     "DiagnosticReport",
+    "DuplicateGroup",
     "EpisodeResult",
     "Flag",
     "MetricSummary",
@@ -40,7 +41,10 @@ class Flag:
     """One finding in one episode, citing the claim (threshold) it comes from.
 
     ``steps`` is ``(start_step, stop_step)`` within the episode (stop exclusive), or None
-    when the finding concerns the whole episode.
+    when the finding concerns the whole episode. ``threshold`` is the limit that fired:
+    ``fail_threshold`` on a flag escalated to FAIL, else ``warn_threshold`` (None on a
+    definitional check). ``duplicate_of`` is the kept member of a duplicate group (episode
+    index) on ``exact_duplicate`` / ``near_duplicate`` flags, else None.
     """
 
     kind: str
@@ -52,18 +56,55 @@ class Flag:
     message: str
     steps: tuple[tuple[int, int], ...] = ()
     confidence: str = ""
+    warn_threshold: float | None = None
+    fail_threshold: float | None = None
+    duplicate_of: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``frames`` holds the step ranges, LeRobot's word for steps)."""
-        return {
+        out = {
             "kind": self.kind,
             "severity": self.severity,
             "frames": [list(r) for r in self.steps],
             "value": _number(self.value),
             "threshold": _number(self.threshold),
+            "warn_threshold": _number(self.warn_threshold),
+            "fail_threshold": _number(self.fail_threshold),
             "claim": self.claim,
             "confidence": self.confidence,
             "message": self.message,
+        }
+        if self.duplicate_of is not None:
+            out["duplicate_of"] = int(self.duplicate_of)
+        return out
+
+
+@dataclass(frozen=True)
+class DuplicateGroup:
+    """Episodes that copy each other (a connected component of the duplicate relation).
+
+    Attributes
+    ----------
+    kept : int
+        Episode index of the member kept (fewest and least severe other flags; ties: the
+        lowest episode position); every other member carries a duplicate flag naming it.
+    members : tuple of int
+        Episode indices of every member, the kept one included, in episode-position order.
+    distance : float
+        Largest RMS fingerprint distance of the links that join the group (0 when every
+        member is a bit-identical copy), in dataset range-scale units.
+    """
+
+    kept: int
+    members: tuple[int, ...]
+    distance: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        return {
+            "kept": self.kept,
+            "members": list(self.members),
+            "distance": _number(self.distance),
         }
 
 
@@ -123,6 +164,8 @@ class DiagnosticReport:
         Every per-episode metric value (the inspector and coreset read these).
     seed : int
         Seed of the bootstrap resampling.
+    duplicate_groups : sequence of DuplicateGroup
+        Exact and near-duplicate groups, in the position order of their first member.
     """
 
     dataset: Mapping[str, Any]
@@ -132,6 +175,7 @@ class DiagnosticReport:
     seed: int = 0
     claims_used: Sequence[str] = ()
     calibra_version: str = ""
+    duplicate_groups: Sequence[DuplicateGroup] = ()
 
     @property
     def verdicts(self) -> NDArray[np.str_]:
@@ -158,6 +202,7 @@ class DiagnosticReport:
             "summary": {"verdicts": self.verdict_counts(), "flags": self.flag_counts()},
             "metrics": {name: m.to_dict() for name, m in self.metrics.items()},
             "claims_used": list(self.claims_used),
+            "duplicate_groups": [g.to_dict() for g in self.duplicate_groups],
             "episodes": [e.to_dict() for e in self.episodes],
         }
 

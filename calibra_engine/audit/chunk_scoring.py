@@ -14,6 +14,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.audit.duplicates import N_FINGERPRINT_POINTS
 from calibra_engine.audit.episode_metrics import (
     AuditReference,
     compute_episode_metrics,
@@ -36,7 +37,6 @@ __all__ = [
 ]
 
 N_BINS = 32  # entropy histogram bins, as coverage.action_entropy_bits
-N_FINGERPRINT_POINTS = 32  # as faults.duplicate_episodes
 
 
 class EpisodeSource(Protocol):
@@ -224,9 +224,7 @@ def score_chunk(
     """
     batch = source.read_range(start, stop)
     reference = context.reference
-    metrics = compute_episode_metrics(
-        batch, reference=reference, claims=context.claims, duplicates=False
-    )
+    metrics = compute_episode_metrics(batch, reference=reference, claims=context.claims)
     fingerprints = _absolute_fingerprints(batch, reference)
     fingerprints -= context.fingerprint_center
     if context.fingerprint_basis is not None:

@@ -66,7 +66,8 @@ class EpisodeMetrics:
     """Per-episode values (``values[name]`` has shape (n_episodes,)) and flagged step ranges.
 
     ``ranges[kind]`` holds the step ranges behind a flag kind (spike steps, gaps, frozen
-    blocks...); ``duplicate_of`` the earlier twin's position (or -1).
+    blocks...); ``duplicate_of`` is -1 everywhere (kept for metric lines that arrive
+    measured; the drivers' duplicate groups live in :mod:`calibra_engine.audit.scoring`).
     """
 
     values: dict[str, NDArray[np.float64]]
@@ -143,9 +144,7 @@ def _task(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> None
         )
 
 
-def _faults(
-    batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics, *, duplicates: bool
-) -> EpisodeMetrics:
+def _faults(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> EpisodeMetrics:
     bad = faults.non_finite(batch)
     frozen = faults.frozen_blocks(batch, scales=ref.scales)
     zeroed = faults.zeroed_blocks(batch, scales=ref.scales)
@@ -158,24 +157,13 @@ def _faults(
         n_dead_dims=dead.sum(axis=1).astype(np.float64),
     )
     out.ranges.update(non_finite=bad.ranges, frozen_block=frozen.ranges, zeroed_block=zeroed.ranges)
+    # placeholders: every driver fills them from its duplicate links (audit.scoring)
+    out.values.update(
+        is_exact_duplicate=np.zeros(batch.n_episodes),
+        near_duplicate_distance=np.full(batch.n_episodes, np.inf),
+        novelty=np.full(batch.n_episodes, np.nan),
+    )
     duplicate_of = np.full(batch.n_episodes, -1, np.int64)
-    if duplicates:
-        found = faults.duplicate_episodes(batch, scales=ref.scales)
-        nearest = found.nearest_distance
-        finite = nearest[np.isfinite(nearest)]
-        typical = float(np.median(finite)) if finite.size and np.median(finite) > 0 else 1.0
-        out.values.update(
-            is_exact_duplicate=found.is_exact_duplicate.astype(np.float64),
-            near_duplicate_distance=np.where(found.is_near_duplicate, nearest, np.inf),
-            novelty=nearest / typical,
-        )
-        duplicate_of = found.duplicate_of
-    else:  # placeholders: the caller compares episodes across chunks itself
-        out.values.update(
-            is_exact_duplicate=np.zeros(batch.n_episodes),
-            near_duplicate_distance=np.full(batch.n_episodes, np.inf),
-            novelty=np.full(batch.n_episodes, np.nan),
-        )
     return EpisodeMetrics(out.values, out.ranges, duplicate_of, dead)
 
 
@@ -192,7 +180,6 @@ def compute_episode_metrics(
     *,
     reference: AuditReference | None = None,
     claims: ClaimSet | None = None,
-    duplicates: bool = True,
 ) -> EpisodeMetrics:
     """Every per-episode metric of ``batch``, scored against ``reference``.
 
@@ -203,15 +190,15 @@ def compute_episode_metrics(
         Dataset scales and fences; measured on ``batch`` when None.
     claims : ClaimSet or None, default=None
         Source of detector parameters (what counts as a spike); the registry when None.
-    duplicates : bool, default=True
-        Search exact / near duplicates and novelty within ``batch``. The streaming audit
-        turns it off per chunk and compares episodes across chunks afterwards (the three
-        values are then placeholders: 0, inf, NaN).
 
     Returns
     -------
     EpisodeMetrics
-        Metric names are listed in docs/metrics.md.
+        Metric names are listed in docs/metrics.md. The duplicate-dependent values
+        (``is_exact_duplicate``, ``near_duplicate_distance``, ``novelty``) are placeholders
+        (0, inf, NaN): duplicates need every episode, so each driver links them
+        (:mod:`calibra_engine.audit.duplicates`) and :func:`~calibra_engine.audit.scoring.score_episodes`
+        fills them in.
     """
     reference = measure_reference(batch) if reference is None else reference
     claims = load_claims() if claims is None else claims
@@ -219,4 +206,4 @@ def compute_episode_metrics(
     _temporal(batch, reference, out)
     _smoothness(batch, reference, out, claims)
     _task(batch, reference, out)
-    return _faults(batch, reference, out, duplicates=duplicates)
+    return _faults(batch, reference, out)

@@ -10,13 +10,13 @@ import numpy as np
 from calibra_engine import __version__
 from calibra_engine.audit.coverage_summary import coverage_summaries
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
+from calibra_engine.audit.duplicates import batch_links, group_duplicates, novelty
 from calibra_engine.audit.episode_metrics import (
     AuditReference,
-    EpisodeMetrics,
     compute_episode_metrics,
     measure_reference,
 )
-from calibra_engine.audit.verdicts import episode_verdicts
+from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.errors import OptionError
@@ -42,14 +42,6 @@ def dataset_facts(batch: EpisodeBatch) -> dict:
         "state_names": list(batch.state_names) if batch.state is not None else [],
         "warnings": list(batch.warnings),
     }
-
-
-def _derived_values(metrics: EpisodeMetrics, verdicts: np.ndarray) -> dict[str, np.ndarray]:
-    values = dict(metrics.values)
-    values["is_duplicate"] = (metrics.duplicate_of >= 0).astype(np.float64)
-    values["has_non_finite"] = (values["n_non_finite_steps"] > 0).astype(np.float64)
-    values["is_flagged"] = (verdicts != "PASS").astype(np.float64)
-    return values
 
 
 def audit_batch(
@@ -92,9 +84,16 @@ def audit_batch(
     claims = load_claims() if claims is None else claims
     reference = measure_reference(batch) if reference is None else reference
     metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
-    episodes = episode_verdicts(batch, metrics, claims, confidences=claim_confidences(claims))
-    verdicts = np.array([e.verdict for e in episodes])
-    values = _derived_values(metrics, verdicts)
+    links = batch_links(batch, reference.scales, claims)
+    metrics.values["novelty"] = novelty(links.nearest_distance)
+    scored = score_episodes(
+        batch,
+        metrics,
+        claims,
+        assign=lambda rank: group_duplicates(links, rank, np.asarray(batch.episode_index)),
+        confidences=claim_confidences(claims),
+    )
+    values = scored.values
     summaries = {}
     if dataset_metrics:
         summaries = summarize_episode_values(values, n_resamples=n_resamples, rng=rng)
@@ -104,11 +103,12 @@ def audit_batch(
     return DiagnosticReport(
         dataset=dataset_facts(batch),
         metrics=summaries,
-        episodes=episodes,
+        episodes=scored.episodes,
         per_episode=values,
         seed=rng,
         claims_used=[c.id for c in claims.claims] + [c.id for c in claims.checks],
         calibra_version=__version__,
+        duplicate_groups=scored.groups,
     )
 
 

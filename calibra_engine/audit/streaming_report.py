@@ -1,8 +1,8 @@
 """The report of a streamed audit: chunk summaries gathered into one per-episode table.
 
-Per-episode values are concatenated in episode order, the duplicate-dependent ones are
-recomputed over all episodes, then flags, verdicts and dataset metrics follow exactly as
-in :func:`calibra_engine.audit.audit_batch`.
+Per-episode values are concatenated in episode order, the duplicates are linked over all
+episodes, then flags, groups and verdicts come from the same core as in memory
+(:func:`calibra_engine.audit.scoring.score_episodes`), and the dataset metrics follow.
 """
 
 from __future__ import annotations
@@ -14,14 +14,18 @@ from numpy.typing import NDArray
 
 from calibra_engine import __version__
 from calibra_engine.audit.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
+from calibra_engine.audit.coverage_summary import entropy_summary, first_component_summary
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
-from calibra_engine.audit.episode_metrics import EpisodeMetrics
-from calibra_engine.audit.streaming_reduce import (
-    cross_chunk_duplicates,
-    entropy_summary,
-    first_component_summary,
+from calibra_engine.audit.duplicates import (
+    DuplicateLinks,
+    duplicate_links,
+    group_duplicates,
+    hash_twins,
+    near_radius,
+    novelty,
 )
-from calibra_engine.audit.verdicts import episode_verdicts
+from calibra_engine.audit.episode_metrics import EpisodeMetrics
+from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.evidence import claim_confidences
 from calibra_engine.metrics._segments import StepRanges
@@ -90,26 +94,14 @@ class _Table:
         }
 
 
-def _duplicate_values(
-    table: _Table, context: ChunkContext
-) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.int64]]:
-    """is_exact_duplicate, near_duplicate_distance, novelty over all episodes (as _faults)."""
-    duplicates = cross_chunk_duplicates(
-        table.hashes,
-        table.lengths,
+def _duplicate_links(table: _Table, context: ChunkContext) -> DuplicateLinks:
+    """Links over all episodes from the gathered hashes and fingerprints."""
+    return duplicate_links(
+        hash_twins(table.hashes, table.lengths),
         table.fingerprints,
-        n_fingerprint_features=context.n_fingerprint_features,
+        radius=near_radius(context.claims),
+        n_features=context.n_fingerprint_features,
     )
-    nearest = duplicates.nearest_distance
-    finite = nearest[np.isfinite(nearest)]
-    typical = float(np.median(finite)) if finite.size and np.median(finite) > 0 else 1.0
-    is_near = (duplicates.duplicate_of >= 0) & ~duplicates.is_exact_duplicate
-    values = {
-        "is_exact_duplicate": duplicates.is_exact_duplicate.astype(np.float64),
-        "near_duplicate_distance": np.where(is_near, nearest, np.inf),
-        "novelty": nearest / typical,
-    }
-    return values, duplicates.duplicate_of
 
 
 def _facts(
@@ -170,11 +162,12 @@ def gathered_report(
         table.add(summary)
     if table is None or table.n_filled != lengths.size:
         raise ValueError("chunk summaries do not cover every episode once")
-    values = table.values
-    duplicate_values, duplicate_of = _duplicate_values(table, context)
+    links = _duplicate_links(table, context)
     table.fingerprints = np.zeros((0, 0), np.float32)  # free before the bootstrap
-    values.update(duplicate_values)
-    metrics = EpisodeMetrics(values, table.step_ranges(), duplicate_of, table.dead_dims)
+    table.values["novelty"] = novelty(links.nearest_distance)
+    metrics = EpisodeMetrics(
+        table.values, table.step_ranges(), np.full(lengths.size, -1, np.int64), table.dead_dims
+    )
     n_steps = int(lengths.sum())
     skeleton = EpisodeBatch(  # episode indices and lengths only: (n_steps, 0) holds no data
         action=np.zeros((n_steps, 0), np.float32),
@@ -184,11 +177,14 @@ def gathered_report(
         episode_index=table.episode_index,
     )
     claims = context.claims
-    episodes = episode_verdicts(skeleton, metrics, claims, confidences=claim_confidences(claims))
-    verdicts = np.array([e.verdict for e in episodes])
-    values["is_duplicate"] = (duplicate_of >= 0).astype(np.float64)
-    values["has_non_finite"] = (values["n_non_finite_steps"] > 0).astype(np.float64)
-    values["is_flagged"] = (verdicts != "PASS").astype(np.float64)
+    scored = score_episodes(
+        skeleton,
+        metrics,
+        claims,
+        assign=lambda rank: group_duplicates(links, rank, table.episode_index),
+        confidences=claim_confidences(claims),
+    )
+    values = scored.values
     metric_summaries = summarize_episode_values(values, n_resamples=n_resamples, rng=rng)
     n_dims = table.dead_dims.shape[1]
     metric_summaries["action_entropy_bits"] = entropy_summary(
@@ -210,9 +206,10 @@ def gathered_report(
     return DiagnosticReport(
         dataset=_facts(sample, table, source, streaming),
         metrics=metric_summaries,
-        episodes=episodes,
+        episodes=scored.episodes,
         per_episode=values,
         seed=rng,
         claims_used=[c.id for c in claims.claims] + [c.id for c in claims.checks],
         calibra_version=__version__,
+        duplicate_groups=scored.groups,
     )

@@ -14,7 +14,17 @@ from calibra_engine.errors import ClaimError
 from calibra_engine.metrics._segments import StepRanges
 from calibra_engine.report import VERDICT_RANK, EpisodeResult, Flag
 
-__all__ = ["FLAG_KIND", "episode_verdicts", "fill_advice"]
+__all__ = [
+    "DUPLICATE_KINDS",
+    "DUPLICATE_METRICS",
+    "FLAG_KIND",
+    "badness",
+    "claim_flags",
+    "collect_flags",
+    "episode_verdicts",
+    "fill_advice",
+    "reduce_verdicts",
+]
 
 # metric a claim or check thresholds -> the flag kind users see
 FLAG_KIND = {
@@ -38,6 +48,9 @@ FLAG_KIND = {
 # a flag kind -> the kind it always implies (an exact copy is also a near copy, a zeroed
 # block is also a frozen one)
 _IMPLIED = {"exact_duplicate": "near_duplicate", "zeroed_block": "frozen_block"}
+
+DUPLICATE_METRICS = ("is_exact_duplicate", "near_duplicate_distance")
+DUPLICATE_KINDS = ("exact_duplicate", "near_duplicate")
 
 
 class _KeepMissing(dict):
@@ -67,85 +80,155 @@ def _ranges_by_episode(ranges: StepRanges | None) -> dict[int, list[tuple[int, i
     return grouped
 
 
-def _context(metrics: EpisodeMetrics, batch: EpisodeBatch, position: int) -> dict[str, object]:
+def _context(
+    metrics: EpisodeMetrics, batch: EpisodeBatch, position: int, duplicate_of: int
+) -> dict[str, object]:
     values = metrics.values
     start_s, end_s = values["idle_start_s"][position], values["idle_end_s"][position]
-    twin = int(metrics.duplicate_of[position])
     return {
         "length": int(batch.lengths[position]),
         "where": "start" if start_s >= end_s else "end",
         "idle_s": float(max(start_s, end_s)),
-        "duplicate_of": int(batch.episode_index[twin]) if twin >= 0 else "?",
+        "duplicate_of": duplicate_of if duplicate_of >= 0 else "?",
     }
 
 
-def _claim_flags(
-    item: Claim | Check, metrics: EpisodeMetrics, batch: EpisodeBatch, confidence: str
+def _thresholds(item: Claim | Check) -> tuple[float | None, float | None]:
+    """(WARN, FAIL) limits of ``item``: a FAIL claim has no WARN limit, a check neither."""
+    if isinstance(item, Check):
+        return None, None
+    if item.severity == "FAIL":
+        return None, item.threshold
+    return item.threshold, item.fail_threshold
+
+
+def _hits(item: Claim | Check, values: np.ndarray) -> np.ndarray:
+    if isinstance(item, Check):
+        return values > 0
+    with np.errstate(invalid="ignore"):
+        return values > item.threshold if item.direction == "max" else values < item.threshold
+
+
+def claim_flags(
+    item: Claim | Check,
+    metrics: EpisodeMetrics,
+    batch: EpisodeBatch,
+    confidence: str,
+    duplicate_of: np.ndarray,
 ) -> dict[int, Flag]:
+    """The flag ``item`` raises on each episode position it fires on.
+
+    Parameters
+    ----------
+    item : Claim or Check
+    metrics : EpisodeMetrics
+    batch : EpisodeBatch
+        Gives episode indices and lengths (a skeleton without steps is enough).
+    confidence : str
+        The claim's confidence level (``DEFINITIONAL`` for checks).
+    duplicate_of : ndarray of shape (n_episodes,), int64
+        Episode index of the kept member of each duplicate, -1 elsewhere.
+
+    Returns
+    -------
+    dict of int to Flag
+        By episode position. ``threshold`` is the limit that fired (``fail_threshold``
+        when the flag escalates to FAIL), ``warn_threshold`` and ``fail_threshold`` both.
+    """
     if item.metric not in metrics.values:
         if item.metric in ("contact_density", "grasp_event_rate"):
             return {}  # no gripper channel: nothing to threshold
         raise ClaimError(f"claim {item.id} thresholds unknown metric '{item.metric}'")
     values = metrics.values[item.metric]
-    if isinstance(item, Claim):
-        with np.errstate(invalid="ignore"):
-            hit = values > item.threshold if item.direction == "max" else values < item.threshold
-    else:
-        hit = values > 0
     kind = FLAG_KIND.get(item.metric, item.metric)
     steps = _ranges_by_episode(metrics.ranges.get(kind))
+    warn, fail = _thresholds(item)
     flags = {}
-    for position in np.flatnonzero(hit).tolist():
+    for position in np.flatnonzero(_hits(item, values)).tolist():
         value = float(values[position])
-        threshold = item.threshold if isinstance(item, Claim) else 0.0
-        severity = item.severity
-        fail_threshold = getattr(item, "fail_threshold", None)
-        if fail_threshold is not None and item.exceeds(value, fail_threshold):
-            severity = "FAIL"
-        context = _context(metrics, batch, position)
+        escalated = warn is not None and fail is not None and item.exceeds(value, fail)
+        severity = "FAIL" if escalated else item.severity
+        fired = fail if severity == "FAIL" else warn
+        twin = int(duplicate_of[position])
+        context = _context(metrics, batch, position, twin)
         message = fill_advice(
-            item.advice, value=value, threshold=threshold, fail_threshold=fail_threshold, **context
+            item.advice,
+            value=value,
+            threshold=0.0 if fired is None else fired,
+            limit=0.0 if fired is None else fired,
+            fail_threshold=getattr(item, "fail_threshold", None),
+            **context,
         )
         flags[position] = Flag(
             kind=kind,
             episode_index=int(batch.episode_index[position]),
             severity=severity,
             value=value,
-            threshold=threshold,
+            threshold=0.0 if fired is None else fired,
             claim=item.id,
             message=message,
             steps=tuple(steps.get(position, ())),
             confidence=confidence,
+            warn_threshold=warn,
+            fail_threshold=fail,
+            duplicate_of=twin if kind in DUPLICATE_KINDS and twin >= 0 else None,
         )
     return flags
 
 
-def episode_verdicts(
+def collect_flags(
     batch: EpisodeBatch,
     metrics: EpisodeMetrics,
     claims: ClaimSet,
     *,
     confidences: Mapping[str, str] | None = None,
-) -> list[EpisodeResult]:
-    """Flags and verdict for every episode, in episode-position order.
+    duplicate_of: np.ndarray | None = None,
+    duplicates: bool | None = None,
+) -> dict[int, list[Flag]]:
+    """Flags of every claim and check by episode position.
 
-    An episode is FAIL if any flag is FAIL, else WARN if any flag fired, else PASS.
-    An exact duplicate is not also reported as a near duplicate. Each flag carries its
-    claim's confidence from ``confidences`` (claim id -> level name); definitional checks
-    are ``DEFINITIONAL``.
+    ``duplicates`` True keeps only the duplicate claims, False only the others, None all.
+    ``duplicate_of`` (episode index of each duplicate's kept member) defaults to
+    ``metrics.duplicate_of`` (positions).
     """
     confidences = confidences or {}
+    if duplicate_of is None:
+        twin = metrics.duplicate_of
+        duplicate_of = np.where(twin >= 0, np.asarray(batch.episode_index)[twin], -1)
     per_episode: dict[int, list[Flag]] = defaultdict(list)
     for item in (*claims.claims, *claims.checks):
+        if duplicates is not None and (item.metric in DUPLICATE_METRICS) != duplicates:
+            continue
         confidence = "DEFINITIONAL" if isinstance(item, Check) else confidences.get(item.id, "")
-        for position, flag in _claim_flags(item, metrics, batch, confidence).items():
+        for position, flag in claim_flags(item, metrics, batch, confidence, duplicate_of).items():
             per_episode[position].append(flag)
+    return per_episode
+
+
+def badness(per_episode: Mapping[int, list[Flag]], n_episodes: int) -> np.ndarray:
+    """Quality rank of each episode from its flags: worst severity first, then their count."""
+    out = np.zeros(n_episodes, np.int64)
+    for position, flags in per_episode.items():
+        worst = max((VERDICT_RANK[f.severity] for f in flags), default=0)
+        out[position] = worst * 1_000_000 + len(flags)
+    return out
+
+
+def reduce_verdicts(
+    batch: EpisodeBatch, per_episode: Mapping[int, list[Flag]]
+) -> list[EpisodeResult]:
+    """Verdict of every episode from its flags, in episode-position order.
+
+    An episode is FAIL if any flag is FAIL, else WARN if any flag fired, else PASS; a fault
+    is reported once, not also as the fault it implies (an exact copy is not also a near
+    copy, a zeroed block not also a frozen one).
+    """
     results = []
     for position in range(batch.n_episodes):
         flags = per_episode.get(position, [])
         kinds = {f.kind for f in flags}
         for kind, implied in _IMPLIED.items():
-            if kind in kinds:  # report a fault once, not also as the fault it implies
+            if kind in kinds:
                 flags = [f for f in flags if f.kind != implied]
         verdict = max((f.severity for f in flags), key=VERDICT_RANK.__getitem__, default="PASS")
         results.append(
@@ -157,3 +240,21 @@ def episode_verdicts(
             )
         )
     return results
+
+
+def episode_verdicts(
+    batch: EpisodeBatch,
+    metrics: EpisodeMetrics,
+    claims: ClaimSet,
+    *,
+    confidences: Mapping[str, str] | None = None,
+) -> list[EpisodeResult]:
+    """Flags and verdict for every episode, the duplicate values taken as ``metrics`` has them.
+
+    Each flag carries its claim's confidence from ``confidences`` (claim id -> level name);
+    definitional checks are ``DEFINITIONAL``. The audit drivers group duplicates first
+    (:func:`calibra_engine.audit.scoring.score_episodes`); this is for metric values that
+    arrive already measured (``calibra watch --stream``).
+    """
+    flags = collect_flags(batch, metrics, claims, confidences=confidences)
+    return reduce_verdicts(batch, flags)

@@ -44,15 +44,14 @@ class FingerprintIndex:
         Dimensions of the tree's space (k-d trees slow down sharply past ~8).
     n_candidates : int, default=8
         Tree candidates re-ranked by their exact full-space distance.
-    near_radius : float, default=0.03
+    near_radius : float
         RMS distance within which the search is exact (a projection never lengthens a
         distance, so a radius query in the reduced space finds every row that can be within
-        it); matches ``faults.duplicate_episodes``' ``near_threshold``.
+        it): the audit's near-duplicate radius,
+        :func:`calibra_engine.audit.duplicates.near_radius`.
     """
 
-    def __init__(
-        self, *, n_components: int = 8, n_candidates: int = 8, near_radius: float = 0.03
-    ) -> None:
+    def __init__(self, *, near_radius: float, n_components: int = 8, n_candidates: int = 8) -> None:
         self.n_components = n_components
         self.n_candidates = n_candidates
         self.near_radius = near_radius

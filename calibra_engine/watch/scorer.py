@@ -3,11 +3,13 @@
 :class:`IncrementalScorer` keeps the episodes so far (one concatenated ``EpisodeBatch`` plus
 the batches added since), an :class:`~calibra_engine.audit.AuditReference` measured on them,
 and a :class:`~calibra_engine.watch.neighbors.FingerprintIndex`. A new batch (usually one
-episode) is scored with ``audit_batch(new, reference=ref, dataset_metrics=False)``: only
-per-episode metrics, never dataset-level ones on a single episode, never the whole pipeline.
-The duplicate flags of the audit only see the new batch, so the scorer adds the nearest
-*earlier* episode from the index and raises the near/exact-duplicate flags from the same
-claims.
+episode) goes through the audit core that the full audit uses: the per-episode metric
+table against the reference (``compute_episode_metrics``), then flags, duplicate flags and
+verdicts (:func:`calibra_engine.audit.scoring.score_episodes`) — never dataset-level
+metrics on a single episode. Duplicates link a new episode to its exact twin or nearest
+*earlier* episode from the index with the audit's rule and radius
+(:mod:`calibra_engine.audit.duplicates`); the group keeps the member that arrived first,
+whose verdict is already out.
 
 Reference refresh: when the dataset grew by ``refresh_growth_rate`` (25%) since the last
 refresh or ``refresh_every_n`` (20) episodes arrived, whichever comes first, the reference
@@ -19,20 +21,19 @@ at most ``max_reference_episodes`` episodes, which bounds the refresh cost at ~0
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.audit.duplicates import DuplicateAssignment, near_radius
+from calibra_engine.audit.episode_metrics import AuditReference
 from calibra_engine.batch import EpisodeBatch, concat_batches
 from calibra_engine.claims import ClaimSet, load_claims
-from calibra_engine.report import VERDICT_RANK, EpisodeResult, Flag
-from calibra_engine.watch.advice import fill_advice
+from calibra_engine.report import EpisodeResult
 from calibra_engine.watch.neighbors import FingerprintIndex
 
 __all__ = ["EpisodeScore", "IncrementalScorer", "WatchSummary"]
-
-_DUPLICATE_KINDS = ("near_duplicate", "exact_duplicate")
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,10 @@ class IncrementalScorer:
     refresh_growth_rate : float, default=0.25
     refresh_every_n : int, default=20
     max_reference_episodes : int, default=2000
+    reference : AuditReference or None, default=None
+        Score every episode against this fixed reference (never refreshed), e.g. the one
+        of a whole dataset to compare watch with the full audit; None measures the
+        dataset so far.
     """
 
     def __init__(
@@ -91,6 +96,7 @@ class IncrementalScorer:
         refresh_growth_rate: float = 0.25,
         refresh_every_n: int = 20,
         max_reference_episodes: int = 2000,
+        reference: AuditReference | None = None,
     ) -> None:
         self.claims = load_claims() if claims is None else claims
         self.refresh_growth_rate = refresh_growth_rate
@@ -101,7 +107,11 @@ class IncrementalScorer:
         self._parts: list[EpisodeBatch] = []
         self._n_at_refresh = 0
         self._center = np.zeros(0)
-        self._index = FingerprintIndex()
+        self._index = FingerprintIndex(near_radius=near_radius(self.claims))
+        self._fixed_reference = reference
+        self._kept: list[int] = []  # index position -> its group's kept member
+        self._root: list[int] = []  # index position -> earliest bit-identical episode
+        self._episode_index: list[int] = []
         self._spike_rates: list[float] = []
         self._verdicts: dict[str, int] = {"PASS": 0, "WARN": 0, "FAIL": 0}
 
@@ -113,6 +123,8 @@ class IncrementalScorer:
     def _refresh_due(self, n_new: int) -> bool:
         if self.reference is None:
             return True
+        if self._fixed_reference is not None:
+            return False
         n_since = self.n_episodes + n_new - self._n_at_refresh
         growth = math.ceil(self.refresh_growth_rate * self._n_at_refresh)
         return n_since >= max(1, min(self.refresh_every_n, growth))
@@ -131,7 +143,8 @@ class IncrementalScorer:
         if combined.n_episodes > self.max_reference_episodes:
             picks = np.linspace(0, combined.n_episodes - 1, self.max_reference_episodes)
             basis = combined.select(np.unique(picks.round().astype(np.int64)))
-        self.reference = measure_reference(basis)
+        fixed = self._fixed_reference
+        self.reference = measure_reference(basis) if fixed is None else fixed
         self._center = dataset_median(basis.action)
         self._n_at_refresh = combined.n_episodes
         self.n_refreshes += 1
@@ -152,31 +165,36 @@ class IncrementalScorer:
         SchemaError
             The batch's action width differs from the episodes so far.
         """
-        from calibra_engine.audit import audit_batch
+        from calibra_engine.audit.duplicates import N_FINGERPRINT_POINTS, novelty
+        from calibra_engine.audit.episode_metrics import compute_episode_metrics
+        from calibra_engine.audit.scoring import score_episodes
+        from calibra_engine.evidence import claim_confidences
         from calibra_engine.metrics.fingerprint import content_hash, trajectory_fingerprint
 
         if self._parts and batch.action.shape[1] != self._parts[0].action.shape[1]:
             concat_batches([self._parts[0], batch])  # raises SchemaError naming both widths
         if self._refresh_due(batch.n_episodes):
             self._refresh(batch)
-        report = audit_batch(
-            batch, claims=self.claims, reference=self.reference, dataset_metrics=False
-        )
+        metrics = compute_episode_metrics(batch, reference=self.reference, claims=self.claims)
         fingerprints = trajectory_fingerprint(
-            batch, scales=self.reference.scales, center=self._center
+            batch, n_points=N_FINGERPRINT_POINTS, scales=self.reference.scales, center=self._center
         )
         hashes = content_hash(batch)
+        self._parts.append(batch)  # before the search: copies within the batch count too
+        nearest, assignment = self._assign_duplicates(batch, fingerprints, hashes)
+        metrics.values["novelty"] = novelty(nearest, typical=self._index.typical_distance)
+        scored = score_episodes(
+            batch,
+            metrics,
+            self.claims,
+            assign=lambda _rank: assignment,  # earlier episodes keep their verdicts
+            confidences=claim_confidences(self.claims),
+        )
         scores = []
-        for position, result in enumerate(report.episodes):
-            values = {name: float(v[position]) for name, v in report.per_episode.items()}
-            result = self._with_prior_duplicates(
-                batch, position, result, values, fingerprints[position], int(hashes[position])
-            )
+        for position, result in enumerate(scored.episodes):
+            values = {name: float(v[position]) for name, v in scored.values.items()}
             scores.append(EpisodeScore(result, values, f"{int(hashes[position]):016x}"))
-        for position in range(batch.n_episodes):
-            self._index.add(fingerprints[position], int(hashes[position]))
-            self.record(scores[position].result, scores[position].values)
-        self._parts.append(batch)
+            self.record(result, values)
         return scores
 
     def record(self, result: EpisodeResult, values: dict[str, float]) -> None:
@@ -184,86 +202,60 @@ class IncrementalScorer:
         self._spike_rates.append(values.get("jerk_spike_rate", math.nan))
         self._verdicts[result.verdict] += 1
 
-    def _episode_action(self, index_position: int) -> tuple[NDArray[np.float32], int]:
+    def _episode_action(self, index_position: int) -> NDArray[np.float32]:
         for part in self._parts:
             if index_position < part.n_episodes:
-                rows = part.episode_rows(index_position)
-                return part.action[rows], int(part.episode_index[index_position])
+                return part.action[part.episode_rows(index_position)]
             index_position -= part.n_episodes
         raise IndexError(index_position)
 
     def _exact_twin(self, action: NDArray[np.float32], content_hash: int) -> int | None:
+        """Index position of the earliest bit-identical earlier episode, or None."""
         bits = (action + np.float32(0)).view(np.uint32)  # -0.0 == 0.0, as content_hash
         for candidate in self._index.same_hash(content_hash):
-            other, episode_index = self._episode_action(candidate)
+            other = self._episode_action(candidate)
             if (
                 other.shape == action.shape
                 and ((other + np.float32(0)).view(np.uint32) == bits).all()
             ):
-                return episode_index
+                return candidate
         return None
 
-    def _with_prior_duplicates(
-        self,
-        batch: EpisodeBatch,
-        position: int,
-        result: EpisodeResult,
-        values: dict[str, float],
-        fingerprint: NDArray[np.float64],
-        content_hash: int,
-    ) -> EpisodeResult:
-        """Add the duplicate flags against earlier episodes (the audit saw only ``batch``)."""
-        if len(self._index) == 0:
-            return result
-        twin = self._exact_twin(batch.action[batch.episode_rows(position)], content_hash)
-        nearest = self._index.nearest(fingerprint)
-        typical = self._index.typical_distance
-        if math.isfinite(nearest.distance):
-            scale = typical if math.isfinite(typical) and typical > 0 else 1.0
-            values["novelty"] = nearest.distance / scale
-        flag = None
-        if twin is not None:
-            values["is_exact_duplicate"] = 1.0
-            flag = self._flag("is_exact_duplicate", batch, position, 1.0, twin)
-        elif nearest.distance <= self._index.near_radius:
-            previous = values.get("near_duplicate_distance", math.inf)
-            if nearest.distance < previous:
-                values["near_duplicate_distance"] = nearest.distance
-                _, twin_index = self._episode_action(nearest.position)
-                flag = self._flag(
-                    "near_duplicate_distance", batch, position, nearest.distance, twin_index
-                )
-        if flag is None:
-            return result
-        flags = [f for f in result.flags if f.kind not in _DUPLICATE_KINDS] + [flag]
-        flags.sort(key=lambda f: -VERDICT_RANK[f.severity])
-        verdict = max((f.severity for f in flags), key=VERDICT_RANK.__getitem__)
-        return replace(result, verdict=verdict, flags=tuple(flags))
+    def _assign_duplicates(
+        self, batch: EpisodeBatch, fingerprints: NDArray[np.float64], hashes: NDArray[np.uint64]
+    ) -> tuple[NDArray[np.float64], DuplicateAssignment]:
+        """Link each new episode to the group of its exact twin or nearest earlier episode.
 
-    def _flag(
-        self, metric: str, batch: EpisodeBatch, position: int, value: float, twin: int
-    ) -> Flag | None:
-        claim = self.claims.for_metric(metric)
-        check = next((c for c in self.claims.checks if c.metric == metric), None)
-        if claim is not None and not claim.exceeds(value):
-            return None
-        item = claim if claim is not None else check
-        if item is None:
-            return None
-        threshold = claim.threshold if claim is not None else 0.0
-        kind = "exact_duplicate" if metric == "is_exact_duplicate" else "near_duplicate"
-        length = int(batch.lengths[position])
-        return Flag(
-            kind=kind,
-            episode_index=int(batch.episode_index[position]),
-            severity=item.severity,
-            value=float(value),
-            threshold=threshold,
-            claim=item.id,
-            message=fill_advice(
-                item.advice, value=value, threshold=threshold, duplicate_of=twin, length=length
-            ),
-        )
+        The link rule and radius are the audit's (:mod:`calibra_engine.audit.duplicates`);
+        an earlier episode's verdict is already out, so a group keeps the member that
+        arrived first. Each new episode joins the index before the next one is searched.
+        """
+        radius = self._index.near_radius
+        nearest = np.full(batch.n_episodes, np.nan)
+        kept_index = np.full(batch.n_episodes, -1, np.int64)
+        is_exact = np.zeros(batch.n_episodes, bool)
+        link_distance = np.full(batch.n_episodes, np.inf)
+        for position in range(batch.n_episodes):  # new episodes only: usually one
+            found = self._index.nearest(fingerprints[position])
+            twin = None
+            if len(self._index):
+                action = batch.action[batch.episode_rows(position)]
+                twin = self._exact_twin(action, int(hashes[position]))
+            nearest[position] = found.distance
+            linked = twin if twin is not None else found.position
+            me = self._index.add(fingerprints[position], int(hashes[position]))
+            self._episode_index.append(int(batch.episode_index[position]))
+            if twin is None and not found.distance < radius:
+                self._kept.append(me)
+                self._root.append(me)
+                continue
+            kept = self._kept[linked]
+            self._kept.append(kept)
+            self._root.append(me if twin is None else self._root[twin])
+            kept_index[position] = self._episode_index[kept]
+            is_exact[position] = twin is not None and self._root[twin] == self._root[kept]
+            link_distance[position] = 0.0 if twin is not None else found.distance
+        return nearest, DuplicateAssignment(kept_index, is_exact, link_distance)
 
     def summary(self, *, n_resamples: int = 1000, rng: int = 0) -> WatchSummary:
         """Verdict counts and the mean jerk spike rate so far with a 95% bootstrap CI."""
