@@ -26,7 +26,7 @@ from calibra_engine.metrics.fingerprint import (
     trajectory_fingerprint,
 )
 from calibra_engine.metrics.scales import DatasetScales
-from calibra_engine.report import DuplicateGroup
+from calibra_engine.reports.report import DuplicateGroup
 
 __all__ = [
     "EXACT_METRIC",

@@ -19,9 +19,9 @@ from calibra_engine.audit.episode_metrics import (
 from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
+from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.errors import OptionError
-from calibra_engine.evidence import claim_confidences
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["AuditReference", "audit_batch", "audit_path", "dataset_facts", "measure_reference"]
 

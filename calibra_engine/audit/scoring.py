@@ -26,7 +26,7 @@ from calibra_engine.audit.episode_metrics import EpisodeMetrics
 from calibra_engine.audit.verdicts import badness, collect_flags, reduce_verdicts
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
-from calibra_engine.report import DuplicateGroup, EpisodeResult
+from calibra_engine.reports.report import DuplicateGroup, EpisodeResult
 
 __all__ = ["ScoredEpisodes", "score_episodes"]
 

@@ -27,9 +27,9 @@ from calibra_engine.audit.duplicates import (
 from calibra_engine.audit.episode_metrics import EpisodeMetrics
 from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.evidence import claim_confidences
+from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.metrics._segments import StepRanges
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["gathered_report"]
 

@@ -30,7 +30,7 @@ from calibra_engine.audit.duplicates import DuplicateAssignment, near_radius
 from calibra_engine.audit.episode_metrics import AuditReference
 from calibra_engine.batch import EpisodeBatch, concat_batches
 from calibra_engine.claims import ClaimSet, load_claims
-from calibra_engine.report import EpisodeResult
+from calibra_engine.reports import EpisodeResult
 from calibra_engine.watch.neighbors import FingerprintIndex
 
 __all__ = ["EpisodeScore", "IncrementalScorer", "WatchSummary"]
@@ -168,7 +168,7 @@ class IncrementalScorer:
         from calibra_engine.audit.duplicates import N_FINGERPRINT_POINTS, novelty
         from calibra_engine.audit.episode_metrics import compute_episode_metrics
         from calibra_engine.audit.scoring import score_episodes
-        from calibra_engine.evidence import claim_confidences
+        from calibra_engine.claims.evidence import claim_confidences
         from calibra_engine.metrics.fingerprint import content_hash, trajectory_fingerprint
 
         if self._parts and batch.action.shape[1] != self._parts[0].action.shape[1]:
