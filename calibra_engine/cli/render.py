@@ -6,7 +6,7 @@ import math
 
 from calibra_engine.reports import DiagnosticReport, worst_episodes
 
-__all__ = ["print_audit"]
+__all__ = ["duplicate_line", "print_audit"]
 
 _VERDICT_STYLE = {"PASS": "green", "WARN": "yellow", "FAIL": "bold red"}
 
@@ -15,6 +15,18 @@ def _fmt(value: float | None) -> str:
     if value is None or not math.isfinite(value):
         return "n/a"
     return f"{value:.4g}"
+
+
+def duplicate_line(report: DiagnosticReport, *, n_groups: int = 5) -> str:
+    """One line naming the duplicate groups: the member kept and the copies to drop."""
+    groups = report.duplicate_groups
+    parts = []
+    for group in groups[:n_groups]:
+        dropped = ", ".join(str(m) for m in group.members if m != group.kept)
+        parts.append(f"keep {group.kept}, drop {dropped} (distance {group.distance:.3f})")
+    more = f"; {len(groups) - n_groups} more" if len(groups) > n_groups else ""
+    noun = "group" if len(groups) == 1 else "groups"
+    return f"duplicates: {len(groups)} {noun} — " + "; ".join(parts) + more
 
 
 def print_audit(report: DiagnosticReport, *, n_worst: int = 10) -> None:
@@ -45,6 +57,8 @@ def print_audit(report: DiagnosticReport, *, n_worst: int = 10) -> None:
     flags = report.flag_counts()
     if flags:
         console.print("flags: " + ", ".join(f"{k} ×{n}" for k, n in flags.items()))
+    if report.duplicate_groups:
+        console.print(duplicate_line(report))
     worst = worst_episodes(report, n_worst)
     if worst:
         table = Table(title=f"worst {len(worst)} episodes")

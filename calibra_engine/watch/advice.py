@@ -66,7 +66,7 @@ def operator_line(
     timestamp_s: NDArray[np.float64] | None = None,
     dt_s: float | None = None,
 ) -> str:
-    """``ep 12  FAIL  RE-RECORD: move more smoothly — 8.4% ... (limit 2%)  [300 steps, ...]``.
+    """``ep 12  FAIL  RE-RECORD: move more smoothly — 8.4% ... (limit 2.0%)  [300 steps, ...]``.
 
     Parameters
     ----------

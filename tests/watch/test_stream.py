@@ -72,7 +72,7 @@ def test_stream_survives_garbage_and_scores_the_rest():
     out = [scorer.feed(text, line_number=n) for n, text in enumerate(lines, start=1)]
     # jerk_spike_rate 0.084 > fail_threshold 0.02 -> FAIL with the claim's advice
     assert out[0].line.startswith(
-        "ep 12  FAIL  RE-RECORD: move more smoothly \u2014 8.4% of steps are jerk spikes (limit 2%)"
+        "ep 12  FAIL  RE-RECORD: move more smoothly \u2014 8.4% of steps are jerk spikes (limit 2.0%)"
     )
     assert out[1].startswith("stream line 2: not valid JSON")
     assert out[2] == (
