@@ -16,8 +16,9 @@ Policies
 --------
 - Missing actions: a demo without an action dataset is skipped and named in
   ``batch.warnings`` when other demos of the file have actions (bad data is a finding). When no
-  demo of a file has actions (a states-only recording), ``states`` becomes the action column
-  (and the state column) with a warning, so the recording can still be audited.
+  demo of a file has actions (a states-only recording) it is a ``SchemaError`` naming the
+  explicit opt-in ``action_key="states"`` (``--action-key states``): physics states are not
+  commands, so they are never substituted silently.
 - Timestamps: HDF5 demos carry none. They are synthesized as ``step / fps_hz`` with
   ``fps_hz`` the declared control frequency (robomimic ``env_kwargs.control_freq``, robosuite
   ``env_info.control_freq`` or a ``control_freq`` attribute), else robosuite's default
@@ -121,7 +122,8 @@ def load_hdf5(
     DatasetError
         A file is not HDF5, or the directory holds no HDF5 file.
     SchemaError
-        No ``data`` group or demos, a non-numeric dataset, or action widths that differ.
+        No ``data`` group or demos, a non-numeric dataset, action widths that differ, or no
+        demo of a file with actions (unless ``action_key`` names the dataset to use).
     EpisodeError
         A demo has 0 steps.
     """
@@ -358,8 +360,11 @@ def _resolve_missing_actions(demos: list[_Demo], rel: str) -> tuple[list[_Demo],
         names = ", ".join(f"demo_{d.index}" for d in missing)
         note = f"{rel}: skipped {len(missing)} demo(s) without actions (states only): {names}"
         return [d for d in demos if d.action.shape[1] > 0], [note]
-    note = f"{rel}: no demo has actions; using 'states' as the action column"
-    return [_Demo(d.index, d.state, d.state, 0, ()) for d in demos], [note]
+    raise SchemaError(
+        f"expected an action dataset ('actions', or 'joint_velocities' + 'gripper_actuations') "
+        f"in the demos of {rel}; no demo has one (states only). To audit the simulator states "
+        "as if they were actions, opt in with --action-key states (Python: action_key='states')"
+    )
 
 
 def _check_widths(per_file: list[tuple[str, _FileInfo, list[_Demo], list[str]]]) -> None:

@@ -141,13 +141,25 @@ def test_robosuite03_states_only_demo_is_skipped_and_named(tmp_path):
     assert any("skipped 1 demo(s) without actions" in w and "demo_2" in w for w in batch.warnings)
 
 
-def test_robosuite03_all_states_only_uses_states_as_action(tmp_path):
+def test_robosuite03_all_states_only_is_an_error_naming_the_opt_in(tmp_path):
     written = write_robosuite03_hdf5(tmp_path / "demo.hdf5", states_only=[1, 2, 3])
-    batch = load_hdf5(tmp_path / "demo.hdf5")
+    with pytest.raises(SchemaError, match=r"no demo has one .*--action-key states"):
+        load_hdf5(tmp_path / "demo.hdf5")
+    batch = load_hdf5(tmp_path / "demo.hdf5", action_key="states")  # the explicit opt-in
     assert batch.action.shape == (47, 15)  # states: 2 * 7 joints + 1
     np.testing.assert_array_equal(batch.action[:20], written["demo_1"]["states"].astype(np.float32))
     assert batch.action_names[0] == "action_0"
-    assert any("using 'states' as the action column" in w for w in batch.warnings)
+
+
+def test_cli_states_only_file_exits_2_and_the_opt_in_passes_through(tmp_path, capsys):
+    from calibra_engine.cli import main
+
+    write_robosuite03_hdf5(tmp_path / "demo.hdf5", states_only=[1, 2, 3])
+    assert main(["audit", str(tmp_path / "demo.hdf5")]) == 2
+    err = capsys.readouterr().err
+    assert "--action-key states" in err and "Traceback" not in err
+    assert main(["audit", str(tmp_path / "demo.hdf5"), "--action-key", "states", "--json"]) == 0
+    assert '"action_dims": 15' in capsys.readouterr().out
 
 
 def test_robosuite1_layout_and_version(tmp_path):

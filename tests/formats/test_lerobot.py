@@ -75,7 +75,13 @@ def test_v21_round_trip_list_double_columns(tmp_path):
     np.testing.assert_array_equal(batch.timestamp_s[5:8], np.arange(3) / 20)  # exact in float64
     assert batch.fps_hz == 20.0
     assert batch.source.version == "v2.1"
-    assert batch.warnings == ()
+    # as in so101_bimanual_cloth, info.json says float32 over list<double> data: a warning
+    assert batch.warnings == (
+        "info.json declares features['action'] dtype 'float32'; the data stores float64 "
+        "(using the data)",
+        "info.json declares features['observation.state'] dtype 'float32'; the data stores "
+        "float64 (using the data)",
+    )
 
 
 def test_v3_many_files_gapped_episode_indices(tmp_path):

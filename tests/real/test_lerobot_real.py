@@ -72,7 +72,14 @@ def test_so101_bimanual_cloth_list_double_columns():
     )
     np.testing.assert_array_equal(batch.action[0, :3], [2007.0, 1498.0, 2343.0])
     assert batch.task_index is None  # no task_index column in these files
-    assert batch.warnings == ()  # data/metadata/*.json files are ignored
+    # data/metadata/*.json files are ignored; info.json's float32 / 20 Hz disagree with the data
+    assert batch.warnings == (
+        "info.json declares features['action'] dtype 'float32'; the data stores float64 "
+        "(using the data)",
+        "info.json declares features['observation.state'] dtype 'float32'; the data stores "
+        "float64 (using the data)",
+        "info.json declares fps 20; the timestamps step at a median 0.055 s (18.18 Hz)",
+    )
 
 
 def test_piper_act_pickplace_v3_action_and_state_widths_differ():

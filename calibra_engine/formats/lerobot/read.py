@@ -13,6 +13,7 @@ from pathlib import Path
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import DatasetError
 from calibra_engine.formats._paths import require_exists
+from calibra_engine.formats.declared_schema import with_declared_schema_warnings
 from calibra_engine.formats.lerobot.arrow_columns import concat_parts, schema_names
 from calibra_engine.formats.lerobot.layout import (
     ACTION_KEYS,
@@ -83,4 +84,5 @@ def load_lerobot(
     columns = concat_parts([p for p in parts if p.n_rows], keys)
     if columns.n_rows == 0:
         raise DatasetError(f"no steps: every data file under {root / 'data'} has 0 rows", path=root)
-    return assemble(root, info, layout, keys, columns, warnings)
+    batch = assemble(root, info, layout, keys, columns, warnings)
+    return with_declared_schema_warnings(batch, info, keys, files[0])
