@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.audit.registry import detecting_flags
+
 __all__ = [
     "DETECTED_BY",
     "FAULT_KINDS",
@@ -37,18 +39,7 @@ FAULT_KINDS = (
 # fault kind -> the audit flag kinds any of which detects it (the first is the specific one).
 # A truncated episode is always short; whether it is also "truncated" (ends far from the usual
 # end state, or mid-motion) depends on how much the dataset's endings vary.
-DETECTED_BY = {
-    "jerk_spikes": ("jerk_spikes",),
-    "dropped_frames": ("dropped_frames",),
-    "timestamp_jitter": ("timestamp_jitter",),
-    "frozen_block": ("frozen_block",),
-    "zeroed_block": ("zeroed_block",),
-    "near_duplicate": ("near_duplicate",),
-    "exact_duplicate": ("exact_duplicate",),
-    "truncation": ("truncated", "short_episode"),
-    "nan_values": ("non_finite",),
-    "dead_dimension": ("dead_dimension",),
-}
+DETECTED_BY = {kind: detecting_flags(kind) for kind in FAULT_KINDS}  # audit/registry.py
 
 
 @dataclass(frozen=True)

@@ -7,38 +7,11 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.audit.registry import DATASET_METRICS
 from calibra_engine.reports import MetricSummary
 from calibra_engine.stats import block_sums, resample_counts
 
 __all__ = ["DATASET_METRICS", "summarize_episode_values"]
-
-# name -> (per-episode source, unit, axis, description)
-DATASET_METRICS: dict[str, tuple[str, str, str, str]] = {
-    "jitter_cv": ("jitter_cv", "ratio", "temporal", "std(dt)/mean(dt) of regular intervals"),
-    "dropout_rate": ("dropout_rate", "rate", "temporal", "intervals longer than 2x nominal"),
-    "n_missing_steps": ("n_missing_steps", "steps", "temporal", "steps lost in gaps, per episode"),
-    "ldlj": ("ldlj", "", "smoothness", "log dimensionless jerk, median over 2 s windows"),
-    "jerk_spike_rate": ("jerk_spike_rate", "rate", "smoothness", "jerk-spike events per step"),
-    "velocity_discontinuity_rate": (
-        "velocity_discontinuity_rate",
-        "rate",
-        "smoothness",
-        "steps with a velocity jump beyond the pooled threshold",
-    ),
-    "novelty": ("novelty", "ratio", "coverage", "nearest-episode distance / median distance"),
-    "length": ("length", "steps", "task", "steps per episode"),
-    "duration_s": ("duration_s", "s", "task", "episode duration"),
-    "contact_density": ("contact_density", "rate", "task", "steps with the gripper closed"),
-    "grasp_event_rate": ("grasp_event_rate", "Hz", "task", "open-to-closed transitions per s"),
-    "idle_rate": ("idle_rate", "rate", "task", "idle steps at the start or end / length"),
-    "short_episode_rate": ("short_episode", "rate", "task", "episodes below Q1 - 1.5 IQR"),
-    "truncated_rate": ("truncated", "rate", "task", "short episodes ending far from the usual end"),
-    "frozen_rate": ("frozen_rate", "rate", "faults", "steps inside frozen action blocks"),
-    "zeroed_rate": ("zeroed_rate", "rate", "faults", "steps inside all-zero action blocks"),
-    "duplicate_rate": ("is_duplicate", "rate", "faults", "episodes that copy an earlier one"),
-    "non_finite_episode_rate": ("has_non_finite", "rate", "faults", "episodes with NaN/inf"),
-    "flagged_rate": ("is_flagged", "rate", "faults", "episodes with verdict WARN or FAIL"),
-}
 
 
 def _bootstrap_means(

@@ -8,6 +8,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from calibra_engine.audit.episode_metrics import EpisodeMetrics
+from calibra_engine.audit.registry import FLAG_KIND
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import Check, Claim, ClaimSet
 from calibra_engine.errors import ClaimError
@@ -25,24 +26,6 @@ __all__ = [
     "fill_advice",
     "reduce_verdicts",
 ]
-
-# metric a claim or check thresholds -> the flag kind users see
-FLAG_KIND = {
-    "jitter_cv": "timestamp_jitter",
-    "n_missing_steps": "dropped_frames",
-    "n_non_monotonic": "non_monotonic_timestamps",
-    "jerk_spike_rate": "jerk_spikes",
-    "velocity_discontinuity_rate": "velocity_discontinuity",
-    "short_episode": "short_episode",
-    "truncated": "truncated",
-    "idle_rate": "idle",
-    "n_non_finite_steps": "non_finite",
-    "frozen_rate": "frozen_block",
-    "zeroed_rate": "zeroed_block",
-    "n_dead_dims": "dead_dimension",
-    "near_duplicate_distance": "near_duplicate",
-    "is_exact_duplicate": "exact_duplicate",
-}
 
 
 # a flag kind -> the kind it always implies (an exact copy is also a near copy, a zeroed

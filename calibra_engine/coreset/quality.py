@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import rankdata
 
+from calibra_engine.audit.registry import BENIGN_KINDS, POISON_KINDS
 from calibra_engine.reports import DiagnosticReport, EpisodeResult
 
 __all__ = [
@@ -33,23 +34,6 @@ __all__ = [
     "quality_scores",
 ]
 
-POISON_KINDS = frozenset(
-    {
-        "exact_duplicate",
-        "near_duplicate",
-        "frozen_block",
-        "zeroed_block",
-        "non_finite",
-        "truncated",
-        "short_episode",
-        "dead_dimension",
-        "jerk_spikes",
-        "dropped_frames",
-        "timestamp_jitter",
-        "non_monotonic_timestamps",
-    }
-)
-BENIGN_KINDS = frozenset({"idle", "velocity_discontinuity"})
 
 # metric -> +1 when larger is worse, -1 when larger is better (LDLJ: closer to 0 is smoother)
 QUALITY_METRICS = {
