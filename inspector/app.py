@@ -16,6 +16,7 @@ import numpy as np
 import rerun as rr
 
 from calibra_engine.errors import CalibraError
+from calibra_engine.package_data import demo_dir
 from inspector import streams
 from inspector.ports import check_port_free
 from inspector.session import Planner, open_session
@@ -24,7 +25,7 @@ from layouts.inspector import inspector_blueprint
 
 __all__ = ["DEMO_PATH", "InspectorApp", "serve_inspector", "write_recording"]
 
-DEMO_PATH = Path(__file__).resolve().parents[1] / "assets" / "demo"
+DEMO_PATH = demo_dir()
 
 
 @dataclass
@@ -209,7 +210,7 @@ def demo_or(path: str | None) -> str:
     Raises
     ------
     CalibraError
-        No path and the demo is not installed next to the package.
+        No path and the demo is missing (neither packaged nor in the source tree).
     """
     if path is not None:
         return path

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from calibra_engine.errors import ClaimError
+from calibra_engine.package_data import data_dir
 
 __all__ = [
     "PROFILE_SCHEMA_VERSION",
@@ -27,12 +28,17 @@ __all__ = [
 
 PROFILE_SCHEMA_VERSION = "1.0"
 
-_PACKAGE_ROOT = Path(__file__).resolve().parents[2]
-
 
 def claims_dir() -> Path:
-    """Directory holding ``claims/*.json``: ``$CALIBRA_CLAIMS_DIR`` or the repository's ``claims/``."""
-    return Path(os.environ.get("CALIBRA_CLAIMS_DIR", _PACKAGE_ROOT / "claims"))
+    """Directory holding ``claims/*.json``: ``$CALIBRA_CLAIMS_DIR``, else the shipped claims.
+
+    The shipped claims are the package data of an installed wheel, or the repository's
+    ``claims/`` in a checkout (see :func:`calibra_engine.package_data.data_dir`).
+    """
+    override = os.environ.get("CALIBRA_CLAIMS_DIR")
+    if override:
+        return Path(override)
+    return data_dir("claims")
 
 
 @dataclass(frozen=True)
