@@ -86,8 +86,7 @@ class FingerprintIndex:
         self._directions = None
         if finite.shape[1] > self.n_components:
             sample = centred[:: max(1, finite.shape[0] // 4096)]
-            _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
-            self._directions = vectors[:, ::-1][:, : self.n_components]
+            self._directions = _top_directions(sample, self.n_components)
         self._finite_positions = np.flatnonzero(np.isfinite(rows).all(axis=1))
         reduced = self._project(finite)
         self._tree = cKDTree(reduced)
@@ -146,3 +145,18 @@ class FingerprintIndex:
         within = self._tree.query_ball_point(reduced, r=self.near_radius * np.sqrt(query.size))
         rows = np.unique(np.concatenate([found[found < self._tree.n], np.asarray(within, int)]))
         return self._finite_positions[rows.astype(np.int64)].tolist()
+
+
+def _top_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
+    """Top ``n_components`` principal directions (F, k) of centred rows ``sample`` (n, F).
+
+    With fewer rows than features the thin SVD of the rows costs O(n² F) instead of the
+    O(F³) eigendecomposition of the F × F scatter matrix; both give the same subspace. With
+    fewer rows than ``n_components`` the rows span fewer directions, and every row is a
+    candidate of :meth:`FingerprintIndex.nearest` anyway (``n_candidates`` >= their number).
+    """
+    if sample.shape[0] < sample.shape[1]:
+        _, _, right = np.linalg.svd(sample, full_matrices=False)  # descending singular values
+        return right[:n_components].T  # fewer than n_components when n is smaller
+    _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
+    return vectors[:, ::-1][:, :n_components]
