@@ -7,6 +7,10 @@ Usage::
 
 Both return the dataset root. Defaults mirror real LeRobot files: ``fixed_size_list<float>``
 action/state columns, float32 ``timestamp`` = frame_index / fps, int64 index columns.
+
+The columns and the v3.0 files come from the product's writer
+(:mod:`calibra_engine.formats.lerobot.write`); this module only adds what tests need beyond
+it: other value types, missing columns, image columns, shuffled rows, the v2.1 layout.
 """
 
 from __future__ import annotations
@@ -20,7 +24,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from calibra_engine.formats.lerobot.write import (
+    features_document,
+    frames_table,
+    write_lerobot_v3_files,
+)
+
 __all__ = ["episode_table", "write_lerobot_v3", "write_lerobot_v21"]
+
+SYNTHETIC_TASK = "synthetic task"
 
 
 def _values_column(values: np.ndarray, value_type: str) -> pa.Array:
@@ -59,22 +71,40 @@ def episode_table(
     """One episode as an Arrow table with LeRobot's columns (action first, like real files)."""
     n_steps = len(action)
     frame_index = np.arange(n_steps, dtype=np.int64)
-    columns: dict[str, pa.Array] = {action_key: _values_column(action, value_type)}
-    if state is not None:
-        columns[state_key] = _values_column(state, value_type)
+    stamps = frame_index / fps if timestamp is None else np.asarray(timestamp)
+    values = np.asarray(action)
+    table = frames_table(
+        values if values.ndim == 2 else values.reshape(n_steps, 1),
+        None if state is None else np.asarray(state),
+        episode_index=np.full(n_steps, episode_index, dtype=np.int64),
+        frame_index=frame_index,
+        timestamp_s=stamps,
+        task_index=np.full(n_steps, task_index, dtype=np.int64),
+        first_index=start_index,
+        action_key=action_key,
+        state_key=state_key,
+    )
+    keys = [action_key] + ([] if state is None else [state_key])
+    if value_type != "fixed_size_list":
+        for key in keys:
+            source = action if key == action_key else state
+            position = table.column_names.index(key)
+            table = table.set_column(position, key, _values_column(source, value_type))
+    if timestamp_dtype is not np.float32:
+        position = table.column_names.index("timestamp")
+        table = table.set_column(position, "timestamp", pa.array(stamps.astype(timestamp_dtype)))
+    drop = [
+        name
+        for name, kept in (("timestamp", with_timestamp), ("frame_index", with_frame_index))
+        if not kept
+    ]
+    table = table.drop_columns(drop)
     if image_key is not None:
-        columns[image_key] = pa.array(
+        images = pa.array(
             [{"bytes": b"\x89PNG not an image", "path": f"frame_{i:06d}.png"} for i in frame_index]
         )
-    if with_timestamp:
-        stamps = frame_index / fps if timestamp is None else np.asarray(timestamp)
-        columns["timestamp"] = pa.array(stamps.astype(timestamp_dtype))
-    if with_frame_index:
-        columns["frame_index"] = pa.array(frame_index)
-    columns["episode_index"] = pa.array(np.full(n_steps, episode_index, dtype=np.int64))
-    columns["index"] = pa.array(start_index + frame_index)
-    columns["task_index"] = pa.array(np.full(n_steps, task_index, dtype=np.int64))
-    return pa.table(columns)
+        table = table.add_column(len(keys), image_key, images)
+    return table
 
 
 def _features(
@@ -87,30 +117,18 @@ def _features(
     state_names: Any,
 ) -> dict[str, Any]:
     width = np.asarray(actions[0]).reshape(len(actions[0]), -1).shape[1]
-    features: dict[str, Any] = {
-        action_key: {
-            "dtype": "float32",
-            "shape": [width],
-            "names": action_names if action_names is not None else [f"a{i}" for i in range(width)],
-        }
-    }
-    if states is not None:
-        state_width = np.asarray(states[0]).shape[1]
-        features[state_key] = {
-            "dtype": "float32",
-            "shape": [state_width],
-            "names": state_names
-            if state_names is not None
-            else [f"s{i}" for i in range(state_width)],
-        }
-    for key, dtype in (
-        ("timestamp", "float32"),
-        ("frame_index", "int64"),
-        ("episode_index", "int64"),
-        ("index", "int64"),
-        ("task_index", "int64"),
-    ):
-        features[key] = {"dtype": dtype, "shape": [1], "names": None}
+    state_width = None if states is None else np.asarray(states[0]).shape[1]
+    features = features_document(
+        [f"a{i}" for i in range(width)],
+        None if state_width is None else [f"s{i}" for i in range(state_width)],
+        action_key=action_key,
+        state_key=state_key,
+    )
+    # names as given (LeRobot also allows a mapping), not only lists
+    if action_names is not None:
+        features[action_key]["names"] = action_names
+    if states is not None and state_names is not None:
+        features[state_key]["names"] = state_names
     return features
 
 
@@ -198,52 +216,38 @@ def write_lerobot_v3(
         table_options=options,
     )
     per_file = episodes_per_file or len(tables)
-    (root / "data" / "chunk-000").mkdir(parents=True, exist_ok=True)
-    file_of_episode = []
+    files, file_of_episode = [], []
     for file_index, first in enumerate(range(0, len(tables), per_file)):
         table = pa.concat_tables(tables[first : first + per_file])
         if shuffle_seed is not None:
             order = np.random.default_rng(shuffle_seed + file_index).permutation(table.num_rows)
             table = table.take(pa.array(order))
-        pq.write_table(table, root / "data" / "chunk-000" / f"file-{file_index:03d}.parquet")
+        files.append(table)
         file_of_episode += [file_index] * len(tables[first : first + per_file])
-    lengths = np.array([t.num_rows for t in tables], dtype=np.int64)
-    if write_episodes_meta:
-        ends = np.cumsum(lengths)
-        meta_table = pa.table(
-            {
-                "episode_index": pa.array(np.asarray(episodes, dtype=np.int64)),
-                "tasks": pa.array([["synthetic task"]] * len(tables)),
-                "length": pa.array(lengths),
-                "data/chunk_index": pa.array(np.zeros(len(tables), dtype=np.int64)),
-                "data/file_index": pa.array(np.asarray(file_of_episode, dtype=np.int64)),
-                "dataset_from_index": pa.array(ends - lengths),
-                "dataset_to_index": pa.array(ends),
-            }
-        )
-        (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True, exist_ok=True)
-        pq.write_table(meta_table, root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
-    info = {
-        "codebase_version": "v3.0",
-        "robot_type": "synthetic",
-        "total_episodes": len(tables),
-        "total_frames": int(lengths.sum()),
-        "total_tasks": 1,
-        "chunks_size": 1000,
-        "fps": fps,
-        "splits": {"train": f"0:{len(tables)}"},
-        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-        "features": _features(
-            actions,
-            states,
-            action_key=action_key,
-            state_key=state_key,
-            action_names=action_names,
-            state_names=state_names,
-        ),
-    }
-    _write_info(root / "meta", info, info_overrides)
-    return root
+    task_index = np.zeros(len(tables), np.int64) if task_indices is None else task_indices
+    features = _features(
+        actions,
+        states,
+        action_key=action_key,
+        state_key=state_key,
+        action_names=action_names,
+        state_names=state_names,
+    )
+    return write_lerobot_v3_files(
+        root,
+        files,
+        episode_index=np.asarray(episodes, dtype=np.int64),
+        lengths=np.array([t.num_rows for t in tables], dtype=np.int64),
+        task_index=np.asarray(task_index, dtype=np.int64),
+        tasks=[SYNTHETIC_TASK] * (int(np.max(task_index, initial=0)) + 1),
+        fps_hz=fps,
+        features=features,
+        file_index=np.asarray(file_of_episode, dtype=np.int64),
+        robot_type="synthetic",
+        write_episodes_index=write_episodes_meta,
+        info_overrides=info_overrides,
+        overwrite=True,
+    )
 
 
 def write_lerobot_v21(

@@ -4,6 +4,7 @@ Data parquet files are rewritten with every source column (``episode_index`` and
 renumbered, everything else as stored); ``meta/`` is made consistent (info totals and
 splits, episode index, per-episode stats of the renumbered columns, dataset stats
 recomputed from the kept rows); video files of kept episodes are copied when present.
+Shares the v3.0 layout and index columns with :mod:`calibra_engine.formats.lerobot.write`.
 Callers write into an empty staging directory (see :mod:`calibra_engine.coreset.export`).
 """
 
@@ -19,6 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.errors import DatasetError
+from calibra_engine.formats.lerobot.write import (
+    V3_DATA_PATH,
+    V3_EPISODES_FILE,
+    episode_index_columns,
+    write_json,
+)
 
 __all__ = ["export_lerobot_v2", "export_lerobot_v3", "recomputed_stats"]
 
@@ -33,11 +40,6 @@ def _read_json(path: Path) -> Any:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as err:
         raise DatasetError(f"cannot read {path.name}: {err}", path=path) from err
-
-
-def _write_json(path: Path, document: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(document, indent=4) + "\n", encoding="utf-8")
 
 
 def _column_matrix(column: Any) -> NDArray[np.float64] | None:
@@ -207,11 +209,11 @@ def export_lerobot_v2(source: Path, staging: Path, kept_episode_index: NDArray[n
         new_info["total_chunks"] = int(np.ceil(len(mapping) / chunks_size))
     if "total_videos" in info:
         new_info["total_videos"] = len(mapping) * len(video_keys)
-    _write_json(staging / "meta" / "info.json", new_info)
+    write_json(staging / "meta" / "info.json", new_info)
     if (source / "meta" / "stats.json").is_file():
         stats = _read_json(source / "meta" / "stats.json")
         table = pa.concat_tables(tables.values(), promote_options="permissive")
-        _write_json(staging / "meta" / "stats.json", recomputed_stats(stats, table))
+        write_json(staging / "meta" / "stats.json", recomputed_stats(stats, table))
     return n_videos
 
 
@@ -257,17 +259,8 @@ def _episode_index_table(table: Any, lengths: NDArray[np.int64], new_index: NDAr
     """v3.0 ``meta/episodes`` rows renumbered and pointing at the single data file."""
     import pyarrow as pa
 
-    ends = np.cumsum(lengths)
-    starts = ends - lengths
-    replacements = {
-        "episode_index": new_index,
-        "data/chunk_index": np.zeros(lengths.size, np.int64),
-        "data/file_index": np.zeros(lengths.size, np.int64),
-        "dataset_from_index": starts,
-        "dataset_to_index": ends,
-        "meta/episodes/chunk_index": np.zeros(lengths.size, np.int64),
-        "meta/episodes/file_index": np.zeros(lengths.size, np.int64),
-    }
+    replacements = {"episode_index": new_index} | episode_index_columns(lengths)
+    starts, ends = replacements["dataset_from_index"], replacements["dataset_to_index"]
     index_values = {
         "stats/episode_index": [
             np.full((n, 1), e, np.float64) for n, e in zip(lengths, new_index, strict=True)
@@ -294,7 +287,8 @@ def export_lerobot_v3(source: Path, staging: Path, kept_episode_index: NDArray[n
     """Write the kept episodes of the v3.0 dataset ``source`` into ``staging``.
 
     All kept rows go to ``data/chunk-000/file-000.parquet`` and the episode index to
-    ``meta/episodes/chunk-000/file-000.parquet``. Video files referenced by kept episodes
+    ``meta/episodes/chunk-000/file-000.parquet`` (the layout of
+    :func:`~calibra_engine.formats.lerobot.write.write_lerobot_v3_files`). Video files referenced by kept episodes
     are copied whole (episodes keep their ``from_timestamp``/``to_timestamp``), so no
     re-encoding is needed. Returns the number of video files copied.
     """
@@ -307,19 +301,20 @@ def export_lerobot_v3(source: Path, staging: Path, kept_episode_index: NDArray[n
     )
     data = _renumbered(data, new_episode, 0)
     lengths = np.bincount(new_episode, minlength=len(mapping)).astype(np.int64)
-    (staging / "data/chunk-000").mkdir(parents=True)
-    pq.write_table(data, staging / "data/chunk-000/file-000.parquet")
+    data_file = staging / V3_DATA_PATH.format(chunk_index=0, file_index=0)
+    data_file.parent.mkdir(parents=True)
+    pq.write_table(data, data_file)
     episodes, _ = _kept_rows(
         _read_all(sorted((source / "meta/episodes").rglob("*.parquet"))), mapping
     )
     episodes = _episode_index_table(episodes, lengths, np.arange(len(mapping), dtype=np.int64))
-    (staging / "meta/episodes/chunk-000").mkdir(parents=True)
-    pq.write_table(episodes, staging / "meta/episodes/chunk-000/file-000.parquet")
+    (staging / V3_EPISODES_FILE).parent.mkdir(parents=True)
+    pq.write_table(episodes, staging / V3_EPISODES_FILE)
     _copy_tree_files(source, staging, ("tasks.parquet", "tasks.jsonl"))
-    _write_json(staging / "meta/info.json", _updated_info(info, len(mapping), data.num_rows))
+    write_json(staging / "meta/info.json", _updated_info(info, len(mapping), data.num_rows))
     if (source / "meta/stats.json").is_file():
         stats = _read_json(source / "meta/stats.json")
-        _write_json(staging / "meta/stats.json", recomputed_stats(stats, data))
+        write_json(staging / "meta/stats.json", recomputed_stats(stats, data))
     return _copy_v3_videos(source, staging, info, episodes)
 
 

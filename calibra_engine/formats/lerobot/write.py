@@ -1,4 +1,12 @@
-"""Write an EpisodeBatch as a LeRobot v3.0 dataset (data, episodes index, tasks, info, stats)."""
+"""Write LeRobot v3.0 datasets: data files, episode index, tasks, info and stats.
+
+The one v3.0 writer of the project. :func:`write_lerobot_v3` writes an
+:class:`~calibra_engine.batch.EpisodeBatch`; it is built from public pieces
+(:func:`frames_table`, :func:`features_document`, :func:`episode_index_columns`,
+:func:`feature_stats`, :func:`write_lerobot_v3_files`) that the filtered-copy export
+(:mod:`calibra_engine.formats.lerobot.export`) and the test fixtures reuse, so the on-disk
+layout calibra writes is defined once, here.
+"""
 
 from __future__ import annotations
 
@@ -6,27 +14,155 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import DatasetError
 
-__all__ = ["write_lerobot_v3"]
+__all__ = [
+    "V3_DATA_PATH",
+    "V3_EPISODES_FILE",
+    "episode_index_columns",
+    "feature_stats",
+    "features_document",
+    "frames_table",
+    "write_json",
+    "write_lerobot_v3",
+    "write_lerobot_v3_files",
+]
+
+V3_DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+V3_EPISODES_FILE = "meta/episodes/chunk-000/file-000.parquet"
+_INDEX_FEATURES = (
+    ("timestamp", "float32"),
+    ("frame_index", "int64"),
+    ("episode_index", "int64"),
+    ("index", "int64"),
+    ("task_index", "int64"),
+)
 
 
-def _vector_feature(names: Sequence[str]) -> dict:
-    return {"dtype": "float32", "shape": [len(names)], "names": list(names)}
+def write_json(path: Path, document: Any, *, indent: int = 4) -> None:
+    """Write ``document`` as indented JSON at ``path`` (parents created)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(document, indent=indent) + "\n", encoding="utf-8")
 
 
-def _scalar_feature(dtype: str) -> dict:
-    return {"dtype": dtype, "shape": [1], "names": None}
+def _fixed_list(values: NDArray) -> Any:
+    import pyarrow as pa
+
+    values = np.ascontiguousarray(values, dtype=np.float32)
+    return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), values.shape[1])
 
 
-def _stats(values: np.ndarray) -> dict[str, list]:
-    values = values.astype(np.float64)
+def frames_table(
+    action: NDArray,
+    state: NDArray | None,
+    *,
+    episode_index: NDArray[np.int64],
+    frame_index: NDArray[np.int64],
+    timestamp_s: NDArray[np.float64],
+    task_index: NDArray[np.int64],
+    first_index: int = 0,
+    action_key: str = "action",
+    state_key: str = "observation.state",
+) -> Any:
+    """Per-step LeRobot columns as an Arrow table, action first as in real files.
+
+    Parameters
+    ----------
+    action : ndarray of shape (n_steps, d_action)
+        Stored as ``fixed_size_list<float32>``.
+    state : ndarray of shape (n_steps, d_state) or None
+    episode_index, frame_index, task_index : ndarray of shape (n_steps,)
+        Per-step integers (int64).
+    timestamp_s : ndarray of shape (n_steps,)
+        Seconds from the episode start; stored as float32, as LeRobot does.
+    first_index : int, default=0
+        Global ``index`` of the first row.
+    action_key, state_key : str
+        Column names.
+
+    Returns
+    -------
+    pyarrow.Table
+        ``n_steps`` rows.
+    """
+    import pyarrow as pa
+
+    n_steps = len(action)
+    columns = {action_key: _fixed_list(action)}
+    if state is not None:
+        columns[state_key] = _fixed_list(state)
+    columns["timestamp"] = pa.array(np.asarray(timestamp_s).astype(np.float32))
+    columns["frame_index"] = pa.array(np.asarray(frame_index, dtype=np.int64))
+    columns["episode_index"] = pa.array(np.asarray(episode_index, dtype=np.int64))
+    columns["index"] = pa.array(np.arange(first_index, first_index + n_steps, dtype=np.int64))
+    columns["task_index"] = pa.array(np.asarray(task_index, dtype=np.int64))
+    return pa.table(columns)
+
+
+def features_document(
+    action_names: Sequence[str],
+    state_names: Sequence[str] | None,
+    *,
+    action_key: str = "action",
+    state_key: str = "observation.state",
+) -> dict[str, Any]:
+    """``info.json`` ``features`` for float32 action/state vectors and the index columns."""
+    features: dict[str, Any] = {
+        action_key: {"dtype": "float32", "shape": [len(action_names)], "names": list(action_names)}
+    }
+    if state_names is not None:
+        features[state_key] = {
+            "dtype": "float32",
+            "shape": [len(state_names)],
+            "names": list(state_names),
+        }
+    for key, dtype in _INDEX_FEATURES:
+        features[key] = {"dtype": dtype, "shape": [1], "names": None}
+    return features
+
+
+def episode_index_columns(
+    lengths: NDArray[np.int64], *, file_index: NDArray[np.int64] | None = None
+) -> dict[str, NDArray[np.int64]]:
+    """The location columns of v3.0 ``meta/episodes`` for episodes stored in row order.
+
+    Parameters
+    ----------
+    lengths : ndarray of shape (n_episodes,)
+        Steps per episode, in the order their rows are stored.
+    file_index : ndarray of shape (n_episodes,), optional
+        Data file (in ``chunk-000``) of each episode; all 0 when absent.
+
+    Returns
+    -------
+    dict of str to ndarray of shape (n_episodes,)
+        ``data/chunk_index``, ``data/file_index``, ``dataset_from_index``,
+        ``dataset_to_index`` (global row range) and ``meta/episodes/{chunk,file}_index``.
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    zeros = np.zeros(lengths.size, dtype=np.int64)
+    ends = np.cumsum(lengths)
+    return {
+        "data/chunk_index": zeros,
+        "data/file_index": zeros if file_index is None else np.asarray(file_index, np.int64),
+        "dataset_from_index": ends - lengths,
+        "dataset_to_index": ends,
+        "meta/episodes/chunk_index": zeros,
+        "meta/episodes/file_index": zeros,
+    }
+
+
+def feature_stats(values: NDArray) -> dict[str, list]:
+    """LeRobot ``stats.json`` entry (min, max, mean, std, count) of (n_steps, d) values."""
+    values = np.asarray(values, dtype=np.float64)
     with np.errstate(all="ignore"):
         return {
             "min": np.nanmin(values, axis=0).tolist(),
@@ -37,72 +173,125 @@ def _stats(values: np.ndarray) -> dict[str, list]:
         }
 
 
-def _fixed_list(values: np.ndarray):
-    import pyarrow as pa
-
-    values = np.ascontiguousarray(values, dtype=np.float32)
-    return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), values.shape[1])
-
-
-def _data_table(batch: EpisodeBatch, task_index: np.ndarray):
-    import pyarrow as pa
-
-    lengths = batch.lengths
-    columns = {"action": _fixed_list(batch.action)}
-    if batch.state is not None:
-        columns["observation.state"] = _fixed_list(batch.state)
-    columns["timestamp"] = pa.array(batch.timestamp_s.astype(np.float32))
-    columns["frame_index"] = pa.array(batch.step_in_episode)
-    columns["episode_index"] = pa.array(np.repeat(batch.episode_index, lengths))
-    columns["index"] = pa.array(np.arange(batch.n_steps, dtype=np.int64))
-    columns["task_index"] = pa.array(np.repeat(task_index, lengths))
-    return pa.table(columns)
-
-
-def _episodes_table(batch: EpisodeBatch, task_index: np.ndarray, tasks: Sequence[str]):
-    import pyarrow as pa
-
-    return pa.table(
-        {
-            "episode_index": pa.array(batch.episode_index),
-            "tasks": pa.array([[tasks[t]] for t in task_index], type=pa.list_(pa.string())),
-            "length": pa.array(batch.lengths),
-            "data/chunk_index": pa.array(np.zeros(batch.n_episodes, dtype=np.int64)),
-            "data/file_index": pa.array(np.zeros(batch.n_episodes, dtype=np.int64)),
-            "dataset_from_index": pa.array(batch.offsets[:-1]),
-            "dataset_to_index": pa.array(batch.offsets[1:]),
-            "meta/episodes/chunk_index": pa.array(np.zeros(batch.n_episodes, dtype=np.int64)),
-            "meta/episodes/file_index": pa.array(np.zeros(batch.n_episodes, dtype=np.int64)),
-        }
-    )
-
-
-def _info(batch: EpisodeBatch, fps_hz: float, n_tasks: int, robot_type: str) -> dict:
-    features = {"action": _vector_feature(batch.action_names)}
-    if batch.state is not None:
-        features["observation.state"] = _vector_feature(batch.state_names)
-    features |= {
-        "timestamp": _scalar_feature("float32"),
-        "frame_index": _scalar_feature("int64"),
-        "episode_index": _scalar_feature("int64"),
-        "index": _scalar_feature("int64"),
-        "task_index": _scalar_feature("int64"),
-    }
+def _info(
+    n_episodes: int, n_steps: int, *, fps_hz: float, n_tasks: int, robot_type: str, features: dict
+) -> dict[str, Any]:
     return {
         "codebase_version": "v3.0",
         "robot_type": robot_type,
-        "total_episodes": batch.n_episodes,
-        "total_frames": batch.n_steps,
+        "total_episodes": n_episodes,
+        "total_frames": n_steps,
         "total_tasks": n_tasks,
         "chunks_size": 1000,
         "data_files_size_in_mb": 100,
         "video_files_size_in_mb": 500,
         "fps": fps_hz,
-        "splits": {"train": f"0:{batch.n_episodes}"},
-        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "splits": {"train": f"0:{n_episodes}"},
+        "data_path": V3_DATA_PATH,
         "video_path": None,
         "features": features,
     }
+
+
+def write_lerobot_v3_files(
+    root: str | Path,
+    data_tables: Sequence[Any],
+    *,
+    episode_index: NDArray[np.int64],
+    lengths: NDArray[np.int64],
+    task_index: NDArray[np.int64],
+    tasks: Sequence[str],
+    fps_hz: float,
+    features: Mapping[str, Any],
+    file_index: NDArray[np.int64] | None = None,
+    robot_type: str = "unknown",
+    stats: Mapping[str, Any] | None = None,
+    write_episodes_index: bool = True,
+    info_overrides: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write a LeRobot v3.0 dataset from ready data tables, atomically.
+
+    Everything goes into a temporary sibling directory that replaces ``root`` at the end, so
+    a crash never leaves a half-written dataset.
+
+    Parameters
+    ----------
+    root : path
+        Destination directory; must not exist (or be empty) unless ``overwrite``.
+    data_tables : sequence of pyarrow.Table
+        ``data/chunk-000/file-XXX.parquet`` contents, in file order.
+    episode_index, lengths, task_index : ndarray of shape (n_episodes,)
+        Per episode, in the order the episodes' rows are stored.
+    tasks : sequence of str
+        Task strings; ``task_index`` indexes into it (``meta/tasks.parquet``).
+    fps_hz : float
+        Declared frame rate (``info.json`` ``fps``).
+    features : mapping
+        ``info.json`` ``features`` (see :func:`features_document`).
+    file_index : ndarray of shape (n_episodes,), optional
+        Data file of each episode; all 0 when absent.
+    robot_type : str, default="unknown"
+    stats : mapping, optional
+        ``meta/stats.json`` content; not written when None.
+    write_episodes_index : bool, default=True
+        Write ``meta/episodes/chunk-000/file-000.parquet``.
+    info_overrides : mapping, optional
+        Keys replaced in ``meta/info.json``.
+    overwrite : bool, default=False
+
+    Returns
+    -------
+    Path
+        ``root``.
+
+    Raises
+    ------
+    DatasetError
+        ``root`` exists and is not empty, and ``overwrite`` is False.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    root = Path(root)
+    if root.exists() and any(root.iterdir()) and not overwrite:
+        raise DatasetError(f"{root} exists and is not empty; pass overwrite=True", path=root)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
+    try:
+        for number, table in enumerate(data_tables):
+            path = staging / V3_DATA_PATH.format(chunk_index=0, file_index=number)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            pq.write_table(table, path)
+        if write_episodes_index:
+            episodes = {
+                "episode_index": np.asarray(episode_index, dtype=np.int64),
+                "tasks": pa.array([[tasks[t]] for t in task_index], type=pa.list_(pa.string())),
+                "length": lengths,
+            } | episode_index_columns(lengths, file_index=file_index)
+            (staging / V3_EPISODES_FILE).parent.mkdir(parents=True)
+            pq.write_table(pa.table(episodes), staging / V3_EPISODES_FILE)
+        task_table = {"task_index": pa.array(range(len(tasks)), pa.int64()), "task": list(tasks)}
+        pq.write_table(pa.table(task_table), staging / "meta/tasks.parquet")
+        info = _info(
+            lengths.size,
+            int(lengths.sum()),
+            fps_hz=fps_hz,
+            n_tasks=len(tasks),
+            robot_type=robot_type,
+            features=dict(features),
+        )
+        write_json(staging / "meta/info.json", info | dict(info_overrides or {}))
+        if stats is not None:
+            write_json(staging / "meta/stats.json", dict(stats), indent=2)
+        if root.exists():
+            shutil.rmtree(root)
+        os.replace(staging, root)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return root
 
 
 def _median_rate_hz(batch: EpisodeBatch) -> float:
@@ -121,11 +310,7 @@ def write_lerobot_v3(
     robot_type: str = "unknown",
     overwrite: bool = False,
 ) -> Path:
-    """Write ``batch`` as a LeRobot v3.0 dataset at ``root``, atomically.
-
-    Everything is written into a temporary sibling directory that is renamed to ``root``
-    at the end, so a crash never leaves a half-written dataset. Timestamps are stored as
-    float32 seconds, as LeRobot does.
+    """Write ``batch`` as a LeRobot v3.0 dataset at ``root``, atomically (one data file).
 
     Parameters
     ----------
@@ -147,40 +332,33 @@ def write_lerobot_v3(
     DatasetError
         ``root`` exists and is not empty, and ``overwrite`` is False.
     """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    root = Path(root)
-    if root.exists() and any(root.iterdir()) and not overwrite:
-        raise DatasetError(f"{root} exists and is not empty; pass overwrite=True", path=root)
+    lengths = batch.lengths
     task_index = (
         np.zeros(batch.n_episodes, dtype=np.int64) if batch.task_index is None else batch.task_index
     )
-    fps_hz = batch.fps_hz or _median_rate_hz(batch)
-    root.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
-    try:
-        (staging / "data/chunk-000").mkdir(parents=True)
-        (staging / "meta/episodes/chunk-000").mkdir(parents=True)
-        pq.write_table(_data_table(batch, task_index), staging / "data/chunk-000/file-000.parquet")
-        pq.write_table(
-            _episodes_table(batch, task_index, tasks),
-            staging / "meta/episodes/chunk-000/file-000.parquet",
-        )
-        pq.write_table(
-            pa.table({"task_index": pa.array(range(len(tasks)), pa.int64()), "task": list(tasks)}),
-            staging / "meta/tasks.parquet",
-        )
-        info = _info(batch, fps_hz, len(tasks), robot_type)
-        (staging / "meta/info.json").write_text(json.dumps(info, indent=4) + "\n")
-        stats = {"action": _stats(batch.action)}
-        if batch.state is not None:
-            stats["observation.state"] = _stats(batch.state)
-        (staging / "meta/stats.json").write_text(json.dumps(stats, indent=2) + "\n")
-        if root.exists():
-            shutil.rmtree(root)
-        os.replace(staging, root)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return root
+    data = frames_table(
+        batch.action,
+        batch.state,
+        episode_index=np.repeat(batch.episode_index, lengths),
+        frame_index=batch.step_in_episode,
+        timestamp_s=batch.timestamp_s,
+        task_index=np.repeat(task_index, lengths),
+    )
+    stats = {"action": feature_stats(batch.action)}
+    if batch.state is not None:
+        stats["observation.state"] = feature_stats(batch.state)
+    return write_lerobot_v3_files(
+        root,
+        [data],
+        episode_index=batch.episode_index,
+        lengths=lengths,
+        task_index=task_index,
+        tasks=tasks,
+        fps_hz=batch.fps_hz or _median_rate_hz(batch),
+        features=features_document(
+            batch.action_names, None if batch.state is None else batch.state_names
+        ),
+        robot_type=robot_type,
+        stats=stats,
+        overwrite=overwrite,
+    )
