@@ -11,7 +11,11 @@ repo="$(cd "$(dirname "$0")/.." && pwd)"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
-python -m pip wheel "$repo" --no-deps --no-build-isolation --quiet -w "$work/dist"
+# build from a clean copy of the project's files: no stale build/ or egg-info from the checkout
+mkdir "$work/src"
+git -C "$repo" ls-files -z --cached --others --exclude-standard \
+    | (cd "$repo" && xargs -0 tar cf - --) | tar xf - -C "$work/src"
+python -m pip wheel "$work/src" --no-deps --no-build-isolation --quiet -w "$work/dist"
 python -m venv --system-site-packages "$work/venv"
 venv_python="$work/venv/bin/python"
 "$venv_python" -m pip install --quiet --no-deps --no-index --force-reinstall "$work"/dist/calibra-*.whl
