@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from calibra_engine.errors import DatasetError, SchemaError
-from calibra_engine.formats._paths import relative_name
+from calibra_engine.formats.paths import relative_name
 
 __all__ = [
     "FeatureSpec",

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import FormatNotRecognizedError, OptionError
-from calibra_engine.formats._paths import relative_name, require_exists, walk_files
+from calibra_engine.formats.paths import relative_name, require_exists, walk_files
 
 __all__ = ["FORMATS", "detect_format", "load_dataset"]
 

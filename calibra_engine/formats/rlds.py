@@ -18,7 +18,6 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import DatasetSource, EpisodeBatch, offsets_from_lengths
 from calibra_engine.errors import DatasetError, FormatNotRecognizedError
-from calibra_engine.formats._paths import relative_name, require_exists
 from calibra_engine.formats._rlds_record import (
     TIMESTAMP_KEYS,
     Columns,
@@ -39,6 +38,7 @@ from calibra_engine.formats._tfds_metadata import (
     sort_shards,
 )
 from calibra_engine.formats._tfrecord import split_records
+from calibra_engine.formats.paths import relative_name, require_exists
 
 __all__ = ["DEFAULT_CONTROL_FREQUENCY_HZ", "is_rlds", "load_rlds"]
 

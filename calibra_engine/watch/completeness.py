@@ -23,7 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from calibra_engine.formats._paths import relative_name
+from calibra_engine.formats.paths import relative_name
 
 __all__ = ["FileGate", "FileSignature", "check_readable", "file_signature"]
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import CalibraError, OptionError
-from calibra_engine.formats._paths import relative_name, walk_files
+from calibra_engine.formats.paths import relative_name, walk_files
 from calibra_engine.watch.completeness import FileGate, file_signature
 
 __all__ = ["EpisodeRead", "EpisodeSource", "detect_layout", "make_source", "read_json_object"]

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.errors import DatasetError, SchemaError
-from calibra_engine.formats._paths import relative_name
+from calibra_engine.formats.paths import relative_name
 
 __all__ = [
     "Columns",

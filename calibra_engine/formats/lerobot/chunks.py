@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import DatasetSource, EpisodeBatch
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
-from calibra_engine.formats._paths import relative_name, require_exists
 from calibra_engine.formats.lerobot.arrow_columns import (
     Keys,
     column_matrix,
@@ -39,6 +38,7 @@ from calibra_engine.formats.lerobot.layout import (
     read_info,
     resolve_keys,
 )
+from calibra_engine.formats.paths import relative_name, require_exists
 
 __all__ = ["LeRobotChunks", "plan_lerobot"]
 

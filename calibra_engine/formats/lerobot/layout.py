@@ -19,7 +19,6 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import DatasetSource, EpisodeBatch
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
-from calibra_engine.formats._paths import relative_name, walk_files
 from calibra_engine.formats.lerobot.arrow_columns import (
     Columns,
     Keys,
@@ -30,6 +29,7 @@ from calibra_engine.formats.lerobot.arrow_columns import (
     row_order,
     step_timestamps,
 )
+from calibra_engine.formats.paths import relative_name, walk_files
 
 __all__ = [
     "ACTION_KEYS",

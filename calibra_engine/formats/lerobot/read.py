@@ -12,7 +12,6 @@ from pathlib import Path
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import DatasetError
-from calibra_engine.formats._paths import require_exists
 from calibra_engine.formats.lerobot.arrow_columns import concat_parts, schema_names
 from calibra_engine.formats.lerobot.layout import (
     ACTION_KEYS,
@@ -23,6 +22,7 @@ from calibra_engine.formats.lerobot.layout import (
     read_part,
     resolve_keys,
 )
+from calibra_engine.formats.paths import require_exists
 
 __all__ = ["ACTION_KEYS", "STATE_KEYS", "is_lerobot", "load_lerobot"]
 
