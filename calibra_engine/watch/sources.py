@@ -18,44 +18,24 @@ A source never raises for one bad file: it reports the file and reason through t
 
 from __future__ import annotations
 
-import json
 import re
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.errors import CalibraError, OptionError
-from calibra_engine.formats.paths import relative_name, walk_files
+from calibra_engine.errors import OptionError
+from calibra_engine.formats.paths import walk_files
 from calibra_engine.watch.completeness import FileGate, file_signature
+from calibra_engine.watch.episode_source import READ_ERRORS, EpisodeRead, EpisodeSource, Progress
+from calibra_engine.watch.lerobot_source import LeRobotEpisodes
 
-__all__ = ["EpisodeRead", "EpisodeSource", "detect_layout", "make_source", "read_json_object"]
+__all__ = ["detect_layout", "make_source"]
 
-Progress = Callable[[int, int], None] | None
 _NUMBER = re.compile(r"(\d+)")
 _HDF5_SUFFIXES = (".hdf5", ".h5", ".hdf")
-_READ_ERRORS = (CalibraError, OSError, ValueError, KeyError)
-
-
-@dataclass(frozen=True)
-class EpisodeRead:
-    """One episode read from disk.
-
-    Attributes
-    ----------
-    source : str
-        File holding its rows, relative to the watched root (POSIX form).
-    batch : EpisodeBatch
-        Exactly one episode.
-    saved_at_s : float
-        The file's mtime (seconds since the epoch): when the recorder last wrote it.
-    """
-
-    source: str
-    batch: EpisodeBatch
-    saved_at_s: float
 
 
 def detect_layout(root: Path, format: str = "auto") -> str | None:
@@ -80,47 +60,6 @@ def detect_layout(root: Path, format: str = "auto") -> str | None:
         if file.suffix.lower() == ".mcap":
             return "mcap"
     return None
-
-
-class EpisodeSource:
-    """Base class: ``poll()`` yields the episodes that became readable since the last call."""
-
-    def __init__(
-        self,
-        root: Path,
-        gate: FileGate,
-        *,
-        action_key: str | None = None,
-        state_key: str | None = None,
-    ) -> None:
-        self.root, self.gate = root, gate
-        self.action_key, self.state_key = action_key, state_key
-
-    def poll(self, progress: Progress = None) -> Iterator[EpisodeRead]:
-        """Episodes newly complete on disk (``progress(n_files_done, n_files)`` per file)."""
-        raise NotImplementedError
-
-    def _rel(self, path: Path) -> str:
-        return relative_name(path, self.root)
-
-    def _reads(self, file: Path, batch: EpisodeBatch) -> Iterator[EpisodeRead]:
-        signature = file_signature(file)
-        saved_at_s = 0.0 if signature is None else signature.mtime_ns / 1e9
-        for position in range(batch.n_episodes):
-            one = batch.select([position]) if batch.n_episodes > 1 else batch
-            yield EpisodeRead(self._rel(file), replace(one, warnings=()), saved_at_s)
-
-    def _files(self, suffixes: tuple[str, ...], start: Path | None = None) -> list[Path]:
-        start = self.root if start is None else start
-        if not start.is_dir():
-            return []
-        return [f for f in walk_files(start, root=self.root) if f.suffix.lower() in suffixes]
-
-    def _failed(self, file: Path, err: Exception) -> None:
-        if file_signature(file) is None:
-            self.gate.forget(file)  # deleted or renamed while being read: not an error
-            return
-        self.gate.fail(file, f"skipped {self._rel(file)}: {err}")
 
 
 class _FileEpisodes(EpisodeSource):
@@ -150,7 +89,7 @@ class _FileEpisodes(EpisodeSource):
         signature = file_signature(file)
         try:
             batch = self._load(file)
-        except _READ_ERRORS as err:
+        except READ_ERRORS as err:
             self._failed(file, err)
             return
         self._consumed[file] = signature
@@ -190,16 +129,5 @@ def make_source(
     state_key: str | None = None,
 ) -> EpisodeSource:
     """The :class:`EpisodeSource` for ``layout`` (from :func:`detect_layout`)."""
-    from calibra_engine.watch.lerobot_source import LeRobotEpisodes
-
     classes = {"lerobot": LeRobotEpisodes, "hdf5": _Hdf5Episodes, "mcap": _FileEpisodes}
     return classes[layout](root, gate, action_key=action_key, state_key=state_key)
-
-
-def read_json_object(path: Path) -> dict | None:
-    """A JSON object file, or None while it is missing or half-written."""
-    try:
-        value = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return value if isinstance(value, dict) else None

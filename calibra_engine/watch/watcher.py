@@ -15,10 +15,11 @@ from calibra_engine.errors import CalibraError, DatasetError
 from calibra_engine.reports import EpisodeResult
 from calibra_engine.watch.advice import operator_line
 from calibra_engine.watch.completeness import FileGate
+from calibra_engine.watch.episode_source import EpisodeRead
 from calibra_engine.watch.log import EpisodeLog
 from calibra_engine.watch.observer import ChangeFeed, start_observer
 from calibra_engine.watch.scorer import IncrementalScorer, WatchSummary
-from calibra_engine.watch.sources import EpisodeRead, detect_layout, make_source
+from calibra_engine.watch.sources import detect_layout, make_source
 
 __all__ = ["ScoredEpisode", "WatchOptions", "Watcher"]
 

@@ -1,7 +1,7 @@
 """Arrow columns to numpy arrays, and the row-level pieces shared by the LeRobot readers.
 
-Used by :mod:`calibra_engine.formats.lerobot`, :mod:`calibra_engine.formats.lerobot.chunks`
-and :mod:`calibra_engine.watch.lerobot_source`; nothing here knows the LeRobot file layout.
+Used by :mod:`calibra_engine.formats.lerobot.read`, :mod:`calibra_engine.formats.lerobot.chunks`
+and :mod:`calibra_engine.formats.lerobot.incremental`; nothing here knows the LeRobot file layout.
 """
 
 from __future__ import annotations

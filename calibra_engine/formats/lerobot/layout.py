@@ -1,8 +1,8 @@
 """LeRobot dataset layout: ``meta/info.json``, data-file discovery, column keys, metadata checks.
 
-Shared by :mod:`calibra_engine.formats.lerobot` (in memory),
+Shared by :mod:`calibra_engine.formats.lerobot.read` (in memory),
 :mod:`calibra_engine.formats.lerobot.chunks` (streaming) and
-:mod:`calibra_engine.watch.lerobot_source` (live recording). Files are trusted over ``meta/``:
+:mod:`calibra_engine.formats.lerobot.incremental` (live recording). Files are trusted over ``meta/``:
 disagreements become warnings.
 """
 
