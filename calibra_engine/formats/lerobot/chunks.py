@@ -32,12 +32,11 @@ from calibra_engine.formats.lerobot.arrow_columns import (
 )
 from calibra_engine.formats.lerobot.layout import (
     batch_from_rows,
-    check_episode_meta,
-    check_totals,
     data_files,
     read_info,
     resolve_keys,
 )
+from calibra_engine.formats.lerobot.meta_checks import check_episode_meta, check_totals
 from calibra_engine.formats.paths import relative_name, require_exists
 
 __all__ = ["LeRobotChunks", "plan_lerobot"]

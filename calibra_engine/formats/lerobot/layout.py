@@ -1,4 +1,4 @@
-"""LeRobot dataset layout: ``meta/info.json``, data-file discovery, column keys, metadata checks.
+"""LeRobot dataset layout: ``meta/info.json``, data-file discovery, column keys; assembly into a batch.
 
 Shared by :mod:`calibra_engine.formats.lerobot.read` (in memory),
 :mod:`calibra_engine.formats.lerobot.chunks` (streaming) and
@@ -29,6 +29,7 @@ from calibra_engine.formats.lerobot.arrow_columns import (
     row_order,
     step_timestamps,
 )
+from calibra_engine.formats.lerobot.meta_checks import check_episode_meta, check_totals
 from calibra_engine.formats.paths import relative_name, walk_files
 
 __all__ = [
@@ -37,8 +38,6 @@ __all__ = [
     "EPISODE_FILE",
     "STATE_KEYS",
     "assemble",
-    "check_episode_meta",
-    "check_totals",
     "data_files",
     "declared_fps_hz",
     "feature_names",
@@ -325,105 +324,3 @@ def feature_names(
         )
         return ()
     return tuple(str(name) for name in raw)
-
-
-def check_totals(info: dict[str, Any], n_episodes: int, n_steps: int) -> list[str]:
-    """Warnings where ``total_episodes`` / ``total_frames`` in info.json differ from the data."""
-    messages = []
-    for key, found, word in (
-        ("total_episodes", n_episodes, "episodes"),
-        ("total_frames", n_steps, "frames"),
-    ):
-        declared = info.get(key)
-        if isinstance(declared, int) and declared != found:
-            messages.append(f"info.json declares {declared} {word}, {found} found")
-    return messages
-
-
-def check_episode_meta(
-    root: Path, layout: str, episodes: NDArray[np.int64], lengths: NDArray[np.int64]
-) -> list[str]:
-    """Compare ``meta/episodes.jsonl`` (v2.1) or ``meta/episodes/*.parquet`` (v3.0) with the data."""
-    if layout == "v2.1":
-        source, table = "meta/episodes.jsonl", _episodes_jsonl(root / "meta" / "episodes.jsonl")
-    else:
-        source, table = (
-            "meta/episodes/*.parquet",
-            _episodes_parquet(root / "meta" / "episodes", root),
-        )
-    if isinstance(table, str):
-        return [table]
-    if table is None:
-        return []
-    meta_episodes, meta_lengths = table
-    messages = []
-    missing = np.setdiff1d(meta_episodes, episodes)
-    if missing.size or meta_episodes.size != episodes.size:
-        messages.append(
-            f"{source} lists {meta_episodes.size} episodes, {episodes.size} found in data/"
-            + (f" (missing: {_first(missing)})" if missing.size else "")
-        )
-    extra = np.setdiff1d(episodes, meta_episodes)
-    if extra.size:
-        messages.append(f"data/ holds episodes not listed in {source}: {_first(extra)}")
-    _, meta_at, data_at = np.intersect1d(meta_episodes, episodes, return_indices=True)
-    differ = np.flatnonzero(meta_lengths[meta_at] != lengths[data_at])
-    if differ.size:
-        shown = ", ".join(
-            f"episode {int(episodes[data_at[i]])}: {int(meta_lengths[meta_at[i]])} declared, "
-            f"{int(lengths[data_at[i]])} found"
-            for i in differ[:5]
-        )
-        more = f" and {differ.size - 5} more" if differ.size > 5 else ""
-        messages.append(
-            f"{source} lengths differ from the data for {differ.size} episodes ({shown}{more})"
-        )
-    return messages
-
-
-def _first(values: NDArray, n_shown: int = 10) -> str:
-    shown = ", ".join(str(int(v)) for v in values[:n_shown])
-    return shown + (f" and {values.size - n_shown} more" if values.size > n_shown else "")
-
-
-def _episodes_jsonl(path: Path) -> tuple[NDArray, NDArray] | str | None:
-    if not path.is_file():
-        return None
-    episodes, lengths = [], []
-    with path.open(encoding="utf-8") as lines:
-        for line_number, line in enumerate(lines, start=1):
-            if not line.strip():
-                continue
-            try:
-                record = json.loads(line)
-                episodes.append(int(record["episode_index"]))
-                lengths.append(int(record["length"]))
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
-                return (
-                    f"meta/episodes.jsonl line {line_number} is not an episode record "
-                    f"({type(err).__name__}: {err}); episode lengths not cross-checked"
-                )
-    return np.asarray(episodes, np.int64), np.asarray(lengths, np.int64)
-
-
-def _episodes_parquet(directory: Path, root: Path) -> tuple[NDArray, NDArray] | str | None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    if not directory.is_dir():
-        return None
-    episodes, lengths = [], []
-    for file in (
-        f for f in walk_files(directory, root=root, max_depth=4) if f.suffix == ".parquet"
-    ):
-        try:
-            table = pq.read_table(file, columns=["episode_index", "length"])
-        except (pa.ArrowException, OSError, KeyError) as err:
-            return f"cannot read {relative_name(file, root)} ({err}); episode lengths not cross-checked"
-        episodes.append(
-            column_vector(table.column("episode_index"), key="episode_index", where=str(file))
-        )
-        lengths.append(column_vector(table.column("length"), key="length", where=str(file)))
-    if not episodes:
-        return None
-    return np.concatenate(episodes).astype(np.int64), np.concatenate(lengths).astype(np.int64)
