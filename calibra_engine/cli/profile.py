@@ -63,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
     """Audit, build the profile, write it, show what it says about each claim."""
     from calibra_engine.audit import audit_batch
     from calibra_engine.claims import load_claims, parse_profile, profiles_dir
-    from calibra_engine.claims.evidence import build_profile, evaluate_claim
+    from calibra_engine.claims.evidence import evaluate_claim
+    from calibra_engine.claims.profiles import build_profile
     from calibra_engine.errors import OptionError
 
     if not _NAME.match(args.name):

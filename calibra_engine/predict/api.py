@@ -183,7 +183,7 @@ def predict_policies(
     """
     from dataclasses import replace
 
-    from calibra_engine.claims.evidence import data_fingerprint
+    from calibra_engine.claims.profiles import data_fingerprint
 
     claims = options.pop("claims", None) or load_claims()
     if options.get("confidences") is None:

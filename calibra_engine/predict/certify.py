@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from calibra_engine.claims import ClaimSet
-from calibra_engine.claims.evidence import claim_statistics
+from calibra_engine.claims.profiles import claim_statistics
 
 if TYPE_CHECKING:
     from calibra_engine.predict.api import Prediction

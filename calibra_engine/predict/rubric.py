@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibra_engine.claims import Claim, ClaimSet
-from calibra_engine.claims.evidence import episode_values
+from calibra_engine.claims.profiles import episode_values
 from calibra_engine.errors import OptionError
 from calibra_engine.predict.store import POLICIES
 from calibra_engine.reports import DiagnosticReport

@@ -12,10 +12,10 @@ from calibra_engine.claims import ClaimSet, Profile, load_claims, load_profiles
 from calibra_engine.claims.evidence import (
     check_ratio_rule,
     claim_evidence,
-    claim_statistics,
     confidence_from_counts,
     evaluate_claim,
 )
+from calibra_engine.claims.profiles import claim_statistics
 from calibra_engine.errors import ClaimError
 from tests.predict.synthetic import clean_values, make_report
 

@@ -6,7 +6,7 @@ import pytest
 
 from calibra_engine.audit import audit_batch
 from calibra_engine.claims import load_claims, load_profiles
-from calibra_engine.claims.evidence import claim_statistics, data_fingerprint
+from calibra_engine.claims.profiles import claim_statistics, data_fingerprint
 from calibra_engine.formats import load_dataset
 from tests.conftest import shared_dataset
 
