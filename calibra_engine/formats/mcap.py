@@ -32,32 +32,24 @@ from typing import Any, BinaryIO
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, NonSeekingReader, make_reader
-from mcap.records import Channel, Schema
 from mcap_ros2.decoder import DecoderFactory
 from numpy.typing import NDArray
 
 from calibra_engine.batch import DatasetSource, EpisodeBatch, offsets_from_lengths
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
+from calibra_engine.formats.mcap_topics import (
+    SUPPORTED_CDR_TYPES,
+    VECTOR_FIELDS,
+    Topic,
+    choose_topics,
+    usable_topics,
+)
 
 __all__ = ["MCAP_MAGIC", "SUPPORTED_CDR_TYPES", "is_mcap", "load_mcap"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-SUPPORTED_CDR_TYPES = {"sensor_msgs/msg/JointState": "position"}
-_VECTOR_FIELDS = ("position", "joint_positions", "positions", "data", "values")
 _FPS_KEYS = ("fps_hz", "fps", "control_freq", "control_frequency", "rate_hz")
 _READ_ERRORS = (McapError, OSError, EOFError, struct.error, ValueError, KeyError, IndexError)
-
-
-@dataclass(frozen=True)
-class _Topic:
-    name: str
-    encoding: str
-    schema: Schema | None
-    field: str | None  # None: find the vector field in the first message
-
-    @property
-    def is_joint_state(self) -> bool:
-        return self.schema is not None and self.schema.name.endswith("JointState")
 
 
 @dataclass(frozen=True)
@@ -156,8 +148,8 @@ def _load_episode(
     with open(file, "rb") as stream:
         try:
             reader = _reader_factory(stream)
-            topics, found = _usable_topics(reader)
-            action, state, warnings = _choose_topics(topics, found, rel, action_key, state_key)
+            topics, found = usable_topics(reader)
+            action, state, warnings = choose_topics(topics, found, rel, action_key, state_key)
             series = _read_series(reader(), [t for t in (action, state) if t is not None], rel)
             fps_hz = _declared_fps(reader())
             profile = reader().get_header().profile
@@ -196,113 +188,11 @@ def _reader_factory(stream: BinaryIO) -> Callable[[], McapReader]:
     return linear
 
 
-def _usable_topics(reader: Callable[[], McapReader]) -> tuple[dict[str, _Topic], list[str]]:
-    """Topics we can decode, and ``topic (encoding, schema)`` for every channel found."""
-    summary = reader().get_summary()
-    if summary is not None and summary.channels:
-        pairs = [(summary.schemas.get(c.schema_id), c) for c in summary.channels.values()]
-    else:  # no summary (or no channels repeated in it): one linear pass to find channels
-        seen: dict[int, tuple[Schema | None, Channel]] = {}
-        for schema, channel, _ in reader().iter_messages(log_time_order=False):
-            seen.setdefault(channel.id, (schema, channel))
-        pairs = list(seen.values())
-    topics: dict[str, _Topic] = {}
-    found = []
-    for schema, channel in pairs:
-        schema_name = schema.name if schema is not None else "no schema"
-        found.append(f"{channel.topic} ({channel.message_encoding}, {schema_name})")
-        topic = _topic_for(schema, channel)
-        if topic is not None:
-            topics.setdefault(channel.topic, topic)
-    return topics, sorted(found)
-
-
-def _topic_for(schema: Schema | None, channel: Channel) -> _Topic | None:
-    if channel.message_encoding == "cdr":
-        if schema is None or schema.encoding != "ros2msg":
-            return None
-        field = SUPPORTED_CDR_TYPES.get(schema.name)
-        return None if field is None else _Topic(channel.topic, "cdr", schema, field)
-    if channel.message_encoding != "json":
-        return None
-    if schema is None or schema.encoding != "jsonschema" or not schema.data:
-        return _Topic(channel.topic, "json", schema, None)
-    try:
-        properties = json.loads(schema.data).get("properties", {})
-    except (ValueError, AttributeError):
-        return _Topic(channel.topic, "json", schema, None)
-    for field in _VECTOR_FIELDS:
-        spec = properties.get(field)
-        if isinstance(spec, dict) and spec.get("type") == "array":
-            return _Topic(channel.topic, "json", schema, field)
-    return None
-
-
-def _choose_topics(
-    topics: dict[str, _Topic],
-    found: list[str],
-    rel: str,
-    action_key: str | None,
-    state_key: str | None,
-) -> tuple[_Topic | None, _Topic | None, list[str]]:
-    action = _requested(topics, found, rel, action_key)
-    if action is None and action_key is None:
-        action = _first(topics, ("action", "command"), exclude=None, prefer_joint_state=False)
-    state = _requested(topics, found, rel, state_key)
-    if state is None and state_key is None:
-        state = _first(topics, ("state", "joint"), exclude=action, prefer_joint_state=True)
-    if action is None and state is None:
-        cdr = ", ".join(sorted(SUPPORTED_CDR_TYPES))
-        raise SchemaError(
-            f"expected an action topic (name containing 'action' or 'command') or a joint-state "
-            f"topic (JSON with a {'/'.join(_VECTOR_FIELDS)} array, or CDR {cdr}) in {rel}; "
-            f"found {found or 'no channels'}"
-        )
-    warnings = []
-    if action is None:
-        warnings.append(
-            f"{rel}: no action topic (name containing 'action' or 'command'); using the joint "
-            f"states on {state.name} as the action column"
-        )
-    return action, state, warnings
-
-
-def _requested(
-    topics: dict[str, _Topic], found: list[str], rel: str, key: str | None
-) -> _Topic | None:
-    if key is None or key in topics:
-        return None if key is None else topics[key]
-    listed = [f for f in found if f.startswith(f"{key} (")]
-    if listed:
-        cdr = ", ".join(sorted(SUPPORTED_CDR_TYPES))
-        raise SchemaError(
-            f"topic {listed[0]} in {rel} is not supported: expected JSON with an array field "
-            f"({', '.join(_VECTOR_FIELDS)}) or CDR {cdr}"
-        )
-    raise SchemaError(f"expected topic {key} in {rel}; found {found}")
-
-
-def _first(
-    topics: dict[str, _Topic],
-    words: tuple[str, ...],
-    *,
-    exclude: _Topic | None,
-    prefer_joint_state: bool,
-) -> _Topic | None:
-    names = sorted(n for n in topics if exclude is None or n != exclude.name)
-    if prefer_joint_state:
-        joint_states = [n for n in names if topics[n].is_joint_state]
-        if joint_states:
-            return topics[joint_states[0]]
-    matching = [n for n in names if any(word in n.lower() for word in words)]
-    return topics[matching[0]] if matching else None
-
-
 def _get(message: Any, key: str) -> Any:
     return message.get(key) if isinstance(message, dict) else getattr(message, key, None)
 
 
-def _read_series(reader: McapReader, topics: list[_Topic], rel: str) -> dict[str, _Series]:
+def _read_series(reader: McapReader, topics: list[Topic], rel: str) -> dict[str, _Series]:
     by_name = {t.name: t for t in topics}
     decoders: dict[str, Callable[[bytes], Any]] = {}
     factory = DecoderFactory()
@@ -319,7 +209,7 @@ def _read_series(reader: McapReader, topics: list[_Topic], rel: str) -> dict[str
             message = _parse_json(record.data, channel.topic, len(log_ns), rel)
         if fields[channel.topic] is None:  # no schema: the first message decides the field
             fields[channel.topic] = next(
-                (f for f in _VECTOR_FIELDS if isinstance(_get(message, f), list)), ""
+                (f for f in VECTOR_FIELDS if isinstance(_get(message, f), list)), ""
             )
         field = fields[channel.topic]
         vectors.append(_get(message, field) if field else None)
@@ -358,7 +248,7 @@ def _series(
     widths = [len(v) if isinstance(v, list | tuple) else -1 for v in vectors]
     if -1 in widths:
         raise SchemaError(
-            f"expected an array field ({', '.join(_VECTOR_FIELDS)}) in every message on {topic} "
+            f"expected an array field ({', '.join(VECTOR_FIELDS)}) in every message on {topic} "
             f"in {rel}; message {widths.index(-1)} has none"
         )
     if len(set(widths)) > 1:
