@@ -28,6 +28,7 @@ from calibra_engine.audit.episode_metrics import EpisodeMetrics
 from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.claims.evidence import claim_confidences
+from calibra_engine.formats.declared_schema import source_schema_warnings
 from calibra_engine.metrics._segments import StepRanges
 from calibra_engine.reports import DiagnosticReport
 
@@ -118,6 +119,7 @@ def _facts(
             *source.warnings,
             *table.warnings,
             *source.final_warnings(table.episode_index, table.lengths),
+            *source_schema_warnings(source, sample),
         ],
         streaming=dict(streaming),
     )

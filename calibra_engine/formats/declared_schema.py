@@ -16,7 +16,12 @@ import numpy as np
 
 from calibra_engine.batch import EpisodeBatch
 
-__all__ = ["FPS_RELATIVE_TOLERANCE", "declared_schema_warnings", "with_declared_schema_warnings"]
+__all__ = [
+    "FPS_RELATIVE_TOLERANCE",
+    "declared_schema_warnings",
+    "source_schema_warnings",
+    "with_declared_schema_warnings",
+]
 
 # A declared rate is nominal: the median recorded step of a healthy clock stays within 1% of it
 # (NTSC 29.97 vs 30 Hz is 0.1%); a wrong declaration is off by whole factors (15 vs 30 Hz).
@@ -126,3 +131,17 @@ def with_declared_schema_warnings(
     """``batch`` with :func:`declared_schema_warnings` appended (``keys``: the loader's Keys)."""
     found = declared_schema_warnings(batch, info, keys.action, keys.state, file)
     return batch.with_warnings(*found) if found else batch
+
+
+def source_schema_warnings(source: Any, sample: EpisodeBatch) -> list[str]:
+    """:func:`declared_schema_warnings` of a streamed LeRobot source, judged on its sample.
+
+    ``source`` is a chunked reader with ``root``, ``files``, ``keys`` and ``info`` (the
+    LeRobot one); any other source declares nothing and gets no warning. With every episode
+    in the sample the messages equal those of the in-memory loader.
+    """
+    info, keys, files = (getattr(source, name, None) for name in ("info", "keys", "files"))
+    if not isinstance(info, dict) or keys is None or not files:
+        return []
+    first = Path(source.root) / files[0]
+    return declared_schema_warnings(sample, info, keys.action, keys.state, first)

@@ -66,3 +66,23 @@ def test_a_clock_within_one_percent_of_the_declared_fps_is_not_a_disagreement(tm
         tmp_path / "ds", ACTIONS, fps=30, timestamps=stamps, timestamp_dtype=np.float64
     )
     assert load_lerobot(root).warnings == ()
+
+
+def test_the_streamed_audit_reports_the_same_warnings(tmp_path):
+    from calibra_engine.audit import audit_batch
+    from calibra_engine.audit.streaming import audit_streaming, open_source
+
+    stamps = [np.arange(40, dtype=np.float32) / 15 for _ in ACTIONS]
+    root = write_lerobot_v3(
+        tmp_path / "ds",
+        ACTIONS,
+        fps=30,
+        timestamps=stamps,
+        episodes_per_file=2,
+        info_overrides={"features": _features([99])},
+    )
+    whole = audit_batch(load_lerobot(root), n_resamples=10)
+    streamed = audit_streaming(open_source(root), n_resamples=10, max_chunk_steps=80)
+    assert streamed.dataset["streaming"]["n_chunks"] == 2
+    assert len(whole.dataset["warnings"]) == 2  # shape and fps
+    assert streamed.dataset["warnings"] == whole.dataset["warnings"]
