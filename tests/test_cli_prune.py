@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from calibra_engine.cli import main
-from calibra_engine.cli.prune import STRATEGIES as CLI_STRATEGIES
 from calibra_engine.cli.prune import parse_keep
-from calibra_engine.coreset.plan import STRATEGIES
+from calibra_engine.coreset.strategies import STRATEGIES
 from calibra_engine.formats.detect import load_dataset
 from tests.formats.lerobot_fixtures import write_lerobot_v3
 
@@ -30,8 +29,21 @@ def run_json(capsys, *argv: str) -> dict:
     return json.loads(capsys.readouterr().out)
 
 
-def test_cli_strategies_match_the_api():
-    assert CLI_STRATEGIES == STRATEGIES
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_cli_runs_every_strategy_of_the_api(dataset, capsys, strategy):
+    document = run_json(capsys, str(dataset), "--keep", "3", "--strategy", strategy)
+    if strategy == "auto":  # auto reports the strategy it chose
+        assert document["strategy"] in set(STRATEGIES) - {"auto"}
+    else:
+        assert document["strategy"] == strategy
+    assert len(document["selected"]) == 3
+
+
+def test_cli_refuses_a_strategy_the_api_lacks(dataset, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["prune", str(dataset), "--strategy", "no-such-strategy"])
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'no-such-strategy'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(("text", "value"), [("0.3", 0.3), ("1.0", 1.0), ("30", 30), ("1e-1", 0.1)])

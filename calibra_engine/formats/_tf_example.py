@@ -35,7 +35,6 @@ __all__ = [
     "KIND_NAMES",
     "RawFeature",
     "WireFormatError",
-    "count_values",
     "decode_floats",
     "decode_int64s",
     "parse_record",
@@ -245,13 +244,3 @@ def decode_int64s(buf: bytes, feature: RawFeature) -> NDArray[np.int64]:
         else:
             parts.append(np.array([piece], dtype=np.uint64).view(np.int64))
     return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
-
-
-def count_values(buf: bytes, feature: RawFeature) -> int:
-    """Number of values of a ``BytesList`` feature, without copying them."""
-    return sum(
-        1
-        for start, end in feature.spans
-        for field, wire_type, _, _ in _fields(buf, start, end)
-        if field == 1 and wire_type == 2
-    )

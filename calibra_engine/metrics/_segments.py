@@ -10,7 +10,6 @@ from numpy.typing import NDArray
 __all__ = [
     "StepRanges",
     "boolean_runs",
-    "segment_any",
     "segment_count",
     "segment_max",
     "segment_mean",
@@ -49,11 +48,6 @@ def segment_sum(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float
 def segment_count(mask: NDArray[np.bool_], offsets: NDArray[np.int64]) -> NDArray[np.int64]:
     """Per-episode count of True steps."""
     return np.add.reduceat(mask.astype(np.int64), offsets[:-1], axis=0)
-
-
-def segment_any(mask: NDArray[np.bool_], offsets: NDArray[np.int64]) -> NDArray[np.bool_]:
-    """Per-episode logical OR."""
-    return segment_count(mask, offsets) > 0
 
 
 def segment_mean(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -20,6 +20,7 @@ from calibra_engine.coreset.export import (
 from calibra_engine.coreset.plan import Selection, plan_coreset
 from calibra_engine.errors import OptionError
 from calibra_engine.formats.detect import load_dataset
+from tests.coreset.rerun_lerobot import episode_actions, rerun_actions
 from tests.coreset.test_plan import clean_report
 from tests.formats.hdf5_fixtures import write_robomimic_hdf5
 from tests.formats.lerobot_fixtures import write_lerobot_v3, write_lerobot_v21
@@ -140,13 +141,15 @@ def test_exports_load_with_rerun_lerobot_reader(v21, tmp_path):
     out = export_filtered_dataset(v21, batch, selection(4, 2), tmp_path / "out21")
     reader = LeRobotReader(out)
     assert (reader.version, reader.episodes()) == ("v2", [0, 1])
-    assert len(list(reader.stream(1, video_mode="skip"))) > 0
+    exported = load_dataset(out)
+    np.testing.assert_array_equal(rerun_actions(reader, 1), episode_actions(exported, 1))
     actions = episodes(4, seed=2)
     src = write_lerobot_v3(tmp_path / "src30", actions, [a[:, :2] for a in actions])
     out = export_filtered_dataset(src, load_dataset(src), selection(3, 1), tmp_path / "out30")
     reader = LeRobotReader(out)
     assert (reader.version, reader.episodes()) == ("v3", [0, 1])
-    assert len(list(reader.stream(0, video_mode="skip"))) > 0
+    exported = load_dataset(out)
+    np.testing.assert_array_equal(rerun_actions(reader, 0), episode_actions(exported, 0))
 
 
 def test_hdf5_export_copies_kept_demos_with_attributes(tmp_path):

@@ -15,7 +15,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
-from calibra_engine.formats.lerobot.read import is_lerobot, load_lerobot
+from calibra_engine.formats.detect import detect_format
+from calibra_engine.formats.lerobot.read import load_lerobot
 from tests.formats.lerobot_fixtures import write_lerobot_v3, write_lerobot_v21
 
 
@@ -60,7 +61,7 @@ def test_v3_round_trip_single_file(tmp_path):
     assert batch.state_names == tuple(f"s{i}" for i in range(9))
     assert (batch.source.format, batch.source.version) == ("lerobot", "v3.0")
     assert batch.warnings == ()
-    assert is_lerobot(root)
+    assert detect_format(root) == "lerobot"
 
 
 def test_v21_round_trip_list_double_columns(tmp_path):
@@ -293,7 +294,6 @@ def test_loading_never_modifies_input(tmp_path):
 def test_missing_info_json(tmp_path):
     root = write_lerobot_v21(tmp_path / "ds", ACTIONS)
     (root / "meta" / "info.json").unlink()
-    assert not is_lerobot(root)
     with pytest.raises(DatasetError, match=r"meta/info.json is missing.*'data/', 'meta/'"):
         load_lerobot(root)
 

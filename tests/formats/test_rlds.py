@@ -14,7 +14,6 @@ from calibra_engine.formats._tf_example import (
     BYTES,
     FLOAT,
     INT64,
-    count_values,
     decode_floats,
     decode_int64s,
     parse_record,
@@ -150,7 +149,6 @@ def test_decoder_reads_examples_serialized_by_the_protobuf_library():
     }
     assert decode_floats(buf, features["steps/action"]).tolist() == [1.5, -2.25, 3.0]
     assert decode_int64s(buf, features["steps/is_first"]).tolist() == INT_VALUES
-    assert count_values(buf, features["steps/image"]) == 3
 
 
 def test_fixture_encoder_output_parses_with_the_protobuf_library():

@@ -15,6 +15,7 @@ from calibra_engine.coreset.summary import coreset_summary
 from calibra_engine.errors import OptionError
 from calibra_engine.formats.detect import load_dataset
 from tests.conftest import shared_dataset
+from tests.coreset.rerun_lerobot import episode_actions, rerun_actions
 from tests.fault_injector import inject_faults, plan_injections
 
 pytestmark = pytest.mark.real_data
@@ -145,4 +146,4 @@ def test_exports_reload_exactly(name, tmp_path):
 
         reader = LeRobotReader(out)
         assert reader.episodes() == list(range(exported.n_episodes))
-        assert len(list(reader.stream(0, video_mode="skip"))) > 0
+        np.testing.assert_array_equal(rerun_actions(reader, 0), episode_actions(exported, 0))

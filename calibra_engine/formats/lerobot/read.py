@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from pathlib import Path
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import DatasetError
@@ -24,12 +23,7 @@ from calibra_engine.formats.lerobot.layout import (
 )
 from calibra_engine.formats.paths import require_exists
 
-__all__ = ["ACTION_KEYS", "STATE_KEYS", "is_lerobot", "load_lerobot"]
-
-
-def is_lerobot(path: str | os.PathLike[str]) -> bool:
-    """True when ``path`` is a directory holding ``meta/info.json`` (no file is opened)."""
-    return (Path(path) / "meta" / "info.json").is_file()
+__all__ = ["ACTION_KEYS", "STATE_KEYS", "load_lerobot"]
 
 
 def load_lerobot(
