@@ -13,7 +13,11 @@ length-unbiased (pooled dataset scales; tested in ``tests/real/test_detection_qu
   flagged short, few are flagged truncated); dropped frames, jitter and backwards clocks
   misalign action chunks with time);
 * a WARN episode whose flags are all benign (``idle``: trim it instead;
-  ``velocity_discontinuity``: a fast but real correction) is kept.
+  ``velocity_discontinuity``: a fast but real correction) is kept;
+* optionally (``ldlj_policy``), an episode whose LDLJ is below the policy's threshold in the
+  ``smoothness.ldlj`` claim is rejected too (ACT -16.9 ... Diffusion -19.7: the seed's
+  policy-conditioned smoothness; docs/predict.md). The criterion is opt-in because that
+  claim is inactive (ratio rule) and LDLJ depends on the sampling rate.
 """
 
 from __future__ import annotations
@@ -27,12 +31,16 @@ from calibra_engine.reports import DiagnosticReport, EpisodeResult
 
 __all__ = [
     "BENIGN_KINDS",
+    "LDLJ_CLAIM",
     "POISON_KINDS",
     "QUALITY_METRICS",
     "filter_reason",
+    "ldlj_rejections",
     "quality_filter",
     "quality_scores",
 ]
+
+LDLJ_CLAIM = "smoothness.ldlj"
 
 
 # metric -> +1 when larger is worse, -1 when larger is better (LDLJ: closer to 0 is smoother)
@@ -63,8 +71,53 @@ def filter_reason(episode: EpisodeResult, *, poison_kinds: frozenset[str] = POIS
     return "; ".join(f"{f.severity}: {f.kind} ({f.claim})" for f in rejecting)
 
 
+def ldlj_rejections(
+    report: DiagnosticReport, policy: str, *, claims: object = None
+) -> dict[int, str]:
+    """Episodes whose LDLJ is below ``policy``'s threshold in the ``smoothness.ldlj`` claim.
+
+    Parameters
+    ----------
+    report : DiagnosticReport
+        Audit with the per-episode ``ldlj`` (median over 2 s windows; NaN never rejects).
+    policy : {"act", "diffusion", "bc-mlp", "vla"}
+    claims : ClaimSet, optional
+        Where to read the claim; default the registry, retired claims included (the
+        criterion is asked for explicitly).
+
+    Returns
+    -------
+    dict of int to str
+        Position -> ``"ldlj: -17.20 < -16.9 (smoothness.ldlj, act)"``.
+
+    Raises
+    ------
+    OptionError
+        Unknown policy.
+    ClaimError
+        No ``smoothness.ldlj`` claim in the registry.
+    """
+    from calibra_engine.claims import load_claims
+    from calibra_engine.predict.rubric import check_policy, policy_threshold
+
+    check_policy(policy)
+    claims = load_claims(include_retired=True) if claims is None else claims
+    claim = claims.by_id(LDLJ_CLAIM)
+    threshold = policy_threshold(claim, policy)
+    values = np.asarray(report.per_episode.get("ldlj", []), dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        below = np.flatnonzero(values < threshold)
+    return {
+        int(p): f"ldlj: {values[p]:.2f} < {threshold:g} ({LDLJ_CLAIM}, {policy})"
+        for p in below.tolist()
+    }
+
+
 def quality_filter(
-    report: DiagnosticReport, *, poison_kinds: frozenset[str] = POISON_KINDS
+    report: DiagnosticReport,
+    *,
+    poison_kinds: frozenset[str] = POISON_KINDS,
+    ldlj_policy: str | None = None,
 ) -> dict[int, str]:
     """Episodes rejected by stage 1, as ``{episode_position: reason}``.
 
@@ -74,17 +127,24 @@ def quality_filter(
         Audit of the dataset (``report.episodes`` in episode-position order).
     poison_kinds : frozenset of str, default=POISON_KINDS
         WARN flag kinds that reject an episode.
+    ldlj_policy : str, optional
+        Also reject episodes past this policy's LDLJ threshold (:func:`ldlj_rejections`).
 
     Returns
     -------
     dict of int to str
-        Position -> reason (see :func:`filter_reason`); positions in ascending order.
+        Position -> reason (see :func:`filter_reason`; an LDLJ reason is appended with
+        ``"; "``); positions in ascending order.
     """
     rejected = {}
     for position, episode in enumerate(report.episodes):
         reason = filter_reason(episode, poison_kinds=poison_kinds)
         if reason:
             rejected[position] = reason
+    if ldlj_policy is not None:
+        for position, reason in ldlj_rejections(report, ldlj_policy).items():
+            rejected[position] = "; ".join(r for r in (rejected.get(position), reason) if r)
+        rejected = dict(sorted(rejected.items()))
     return rejected
 
 
