@@ -11,6 +11,12 @@ numerically so ``demo_2`` < ``demo_10``; ``episode_index`` is ``N``):
   whose ``env_kwargs.control_freq`` is the control frequency. The state is the concatenation
   of the proprioceptive ``obs`` keys (``robotK_joint_pos``, ``robotK_eef_pos`` ...; arrays with
   more than two dimensions are images and are never read), else ``states``.
+- Isaac Lab / Isaac Lab Mimic (``HDF5DatasetFileHandler``): the robomimic layout plus
+  ``demo_N/{states/<asset>/..., initial_state/...}`` groups (recognised by ``initial_state``);
+  the state is the concatenation of the proprioceptive ``obs`` keys ``joint_pos``,
+  ``joint_vel``, ``eef_pos``, ``eef_quat``, ``gripper_pos`` present; ``obs/datagen_info``
+  (4x4 poses, subtask signals) and camera arrays are not read. ``env_args`` holds only the
+  env name, so the rate is the 20 Hz default with a warning.
 
 Policies
 --------
@@ -60,6 +66,7 @@ HDF5_SUFFIXES = (".hdf5", ".h5", ".hdf")
 _DEMO = re.compile(r"^demo_(\d+)$")
 _PROPRIOCEPTION = re.compile(
     r"^robot\d+_(joint_pos|joint_vel|eef_pos|eef_quat|gripper_qpos|gripper_qvel)$"
+    r"|^(joint_pos|joint_vel|eef_pos|eef_quat|gripper_pos)$"  # Isaac Lab (Mimic) obs names
 )
 _CONTROLLER_DIMS = {"OSC_POSE": 6, "OSC_POSITION": 3, "IK_POSE": 6}
 _ROBOT_JOINTS = {"Panda": 7, "Sawyer": 7, "IIWA": 7, "Jaco": 7, "Kinova3": 7, "UR5e": 6}
@@ -226,7 +233,9 @@ def _attr_json(attrs: h5py.AttributeManager, name: str) -> dict:
 def _file_info(data: h5py.Group, demo_names: list[str]) -> _FileInfo:
     env_args, env_info = _attr_json(data.attrs, "env_args"), _attr_json(data.attrs, "env_info")
     demos = [data[name] for name in demo_names]
-    if env_args or any("obs" in demo for demo in demos):
+    if any(isinstance(demo.get("initial_state"), h5py.Group) for demo in demos):
+        version, config = "isaaclab", env_args.get("env_kwargs", {})  # no control_freq stored
+    elif env_args or any("obs" in demo for demo in demos):
         version, config = "robomimic", env_args.get("env_kwargs", {})
     elif not any("actions" in demo for demo in demos):
         version, config = "robosuite-0.3", env_info
@@ -307,7 +316,8 @@ def _default_state_keys(group: h5py.Group) -> list[str] | None:
         ]
         if keys:
             return keys
-    return ["states"] if "states" in group else None
+    # Isaac Lab keeps ``states`` as a group of per-asset datasets: not one state array
+    return ["states"] if isinstance(group.get("states"), h5py.Dataset) else None
 
 
 def _read_demo(
