@@ -119,3 +119,12 @@ def test_prune_out_says_what_it_wrote(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     n_kept = len(json.loads(out.read_text())["selected"])
     assert f"wrote the {n_kept} kept episode indices to {out}" in result.stderr
+
+
+def test_cli_format_choices_are_the_adapters() -> None:
+    # the CLI keeps its own tuple so `calibra --help` imports no adapter registry; this
+    # keeps it from drifting when an adapter is added to formats/detect.py
+    from calibra_engine.cli._common import FORMATS
+    from calibra_engine.formats.detect import FORMATS as ADAPTERS
+
+    assert FORMATS == ("auto", *ADAPTERS)
