@@ -112,12 +112,16 @@ def test_coverage_beats_random(name, strategy):
         assert summary.coverage_mean_distance == summary.random_coverage_mean_distance == 0.0
 
 
-def test_franka_calibra_is_refused_because_every_episode_is_flagged():
+def test_franka_near_copies_keep_their_best_member_through_the_filter():
+    # the four recordings are near copies of each other (one group); the group keeps episode 1,
+    # the only one whose other flags are all benign (idle), so stage 1 keeps exactly it
     batch, report = audited("franka_teach_mcap")
     assert report.verdict_counts()["PASS"] == 0
-    with pytest.raises(OptionError, match="all 4 episodes were rejected"):
-        plan_coreset(batch, report, strategy="calibra")
-    assert plan_coreset(batch, report, strategy="auto").strategy == "diversity"
+    (group,) = report.duplicate_groups
+    assert (group.kept, group.members) == (1, (0, 1, 2, 3))
+    assert sorted(quality_filter(report)) == [0, 2, 3]
+    plan = plan_coreset(batch, report, strategy="calibra")
+    assert plan.order.tolist() == [1]
 
 
 EXPORTABLE = (
