@@ -14,9 +14,8 @@ stays light)::
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from calibra_engine.batch import DatasetSource, EpisodeBatch, concat_batches, offsets_from_lengths
 from calibra_engine.errors import (
     CalibraError,
     ClaimError,
@@ -30,8 +29,13 @@ from calibra_engine.errors import (
 
 __version__ = "0.1.0"
 
-# public name -> module that defines it (imported by __getattr__ on first use)
+# public name -> module that defines it, imported by __getattr__ on first use (numpy and the
+# format libraries are not imported by ``import calibra_engine`` or ``calibra --help``)
 _LAZY = {
+    "DatasetSource": "calibra_engine.batch",
+    "EpisodeBatch": "calibra_engine.batch",
+    "concat_batches": "calibra_engine.batch",
+    "offsets_from_lengths": "calibra_engine.batch",
     "load_dataset": "calibra_engine.formats.detect",
     "audit_batch": "calibra_engine.audit.run",
     "audit_path": "calibra_engine.audit.run",
@@ -63,7 +67,21 @@ __all__ = [
 ]
 
 
+if TYPE_CHECKING:
+    from calibra_engine.audit.run import audit_batch, audit_path
+    from calibra_engine.batch import (
+        DatasetSource,
+        EpisodeBatch,
+        concat_batches,
+        offsets_from_lengths,
+    )
+    from calibra_engine.coreset.api import select_coreset
+    from calibra_engine.formats.detect import load_dataset
+    from calibra_engine.predict.api import predict_batch, predict_dataset
+
+
 def __getattr__(name: str) -> Any:
+    """Import the module defining ``name`` on first use (see ``_LAZY``)."""
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'calibra_engine' has no attribute '{name}'")

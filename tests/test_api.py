@@ -11,11 +11,10 @@ import pytest
 import calibra_engine
 
 DEMO = Path(__file__).resolve().parents[1] / "assets" / "demo"
-ACTIONS = ("load_dataset", "audit_batch", "audit_path", "select_coreset", "predict_batch")
 
 
-@pytest.mark.parametrize("name", [*ACTIONS, "predict_dataset"])
-def test_each_action_is_the_function_of_its_module(name):
+@pytest.mark.parametrize("name", sorted(calibra_engine._LAZY))
+def test_each_lazy_name_is_the_one_its_module_defines(name):
     module = calibra_engine._LAZY[name]
     try:
         importlib.import_module(module)
