@@ -131,6 +131,7 @@ def test_coverage_of_normal_means():
     assert 0.88 <= hits / 200 <= 0.99
 
 
+@pytest.mark.slow  # a timing budget at 100k episodes: a benchmark, run with the full suite
 def test_100k_episodes_in_under_two_seconds():
     # CPU time of this process, not wall time: parallel test runs on a shared machine must
     # not make it flaky (measured ~0.7 s on a 2-core machine).

@@ -118,6 +118,7 @@ def assert_same_per_episode(batch) -> None:
     assert set(watched[0].values) == set(whole.per_episode)
 
 
+@pytest.mark.slow  # the 60-episode demo through three full drivers, watch one episode at a time
 def test_three_drivers_agree_on_the_demo():
     batch = load_dataset(DEMO)
     assert_same_per_episode(batch)

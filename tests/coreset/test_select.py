@@ -160,6 +160,7 @@ def test_approx_invariants_and_prefix_bounds(seed, n, d, data):
     assert result.radius[-1] == 0.0
 
 
+@pytest.mark.slow  # 20,000 points x 6,000 picks, exact and approximate: the issue #3 budget check
 def test_approx_prefixes_at_ten_and_thirty_percent_within_budget():
     # Issue #3 budget: covering radius ≤ 1.10x the exact greedy one, for each prefix asked.
     features = clustered(20_000, seed=8)

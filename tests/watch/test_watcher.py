@@ -243,6 +243,8 @@ def _wait_for_lines(log, n, timeout_s=15.0):
     )
 
 
+# slow: a real watcher process is killed mid-session and restarted (process start-up, debounce)
+@pytest.mark.slow
 def test_kill_mid_session_and_restart_logs_every_episode_once(tmp_path):
     root = write_lerobot_v21(tmp_path / "ds", [smooth_episode(i) for i in range(3)], fps=FPS)
     log = tmp_path / "watch.jsonl"
