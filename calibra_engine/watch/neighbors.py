@@ -149,13 +149,20 @@ class FingerprintIndex:
 def _top_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
     """Top ``n_components`` principal directions (F, k) of centred rows ``sample`` (n, F).
 
-    With fewer rows than features the thin SVD of the rows costs O(n² F) instead of the
-    O(F³) eigendecomposition of the F × F scatter matrix; both give the same subspace. With
-    fewer rows than ``n_components`` the rows span fewer directions, and every row is a
-    candidate of :meth:`FingerprintIndex.nearest` anyway (``n_candidates`` >= their number).
+    With fewer rows than features, the eigenvectors of the n x n Gram matrix give the same
+    subspace (``directions = sample.T @ u / sqrt(eigenvalue)``) for O(n² F + n³) instead of
+    the O(F³) eigendecomposition of the F x F scatter matrix. Directions of (numerically)
+    zero variance are dropped, so fewer than ``n_components`` come back when the rows span
+    fewer; every row is then a candidate of :meth:`FingerprintIndex.nearest` anyway
+    (``n_candidates`` >= their number).
     """
-    if sample.shape[0] < sample.shape[1]:
-        _, _, right = np.linalg.svd(sample, full_matrices=False)  # descending singular values
-        return right[:n_components].T  # fewer than n_components when n is smaller
-    _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
-    return vectors[:, ::-1][:, :n_components]
+    n_rows, n_features = sample.shape
+    if n_rows >= n_features:
+        _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
+        return vectors[:, ::-1][:, :n_components]
+    values, vectors = np.linalg.eigh(sample @ sample.T)
+    values, vectors = values[::-1][:n_components], vectors[:, ::-1][:, :n_components]
+    kept = values > max(values[0], 0.0) * n_features * np.finfo(np.float64).eps
+    if not kept.any():  # all rows equal: no direction has variance, any basis will do
+        return np.eye(n_features)[:, :n_components]
+    return (sample.T @ vectors[:, kept]) / np.sqrt(values[kept])
