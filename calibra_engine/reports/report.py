@@ -237,6 +237,12 @@ class DiagnosticReport:
             f"- verdicts: PASS {counts['PASS']}, WARN {counts['WARN']}, FAIL {counts['FAIL']}",
         ]
         lines += [f"- warning: {w}" for w in d.get("warnings", [])]
+        lines += [
+            f"- duplicate group: keep {g.kept}, drop "
+            + ", ".join(str(m) for m in g.members if m != g.kept)
+            + f" (distance {g.distance:.3f})"
+            for g in self.duplicate_groups
+        ]
         lines += ["", "| axis | metric | value | 95% CI | unit |", "|---|---|---|---|---|"]
         for name, m in self.metrics.items():
             lines.append(

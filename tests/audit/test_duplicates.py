@@ -81,3 +81,10 @@ def test_the_terminal_names_the_groups(capsys):
     assert main(["audit", str(DEMO)]) == 0
     out = " ".join(capsys.readouterr().out.split())  # undo rich's line wrapping
     assert "duplicates: 2 groups — keep 3, drop 37 (distance 0.005); keep 10, drop 41" in out
+
+
+def test_the_markdown_report_names_the_groups():
+    report = audit_batch(load_dataset(DEMO), claims=CLAIMS, n_resamples=10)
+    text = report.to_markdown()
+    assert "- duplicate group: keep 3, drop 37 (distance 0.005)" in text
+    assert "- duplicate group: keep 10, drop 41 (distance 0.000)" in text
