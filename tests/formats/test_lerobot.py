@@ -392,6 +392,7 @@ def test_symlink_loop_in_data_raises_without_hanging(tmp_path):
 # -- speed ----------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # 1M steps written and read twice, with a timing budget: run with the full suite
 def test_v3_million_steps_20k_episodes_adds_little_over_raw_read(tmp_path):
     # 1,000,000 steps x 7 dims in 20,000 episodes of 50 steps, one file (the real v3 layout)
     n_steps, n_episodes, n_dims = 1_000_000, 20_000, 7
