@@ -13,8 +13,13 @@ trap 'rm -rf "$work"' EXIT
 
 # build from a clean copy of the project's files: no stale build/ or egg-info from the checkout
 mkdir "$work/src"
-git -C "$repo" ls-files -z --cached --others --exclude-standard \
-    | (cd "$repo" && xargs -0 tar cf - --) | tar xf - -C "$work/src"
+if git -C "$repo" rev-parse --is-inside-work-tree >/dev/null 2>&1; then
+    git -C "$repo" ls-files -z --cached --others --exclude-standard \
+        | (cd "$repo" && xargs -0 tar cf - --) | tar xf - -C "$work/src"
+else  # not a git checkout: copy everything but build outputs
+    tar cf - -C "$repo" --exclude=./build --exclude=./dist --exclude='*.egg-info' . \
+        | tar xf - -C "$work/src"
+fi
 python -m pip wheel "$work/src" --no-deps --no-build-isolation --quiet -w "$work/dist"
 python -m venv --system-site-packages "$work/venv"
 venv_python="$work/venv/bin/python"
