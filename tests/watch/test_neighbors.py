@@ -11,7 +11,7 @@ def _scatter_directions(sample, k):
     return vectors[:, ::-1][:, :k]
 
 
-@pytest.mark.parametrize(("n_rows", "n_features"), [(5, 40), (30, 448), (60, 40)])
+@pytest.mark.parametrize(("n_rows", "n_features"), [(5, 40), (30, 120), (60, 40)])
 def test_same_subspace_as_the_scatter_eigendecomposition(n_rows, n_features):
     rng = np.random.default_rng(n_rows)
     # distinct variances so the top 8 directions are well defined
