@@ -99,7 +99,11 @@ def plot_study(document: dict, path: Path) -> None:
         colors = ["tab:blue" if sources[n] == "synthetic" else "tab:orange" for n in names]
         ax.scatter(x, y, c=colors, s=18)
         row = next(r for r in document["summary"] if r["policy"] == policy and r["subset"] == "all")
-        ax.set_title(f"{policy}: rho {_cell(row['before']).split(',')[0]}", fontsize=9)
+        stat = row["before"]
+        lo, hi = stat["ci95"]
+        ax.set_title(
+            f"{policy}: rho {stat['rho']:+.2f} [{lo:+.2f}, {hi:+.2f}], n {stat['n']}", fontsize=9
+        )
         ax.set_xlabel("predicted score (default weights)")
         ax.set_ylabel("success (synthetic: blue) / proxy (real: orange)")
     fig.tight_layout()
