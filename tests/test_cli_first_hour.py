@@ -127,4 +127,4 @@ def test_cli_format_choices_are_the_adapters() -> None:
     from calibra_engine.cli._common import FORMATS
     from calibra_engine.formats.detect import FORMATS as ADAPTERS
 
-    assert FORMATS == ("auto", *ADAPTERS)
+    assert tuple(FORMATS) == ("auto", *ADAPTERS)
