@@ -1,0 +1,373 @@
+"""Detection bench: do verdicts survive transforms a clean dataset must survive, and faults?
+
+    python -m benchmarks.bench_detection [--quick] [--datasets NAME ...] [--json OUT]
+
+Every shared real dataset (``../shared/datasets``, or ``$CALIBRA_DATA_DIR``) goes through
+transforms that do not change what the data *is* — quantizing actions to 0.1 and 1 unit,
+radians <-> degrees, an appended static arm (constant dims plus float32 noise), halving the
+frame rate, shuffling episode order, a float64 pipeline (one-ULP float32 rounding noise),
+random 30% subsets — and for each dataset x transform it measures:
+
+- ``clean_change_pp``: percentage of episodes whose verdict differs from the untransformed
+  audit (target <= 2 points). For subsets: episodes of the subset vs their full-dataset verdict.
+- ``recall[kind]``: fraction of episodes with an injected fault (``calibra_engine.faultinject``)
+  that carry a flag detecting it (target >= 95%). Faults go into at most 10% of the episodes
+  per round (at least one), always into episodes that PASS the clean audit of that transform.
+- ``untouched_change_pct``: percentage of the *other* episodes whose verdict changed when the
+  faults were injected (target <= 1%).
+- ``watch_agree_pct``: episode k scored against the reference measured on episodes < k (what
+  ``calibra watch`` does), from the 5th episode on, vs the full audit (target >= 95%).
+
+Nothing here is tuned: transforms and targets come from issue #11; rounds are seeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from calibra_engine.audit import audit_batch, measure_reference  # noqa: E402
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths  # noqa: E402
+from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject  # noqa: E402
+
+DATA_DIR = Path(os.environ.get("CALIBRA_DATA_DIR", REPO.parent / "shared" / "datasets"))
+
+# name -> (path under DATA_DIR, action units). Units only decide how "quantize to 0.1 / 1
+# unit" reads: for radian data it is applied in degrees (the reported breakage: joint
+# commands in degrees quantized to 0.1); normalized delta commands in [-1, 1] are not
+# quantized (1 unit is the whole command range).
+DATASETS = {
+    "so101_record_test": ("so101_record_test", "deg"),
+    "g1_inspire": ("g1_inspire_lerobot", "rad"),
+    "so101_bimanual_cloth": ("so101_bimanual_cloth/dataset", "ticks"),
+    "piper_pickplace": ("piper_act_pickplace/dataset", "deg"),
+    "robosuite": ("robosuite_v1.0.1/robosuite/models/assets/demonstrations", "delta"),
+}
+
+TARGETS = {"clean_change_pp": 2.0, "recall": 0.95, "untouched_change_pct": 1.0, "watch": 95.0}
+DUPLICATE_KINDS = ("near_duplicate", "exact_duplicate")
+
+
+@dataclass(frozen=True)
+class Transformed:
+    """A transformed batch and, per new episode position, its original position."""
+
+    batch: EpisodeBatch
+    source_position: np.ndarray
+
+
+def _with_action(batch: EpisodeBatch, action: np.ndarray, **changes: object) -> EpisodeBatch:
+    return replace(batch, action=np.asarray(action, np.float32), extras={}, **changes)
+
+
+def _identity(batch, rng, units):
+    return Transformed(_with_action(batch, batch.action), np.arange(batch.n_episodes))
+
+
+def _quantize(step: float) -> Callable:
+    def transform(batch, rng, units):
+        values = batch.action.astype(np.float64)
+        if units == "rad":
+            values = np.degrees(values)
+        quantized = np.round(values / step) * step
+        return Transformed(_with_action(batch, quantized), np.arange(batch.n_episodes))
+
+    return transform
+
+
+def _unit_change(batch, rng, units):
+    values = batch.action.astype(np.float64)
+    values = np.degrees(values) if units == "rad" else np.radians(values)
+    return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
+
+
+def _static_arm(batch, rng, units):
+    """Six appended dims: fixed values plus float32-level read-back noise (a still arm)."""
+    n_dims = 6
+    level = rng.uniform(-2.0, 2.0, n_dims) * np.nanmax(np.abs(batch.action)).clip(1e-3)
+    noise = rng.normal(0.0, 1e-6, (batch.n_steps, n_dims)) * np.maximum(np.abs(level), 1.0)
+    static = (level + noise).astype(np.float32)
+    names = (*batch.action_names, *(f"static_{k}" for k in range(n_dims)))
+    action = np.concatenate([batch.action, static], axis=1)
+    return Transformed(_with_action(batch, action, action_names=names), np.arange(batch.n_episodes))
+
+
+def _half_fps(batch, rng, units):
+    keep = (batch.step_in_episode % 2) == 0
+    lengths = np.bincount(batch.step_episode_position[keep], minlength=batch.n_episodes)
+    fps = None if batch.fps_hz is None else batch.fps_hz / 2
+    out = replace(
+        batch,
+        action=batch.action[keep],
+        state=None if batch.state is None else batch.state[keep],
+        timestamp_s=batch.timestamp_s[keep],
+        offsets=offsets_from_lengths(lengths),
+        fps_hz=fps,
+        extras={},
+    )
+    return Transformed(out, np.arange(batch.n_episodes))
+
+
+def _shuffle(batch, rng, units):
+    order = rng.permutation(batch.n_episodes)
+    return Transformed(replace(batch.select(order), extras={}), order)
+
+
+def _float64_pipeline(batch, rng, units):
+    """One-ULP float32 rounding noise on half the values (a float64 pipeline saved as float32)."""
+    values = batch.action.copy()
+    flip = rng.random(values.shape) < 0.5
+    direction = np.where(rng.random(values.shape) < 0.5, np.inf, -np.inf).astype(np.float32)
+    values[flip] = np.nextafter(values[flip], direction[flip])
+    return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
+
+
+def _subset(batch, rng, units):
+    n_keep = max(2, round(0.3 * batch.n_episodes))
+    chosen = np.sort(rng.choice(batch.n_episodes, n_keep, replace=False))
+    return Transformed(replace(batch.select(chosen), extras={}), chosen)
+
+
+TRANSFORMS: dict[str, Callable] = {
+    "identity": _identity,
+    "quantize_0.1": _quantize(0.1),
+    "quantize_1": _quantize(1.0),
+    "rad<->deg": _unit_change,
+    "static_arm": _static_arm,
+    "half_fps": _half_fps,
+    "shuffle": _shuffle,
+    "float64_ulp": _float64_pipeline,
+    "subset_30%": _subset,
+}
+
+
+def applies(transform: str, units: str) -> bool:
+    """Whether ``transform`` is meaningful for data in ``units`` (see DATASETS)."""
+    if transform.startswith("quantize"):
+        return units in ("deg", "rad", "ticks")
+    return True
+
+
+def load(name: str) -> EpisodeBatch:
+    """Load bench dataset ``name`` (robosuite: every single-arm file with a 7-D action)."""
+    from calibra_engine.batch import concat_batches
+    from calibra_engine.formats.detect import load_dataset
+
+    relative, _ = DATASETS[name]
+    path = DATA_DIR / relative
+    if name != "robosuite":
+        return load_dataset(path)
+    batches = [load_dataset(p) for p in sorted(path.glob("*/panda/demo.hdf5"))]
+    batches = [replace(b, extras={}, state=None) for b in batches if b.action.shape[1] == 7]
+    merged = concat_batches(batches)
+    return replace(merged, episode_index=np.arange(merged.n_episodes))
+
+
+def _verdicts(batch: EpisodeBatch) -> tuple[np.ndarray, list[set[str]]]:
+    report = audit_batch(batch, dataset_metrics=False)
+    return report.verdicts, [{f.kind for f in e.flags} for e in report.episodes]
+
+
+def _range_scale(action: np.ndarray) -> np.ndarray:
+    q25, q75 = np.nanpercentile(action.astype(np.float64), [25, 75], axis=0)
+    return np.where(q75 > q25, q75 - q25, 1.0)
+
+
+def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], seed: int):
+    scale = _range_scale(batch.action)
+    actions, times, states = [], [], []
+    for position in range(batch.n_episodes):
+        rows = batch.episode_rows(position)
+        action, time_s = batch.action[rows], batch.timestamp_s[rows]
+        state = None if batch.state is None else batch.state[rows]
+        if position in plan:
+            twin = batch.action[batch.episode_rows(twins[position])] if position in twins else None
+            result = inject(plan[position], action, time_s, scale=scale, rng=seed + position, twin=twin)
+            action, time_s = result.action, result.timestamp_s
+            if state is not None:
+                idx = np.linspace(0, state.shape[0] - 1, action.shape[0]).round().astype(int)
+                state = state[idx]
+        actions.append(action)
+        times.append(time_s)
+        states.append(state)
+    return replace(
+        batch,
+        action=np.concatenate(actions),
+        timestamp_s=np.concatenate(times),
+        state=None if batch.state is None else np.concatenate(states),
+        offsets=offsets_from_lengths([a.shape[0] for a in actions]),
+    )
+
+
+@dataclass
+class FaultTally:
+    """Hits and totals per fault kind, and the untouched-verdict changes."""
+
+    hits: dict[str, int] = field(default_factory=lambda: dict.fromkeys(FAULT_KINDS, 0))
+    totals: dict[str, int] = field(default_factory=lambda: dict.fromkeys(FAULT_KINDS, 0))
+    changed: int = 0
+    untouched: int = 0
+    misses: list[tuple[int, str]] = field(default_factory=list)
+
+
+def fault_rounds(
+    batch: EpisodeBatch, verdicts: np.ndarray, *, per_kind: int, seed: int
+) -> FaultTally:
+    """Inject every fault kind ``per_kind`` times, <= 10% of the episodes per round."""
+    tally = FaultTally()
+    rng = np.random.default_rng(seed)
+    passing = np.flatnonzero(verdicts == "PASS")
+    per_round = max(1, batch.n_episodes // 10)
+    queue = [k for k in FAULT_KINDS for _ in range(per_kind)]
+    rng.shuffle(queue)
+    if batch.n_episodes < 3 or passing.size < 2:
+        return tally
+    for start in range(0, len(queue), per_round):
+        kinds = queue[start : start + per_round]
+        candidates = passing[passing >= 1]
+        chosen = rng.choice(candidates, size=min(len(kinds), candidates.size), replace=False)
+        plan = {int(p): k for p, k in zip(chosen, kinds, strict=False)}
+        untouched = np.setdiff1d(passing, chosen)
+        twins = {}
+        for position, kind in plan.items():
+            if kind in DUPLICATE_KINDS:
+                earlier = untouched[untouched < position]
+                twins[position] = int(rng.choice(earlier if earlier.size else untouched))
+        injected = _inject(batch, plan, twins, seed=seed * 1000 + start)
+        new_verdicts, kinds_found = _verdicts(injected)
+        for position, kind in plan.items():
+            tally.totals[kind] += 1
+            hit = bool(set(DETECTED_BY[kind]) & kinds_found[position])
+            tally.hits[kind] += hit
+            if not hit:
+                tally.misses.append((position, kind))
+        others = np.setdiff1d(np.arange(batch.n_episodes), chosen)
+        others = np.setdiff1d(others, list(twins.values()))  # a copied original may be regrouped
+        tally.changed += int((new_verdicts[others] != verdicts[others]).sum())
+        tally.untouched += others.size
+    return tally
+
+
+def watch_agreement(batch: EpisodeBatch, verdicts: np.ndarray, *, max_samples: int) -> float:
+    """Percent of episodes k >= 4 whose verdict against the prefix < k equals the full one."""
+    positions = np.arange(4, batch.n_episodes)
+    if positions.size == 0:
+        return float("nan")
+    if positions.size > max_samples:
+        positions = np.unique(np.linspace(4, batch.n_episodes - 1, max_samples).round()).astype(int)
+    agree = 0
+    for k in positions.tolist():
+        reference = measure_reference(batch.select(np.arange(k)))
+        report = audit_batch(batch.select([k]), reference=reference, dataset_metrics=False)
+        agree += report.verdicts[0] == verdicts[k]
+    return 100.0 * agree / positions.size
+
+
+def run_cell(
+    batch: EpisodeBatch,
+    base_verdicts: np.ndarray,
+    transform: str,
+    units: str,
+    *,
+    seed: int = 0,
+    per_kind: int = 2,
+    subset_rounds: int = 5,
+    watch_samples: int = 15,
+    faults: bool = True,
+    watch: bool = True,
+) -> dict:
+    """Every measure of one dataset x transform cell (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    rounds = subset_rounds if transform == "subset_30%" else 1
+    changed = total = 0
+    for _ in range(rounds):
+        moved = TRANSFORMS[transform](batch, rng, units)
+        verdicts, _ = _verdicts(moved.batch)
+        changed += int((verdicts != base_verdicts[moved.source_position]).sum())
+        total += moved.batch.n_episodes
+    row: dict = {"clean_change_pp": 100.0 * changed / total, "episodes": int(total)}
+    if faults:
+        tally = fault_rounds(moved.batch, verdicts, per_kind=per_kind, seed=seed)
+        row["recall"] = {
+            k: tally.hits[k] / tally.totals[k] for k in FAULT_KINDS if tally.totals[k]
+        }
+        row["untouched_change_pct"] = (
+            100.0 * tally.changed / tally.untouched if tally.untouched else float("nan")
+        )
+        row["misses"] = tally.misses
+    if watch:
+        row["watch_agree_pct"] = watch_agreement(moved.batch, verdicts, max_samples=watch_samples)
+    return row
+
+
+def missed_targets(row: dict) -> list[str]:
+    """Human-readable list of the targets a cell misses."""
+    out = []
+    if row["clean_change_pp"] > TARGETS["clean_change_pp"]:
+        out.append(f"clean change {row['clean_change_pp']:.1f} pp")
+    for kind, recall in row.get("recall", {}).items():
+        if recall < TARGETS["recall"]:
+            out.append(f"recall {kind} {recall:.2f}")
+    if row.get("untouched_change_pct", 0.0) > TARGETS["untouched_change_pct"]:
+        out.append(f"untouched change {row['untouched_change_pct']:.1f}%")
+    watch = row.get("watch_agree_pct", float("nan"))
+    if np.isfinite(watch) and watch < TARGETS["watch"]:
+        out.append(f"watch {watch:.0f}%")
+    return out
+
+
+def _format_row(name: str, transform: str, row: dict) -> str:
+    recall = row.get("recall", {})
+    worst = min(recall.values()) if recall else float("nan")
+    return (
+        f"| {name} | {transform} | {row['clean_change_pp']:.1f} | {worst:.2f} | "
+        f"{row.get('untouched_change_pct', float('nan')):.1f} | "
+        f"{row.get('watch_agree_pct', float('nan')):.0f} | "
+        f"{'; '.join(missed_targets(row)) or 'all met'} |"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer rounds and watch samples")
+    parser.add_argument("--datasets", nargs="*", default=list(DATASETS))
+    parser.add_argument("--transforms", nargs="*", default=list(TRANSFORMS))
+    parser.add_argument("--json", type=Path, help="write every cell as JSON")
+    args = parser.parse_args(argv)
+    per_kind, watch_samples = (1, 8) if args.quick else (3, 20)
+    print("| dataset | transform | clean Δ pp | worst recall | untouched Δ % | watch % | missed |")
+    print("|---|---|---|---|---|---|---|")
+    cells = {}
+    for name in args.datasets:
+        started = time.perf_counter()
+        batch = load(name)
+        units = DATASETS[name][1]
+        base, _ = _verdicts(_identity(batch, None, units).batch)
+        for transform in args.transforms:
+            if not applies(transform, units):
+                continue
+            row = run_cell(
+                batch, base, transform, units, per_kind=per_kind, watch_samples=watch_samples
+            )
+            cells[f"{name}/{transform}"] = row
+            print(_format_row(name, transform, row), flush=True)
+        print(f"<!-- {name}: {time.perf_counter() - started:.0f} s -->", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(cells, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
