@@ -194,7 +194,9 @@ def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], se
         state = None if batch.state is None else batch.state[rows]
         if position in plan:
             twin = batch.action[batch.episode_rows(twins[position])] if position in twins else None
-            result = inject(plan[position], action, time_s, scale=scale, rng=seed + position, twin=twin)
+            result = inject(
+                plan[position], action, time_s, scale=scale, rng=seed + position, twin=twin
+            )
             action, time_s = result.action, result.timestamp_s
             if state is not None:
                 idx = np.linspace(0, state.shape[0] - 1, action.shape[0]).round().astype(int)
@@ -300,9 +302,7 @@ def run_cell(
     row: dict = {"clean_change_pp": 100.0 * changed / total, "episodes": int(total)}
     if faults:
         tally = fault_rounds(moved.batch, verdicts, per_kind=per_kind, seed=seed)
-        row["recall"] = {
-            k: tally.hits[k] / tally.totals[k] for k in FAULT_KINDS if tally.totals[k]
-        }
+        row["recall"] = {k: tally.hits[k] / tally.totals[k] for k in FAULT_KINDS if tally.totals[k]}
         row["untouched_change_pct"] = (
             100.0 * tally.changed / tally.untouched if tally.untouched else float("nan")
         )

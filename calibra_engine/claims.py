@@ -108,10 +108,24 @@ class ClaimSet:
         """The active claim that thresholds ``metric``, or None."""
         return next((c for c in self.claims if c.metric == metric), None)
 
-    def parameter(self, metric: str, name: str, default: float) -> float:
-        """Detector parameter ``name`` of the claim on ``metric`` (``default`` without one)."""
+    def parameter(self, metric: str, name: str) -> float:
+        """Detector parameter ``name`` of the active claim on ``metric``.
+
+        Every detector parameter lives in a claim (``schema.json`` requires them per
+        metric), so there is no code default that could disagree with the claim.
+
+        Raises
+        ------
+        ClaimError
+            No active claim thresholds ``metric``, or it has no parameter ``name``.
+        """
         claim = self.for_metric(metric)
-        return float(claim.parameters.get(name, default)) if claim else default
+        if claim is None or name not in claim.parameters:
+            where = f"claim {claim.id}" if claim else f"no active claim on '{metric}'"
+            raise ClaimError(
+                f"expected detector parameter '{name}' for metric '{metric}' ({where})"
+            )
+        return float(claim.parameters[name])
 
 
 def _schema(directory: Path) -> dict[str, Any]:

@@ -22,6 +22,7 @@ __all__ = [
 
 FAULT_KINDS = (
     "jerk_spikes",
+    "small_jerk_spikes",
     "dropped_frames",
     "timestamp_jitter",
     "frozen_block",
@@ -39,6 +40,7 @@ FAULT_KINDS = (
 # end state, or mid-motion) depends on how much the dataset's endings vary.
 DETECTED_BY = {
     "jerk_spikes": ("jerk_spikes",),
+    "small_jerk_spikes": ("jerk_spikes",),
     "dropped_frames": ("dropped_frames",),
     "timestamp_jitter": ("timestamp_jitter",),
     "frozen_block": ("frozen_block",),
@@ -69,6 +71,23 @@ def _jerk_spikes(a, t, rng, scale, twin):
     signs = rng.choice([-1.0, 1.0], size=n_spikes)
     a = a.copy()
     a[rows, dims] += (signs * 0.5 * scale[dims]).astype(a.dtype)
+    return a, t, (int(rows.min()), int(rows.max()) + 1)
+
+
+def _small_jerk_spikes(a, t, rng, scale, twin):
+    """Three impulses of 3x the episode's own largest step, on its least-moving moving dim."""
+    n = a.shape[0]
+    steps = np.abs(np.diff(a.astype(np.float64), axis=0))
+    largest = steps.max(axis=0)
+    moving = np.flatnonzero(largest > 0)
+    if moving.size == 0:
+        return _jerk_spikes(a, t, rng, scale, twin)
+    relative = np.ptp(a[:, moving].astype(np.float64), axis=0) / scale[moving]
+    dim = int(moving[np.argmin(relative)])
+    rows = rng.choice(np.arange(5, n - 5), size=3, replace=False)
+    signs = rng.choice([-1.0, 1.0], size=3)
+    a = a.copy()
+    a[rows, dim] += (signs * 3.0 * largest[dim]).astype(a.dtype)
     return a, t, (int(rows.min()), int(rows.max()) + 1)
 
 
@@ -138,6 +157,7 @@ def _dead_dimension(a, t, rng, scale, twin):
 
 _INJECTORS = {
     "jerk_spikes": _jerk_spikes,
+    "small_jerk_spikes": _small_jerk_spikes,
     "dropped_frames": _dropped_frames,
     "timestamp_jitter": _timestamp_jitter,
     "frozen_block": _frozen_block,
@@ -169,7 +189,8 @@ def inject(
     timestamp_s : ndarray of shape (n_steps,)
     scale : ndarray of shape (d,)
         Typical per-dimension range (e.g. the dataset's interquartile range); spikes are
-        0.5 of it, near-duplicate noise 0.2% of it.
+        0.5 of it, near-duplicate noise 0.2% of it. ``small_jerk_spikes`` are 3x the
+        episode's own largest step on the dim that moves least relative to ``scale``.
     rng : Generator or int, default=0
     twin : ndarray of shape (m, d), optional
         The episode to copy for ``near_duplicate`` / ``exact_duplicate``.

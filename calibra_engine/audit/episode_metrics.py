@@ -10,12 +10,15 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.metrics import faults, smoothness, task, temporal
-from calibra_engine.metrics._segments import StepRanges
-from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.metrics._segments import StepRanges, segment_max
+from calibra_engine.metrics.scales import (
+    RANGE_FLOOR_QUANTA,
+    DatasetScales,
+    dataset_scales,
+    nan_median_rows,
+)
 
 __all__ = ["AuditReference", "EpisodeMetrics", "compute_episode_metrics", "measure_reference"]
-
-DEAD_DIMENSION_MOVING_RATE = 0.9  # a dim is "dead" in an episode only if it moves in ≥90% of others
 
 
 @dataclass(frozen=True)
@@ -37,16 +40,46 @@ class AuditReference:
     dataset_dead: NDArray[np.bool_]
     n_episodes: int
     final_speed_threshold: float = float("inf")
+    n_moving: NDArray[np.int64] | None = None
+    n_eligible: NDArray[np.int64] | None = None
+    measured_on: int = 0
+    typical_episode_range: NDArray[np.float64] | None = None
+
+    @property
+    def static_dims(self) -> NDArray[np.bool_]:
+        """Action dims that never change beyond float32 rounding in the reference, (d,)."""
+        static = self.scales.action_static
+        return np.zeros(self.scales.action_step.shape, bool) if static is None else static
+
+
+def _episode_ranges(batch: EpisodeBatch) -> NDArray[np.float64]:
+    """(n_episodes, d): max − min of each action dim per episode, NaN-aware."""
+    values = batch.action.astype(np.float64)
+    values[~np.isfinite(values)] = np.nan
+    return segment_max(values, batch.offsets) + segment_max(-values, batch.offsets)
+
+
+def _moves(batch: EpisodeBatch, scales: DatasetScales) -> NDArray[np.bool_]:
+    """(n_episodes, d): the dim changes beyond the noise floor within the episode."""
+    with np.errstate(invalid="ignore"):
+        return _episode_ranges(batch) > scales.noise("action", batch.action.shape[1])
 
 
 def measure_reference(batch: EpisodeBatch) -> AuditReference:
-    """Measure the :class:`AuditReference` of ``batch`` (all episodes)."""
+    """Measure the :class:`AuditReference` of ``batch`` (all episodes).
+
+    Every scale is a median over per-episode statistics or a quartile fence (bounded
+    influence of any one episode); see docs/metrics.md, "Scales".
+    """
     scales = dataset_scales(batch)
     gripper_values, _ = task.gripper_channel(batch)
     _, fence = task.episode_length_flags(batch.lengths)
     everything_short = np.ones(batch.n_episodes, dtype=bool)
     truncation = task.truncated(batch, short=everything_short, scales=scales)
-    dead = faults.dead_dimensions(batch)
+    dead = faults.dead_dimensions(batch, moving_rate_min=1.0, min_episodes=2, scales=scales)
+    moves = _moves(batch, scales)
+    n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
+    typical = nan_median_rows(np.where(moves, _episode_ranges(batch), np.nan))
     return AuditReference(
         scales=scales,
         smoothness=smoothness.smoothness_scales(batch, scales=scales),
@@ -58,6 +91,10 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
         dataset_dead=dead.dataset_dead,
         n_episodes=batch.n_episodes,
         final_speed_threshold=task.tukey_upper_fence(task.final_speed(batch, scales=scales)),
+        n_moving=n_moving,
+        n_eligible=n_eligible,
+        measured_on=id(batch.action),
+        typical_episode_range=typical,
     )
 
 
@@ -75,8 +112,11 @@ class EpisodeMetrics:
     dead_dims: NDArray[np.bool_]
 
 
-def _temporal(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> None:
-    t = temporal.temporal_metrics(batch, scales=ref.scales)
+def _temporal(
+    batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics, claims: ClaimSet
+) -> None:
+    dropout_factor = claims.parameter("n_missing_steps", "dropout_factor")
+    t = temporal.temporal_metrics(batch, scales=ref.scales, dropout_factor=dropout_factor)
     out.values.update(
         jitter_cv=t.jitter_cv,
         dropout_rate=t.dropout_rate,
@@ -93,13 +133,14 @@ def _smoothness(
         batch,
         scales=ref.scales,
         pooled=ref.smoothness,
-        threshold=claims.parameter("jerk_spike_rate", "spike_magnitude", 30.0),
+        spike_magnitude=claims.parameter("jerk_spike_rate", "spike_magnitude"),
+        own_steps=claims.parameter("jerk_spike_rate", "impulse_own_steps"),
     )
     jumps = smoothness.velocity_discontinuities(
         batch,
         scales=ref.scales,
         pooled=ref.smoothness,
-        threshold=claims.parameter("velocity_discontinuity_rate", "jump_speed", 6.0),
+        jump_speed=claims.parameter("velocity_discontinuity_rate", "jump_speed"),
     )
     out.values.update(
         ldlj=smoothness.ldlj_windowed(batch, scales=ref.scales),
@@ -110,7 +151,13 @@ def _smoothness(
     out.ranges.update(jerk_spikes=spikes.spikes, velocity_discontinuity=jumps.ranges)
 
 
-def _task(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> None:
+def _task(
+    batch: EpisodeBatch,
+    ref: AuditReference,
+    out: EpisodeMetrics,
+    claims: ClaimSet,
+    frozen: faults.FrozenBlocks,
+) -> None:
     lengths = batch.lengths
     short = lengths < ref.length_fence_steps
     truncation = task.truncated(
@@ -123,7 +170,12 @@ def _task(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> None
     # truncated: short AND (ends far from the usual end state OR is cut off mid-motion)
     ends_moving = task.final_speed(batch, scales=ref.scales) > ref.final_speed_threshold
     is_truncated = truncation.truncated | (short & ends_moving)
-    idle = task.idle_segments(batch, scales=ref.scales)
+    idle = task.idle_segments(
+        batch,
+        scales=ref.scales,
+        speed_threshold=claims.parameter("idle_rate", "idle_speed_steps"),
+        frozen=frozen.ranges,  # exact repeats after the start are frozen_block, not idle
+    )
     idle_steps = np.maximum(idle.idle_start_steps, idle.idle_end_steps)
     out.values.update(
         length=lengths.astype(np.float64),
@@ -143,14 +195,60 @@ def _task(batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics) -> None
         )
 
 
+def _frozen(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> faults.FrozenBlocks:
+    return faults.frozen_blocks(
+        batch,
+        scales=ref.scales,
+        min_steps=int(claims.parameter("frozen_rate", "min_steps")),
+        min_fraction=claims.parameter("frozen_rate", "min_fraction"),
+    )
+
+
+def _dead(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> NDArray[np.bool_]:
+    """Dead dims per episode against the reference's other episodes (leave-one-out)."""
+    rate_min = claims.parameter("n_dead_dims", "moving_rate_min")
+    min_episodes = int(claims.parameter("n_dead_dims", "min_episodes"))
+    moves = _moves(batch, ref.scales)
+    constant = faults.dead_dimensions(
+        batch, moving_rate_min=rate_min, min_episodes=min_episodes, scales=ref.scales
+    ).is_constant
+    n_moving = np.zeros(moves.shape[1]) if ref.n_moving is None else ref.n_moving
+    n_eligible = np.zeros(moves.shape[1]) if ref.n_eligible is None else ref.n_eligible
+    if ref.measured_on == id(batch.action):  # the episode is part of its own reference
+        others_moving = n_moving[None, :] - moves
+        others = n_eligible[None, :] - (moves | constant)
+    else:
+        others_moving, others = n_moving[None, :], n_eligible[None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rate = others_moving / others
+    resolution = ref.scales.resolution("action", moves.shape[1])
+    typical = np.full(moves.shape[1], np.inf)
+    if ref.typical_episode_range is not None:
+        typical = np.nan_to_num(ref.typical_episode_range, nan=0.0)
+    coarse = typical < RANGE_FLOOR_QUANTA * resolution  # motion of < 10 quanta: see faults
+    return (
+        constant
+        & (others >= min_episodes - 1)
+        & (rate >= rate_min)
+        & ~ref.dataset_dead
+        & ~coarse[None, :]
+    )
+
+
 def _faults(
-    batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics, *, duplicates: bool
+    batch: EpisodeBatch,
+    ref: AuditReference,
+    out: EpisodeMetrics,
+    claims: ClaimSet,
+    frozen: faults.FrozenBlocks,
+    *,
+    duplicates: bool,
 ) -> EpisodeMetrics:
     bad = faults.non_finite(batch)
-    frozen = faults.frozen_blocks(batch, scales=ref.scales)
-    zeroed = faults.zeroed_blocks(batch, scales=ref.scales)
-    constant = faults.dead_dimensions(batch).is_constant
-    dead = constant & (ref.moving_rate >= DEAD_DIMENSION_MOVING_RATE) & ~ref.dataset_dead
+    zeroed = faults.zeroed_blocks(
+        batch, scales=ref.scales, min_steps=int(claims.parameter("zeroed_rate", "min_steps"))
+    )
+    dead = _dead(batch, ref, claims)
     out.values.update(
         n_non_finite_steps=bad.n_non_finite_steps.astype(np.float64),
         frozen_rate=frozen.frozen_rate,
@@ -160,7 +258,10 @@ def _faults(
     out.ranges.update(non_finite=bad.ranges, frozen_block=frozen.ranges, zeroed_block=zeroed.ranges)
     duplicate_of = np.full(batch.n_episodes, -1, np.int64)
     if duplicates:
-        found = faults.duplicate_episodes(batch, scales=ref.scales)
+        near = claims.for_metric("near_duplicate_distance")
+        found = faults.duplicate_episodes(
+            batch, scales=ref.scales, near_threshold=near.threshold if near else 0.0
+        )
         nearest = found.nearest_distance
         finite = nearest[np.isfinite(nearest)]
         typical = float(np.median(finite)) if finite.size and np.median(finite) > 0 else 1.0
@@ -216,7 +317,8 @@ def compute_episode_metrics(
     reference = measure_reference(batch) if reference is None else reference
     claims = load_claims() if claims is None else claims
     out = EpisodeMetrics({}, {}, np.full(batch.n_episodes, -1, np.int64), np.zeros((0, 0), bool))
-    _temporal(batch, reference, out)
+    _temporal(batch, reference, out, claims)
     _smoothness(batch, reference, out, claims)
-    _task(batch, reference, out)
-    return _faults(batch, reference, out, duplicates=duplicates)
+    frozen = _frozen(batch, reference, claims)
+    _task(batch, reference, out, claims, frozen)
+    return _faults(batch, reference, out, claims, frozen, duplicates=duplicates)

@@ -23,13 +23,17 @@ from calibra_engine.metrics._segments import (
 )
 from calibra_engine.metrics.fingerprint import (
     column_range,
-    column_step,
     column_values,
     exact_twins,
     fingerprint_neighbors,
     trajectory_fingerprint,
 )
-from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.metrics.scales import (
+    RANGE_FLOOR_QUANTA,
+    DatasetScales,
+    dataset_scales,
+    nan_median_rows,
+)
 
 __all__ = [
     "DeadDimensions",
@@ -207,17 +211,18 @@ def _check_run_options(min_steps: int, min_fraction: float) -> None:
 def frozen_blocks(
     batch: EpisodeBatch,
     *,
+    min_steps: int,
+    min_fraction: float,
     column: str = "action",
     scales: DatasetScales | None = None,
-    min_steps: int = 10,
-    min_fraction: float = 0.1,
-    tolerance: float = 1e-6,
     include_edges: bool = False,
 ) -> FrozenBlocks:
     """Mid-episode blocks where the whole command vector repeats exactly for a long run.
 
-    Step ``t`` repeats step ``t - 1`` when ``|a_t[d] - a_{t-1}[d]| <= tolerance *
-    scales.action_step[d]`` for every dimension ``d``. A maximal block of ``k``
+    Step ``t`` repeats step ``t - 1`` when ``|a_t[d] - a_{t-1}[d]|`` is within the float32
+    rounding floor of dimension ``d`` (``scales.noise``: a few ULPs, so a value re-rounded
+    through float64 still repeats) for every dimension; static dimensions always repeat.
+    A maximal block of ``k``
     identical steps is flagged when ``k >= max(min_steps, ceil(min_fraction * L))`` for an
     episode of ``L`` steps and (unless ``include_edges``) it neither starts at the first nor
     ends at the last step: a robot resting at the start or end is *idle*, reported by the
@@ -237,12 +242,11 @@ def frozen_blocks(
         Per-step column of shape (n_steps, d).
     scales : DatasetScales or None, default=None
         Measured on ``batch`` when None.
-    min_steps : int, default=10
-        Minimum block length in steps.
-    min_fraction : float, default=0.1
-        Minimum block length as a fraction of the episode length.
-    tolerance : float, default=1e-6
-        Largest change counted as a repeat, in units of the dataset's median step size.
+    min_steps : int
+        Minimum block length in steps (claim ``faults.frozen_rate`` parameter ``min_steps``).
+    min_fraction : float
+        Minimum block length as a fraction of the episode length (parameter
+        ``min_fraction``).
     include_edges : bool, default=False
         Also flag blocks touching the first or last step.
 
@@ -258,7 +262,8 @@ def frozen_blocks(
     _check_run_options(min_steps, min_fraction)
     values = column_values(batch, column)
     scales = dataset_scales(batch) if scales is None else scales
-    limit = tolerance * column_step(scales, column, values.shape[1])
+    n_dims = values.shape[1]
+    limit = np.where(scales.static(column, n_dims), np.inf, scales.noise(column, n_dims))
     repeats = np.zeros(batch.n_steps, dtype=bool)
     with np.errstate(invalid="ignore", over="ignore"):
         change = np.abs(np.diff(values, axis=0).astype(np.float64))
@@ -278,9 +283,9 @@ def frozen_blocks(
 def zeroed_blocks(
     batch: EpisodeBatch,
     *,
+    min_steps: int,
     column: str = "action",
     scales: DatasetScales | None = None,
-    min_steps: int = 5,
     min_fraction: float = 0.0,
     tolerance: float = 1e-6,
 ) -> ZeroedBlocks:
@@ -297,7 +302,8 @@ def zeroed_blocks(
     batch : EpisodeBatch
     column : str, default="action"
     scales : DatasetScales or None, default=None
-    min_steps : int, default=5
+    min_steps : int
+        Claim ``faults.zeroed_rate`` parameter ``min_steps``.
     min_fraction : float, default=0.0
     tolerance : float, default=1e-6
         Largest magnitude counted as zero, in units of the dataset's interquartile range.
@@ -328,23 +334,36 @@ def zeroed_blocks(
 def dead_dimensions(
     batch: EpisodeBatch,
     *,
+    moving_rate_min: float,
+    min_episodes: int,
     column: str = "action",
-    moving_rate_min: float = 0.9,
+    scales: DatasetScales | None = None,
 ) -> DeadDimensions:
     """Dimensions with zero variance within an episode or over the whole dataset.
 
     A dimension that is static in most episodes (a gripper never used in 70% of the
     demonstrations) is normal; a dimension that moves in nearly every other episode but is
-    exactly constant in this one points at a disconnected sensor or a dropped channel. An
-    episode's dimension is flagged when it is constant there, not dead dataset-wide, and
-    moves in at least ``moving_rate_min`` of the *other* episodes.
+    constant in this one points at a disconnected sensor or a dropped channel. An episode's
+    dimension is flagged when it is constant there, not dead dataset-wide, and moves in at
+    least ``moving_rate_min`` of the *other* episodes (leave-one-out: the episode never
+    votes on itself), of which there must be at least ``min_episodes - 1``. Constant means
+    max − min within the float32 rounding floor (``scales.noise``), so one-ULP flicker of a
+    disconnected channel still reads as constant. A dimension whose typical per-episode
+    motion (median range over the episodes where it moves) spans fewer than
+    ``RANGE_FLOOR_QUANTA`` quanta is never called dead: at that resolution an episode that
+    moves it less than one quantum is expected (a 0.5° motion recorded in 1° steps).
 
     Parameters
     ----------
     batch : EpisodeBatch
+    moving_rate_min : float
+        Claim ``faults.n_dead_dims`` parameter ``moving_rate_min``.
+    min_episodes : int
+        Smallest dataset (this episode included) in which the flag can fire (parameter
+        ``min_episodes``); with 3, both other episodes must move.
     column : str, default="action"
-    moving_rate_min : float, default=0.9
-        Required fraction of other episodes in which the dimension moves.
+    scales : DatasetScales or None, default=None
+        Noise floor; measured on ``batch`` when None.
 
     Returns
     -------
@@ -352,23 +371,40 @@ def dead_dimensions(
         Non-finite values are ignored; episodes with fewer than 2 finite values in a
         dimension count neither as constant nor as moving there.
     """
+    if not 0.0 <= moving_rate_min <= 1.0 or min_episodes < 2:
+        raise OptionError(
+            f"moving_rate_min must be in [0, 1] and min_episodes >= 2; found "
+            f"{moving_rate_min}, {min_episodes}"
+        )
     values = column_values(batch, column).astype(np.float64)
     values[~np.isfinite(values)] = np.nan
+    scales = dataset_scales(batch) if scales is None else scales
+    noise = scales.noise(column, values.shape[1])
     n_finite = segment_count(~np.isnan(values), batch.offsets)
     high = segment_max(values, batch.offsets)
     low = -segment_max(-values, batch.offsets)
     eligible = n_finite >= 2
-    is_constant = eligible & (high == low)
-    moving = eligible & (high > low)
+    with np.errstate(invalid="ignore"):
+        is_constant = eligible & (high - low <= noise)
+        moving = eligible & (high - low > noise)
     overall_high = np.where(np.isnan(high), -np.inf, high).max(axis=0)
     overall_low = np.where(np.isnan(low), np.inf, low).min(axis=0)
-    dataset_dead = np.isfinite(overall_high) & (overall_high == overall_low)
+    dataset_dead = np.isfinite(overall_high) & (overall_high - overall_low <= noise)
     n_moving = moving.sum(axis=0)
     n_eligible = eligible.sum(axis=0)
+    n_others = n_eligible[None, :] - eligible
     with np.errstate(invalid="ignore", divide="ignore"):
         moving_rate = np.where(n_eligible > 0, n_moving / np.maximum(n_eligible, 1), np.nan)
-        others_rate = (n_moving[None, :] - moving) / (n_eligible[None, :] - eligible)
-    is_dead = is_constant & ~dataset_dead[None, :] & (others_rate >= moving_rate_min)
+        others_rate = (n_moving[None, :] - moving) / n_others
+    typical = nan_median_rows(np.where(moving, high - low, np.nan))
+    resolution = scales.resolution(column, values.shape[1])
+    is_dead = (
+        is_constant
+        & ~dataset_dead[None, :]
+        & (n_others >= min_episodes - 1)
+        & (others_rate >= moving_rate_min)
+        & (typical >= RANGE_FLOOR_QUANTA * resolution)[None, :]
+    )
     return DeadDimensions(
         is_constant, is_dead, is_dead.sum(axis=1).astype(np.int64), dataset_dead, moving_rate
     )
@@ -378,8 +414,8 @@ def duplicate_episodes(
     batch: EpisodeBatch,
     *,
     column: str = "action",
+    near_threshold: float,
     scales: DatasetScales | None = None,
-    near_threshold: float = 0.03,
     n_points: int = 32,
 ) -> Duplicates:
     """Exact duplicates (bit-identical) and near-duplicates (nearly the same trajectory).
@@ -391,15 +427,17 @@ def duplicate_episodes(
     (among up to 8 within ``near_threshold``) is flagged. Calibration: a copy
     with 1% Gaussian noise per step (σ = 0.01 × range) lies at 0.008, with 2% at 0.016;
     distinct episodes of the shared real LeRobot datasets (Unitree G1, Piper, SO-101
-    single and bimanual) lie at 0.18 or more, so 0.03 leaves a 6× margin.
+    single and bimanual) lie at 0.18 or more. The radius is the claim's threshold
+    (``faults.near_duplicate_distance``), so the claim and the search cannot disagree.
 
     Parameters
     ----------
     batch : EpisodeBatch
     column : str, default="action"
     scales : DatasetScales or None, default=None
-    near_threshold : float, default=0.03
-        Largest RMS fingerprint distance counted as a duplicate, in range-scale units.
+    near_threshold : float
+        Largest RMS fingerprint distance counted as a duplicate, in range-scale units
+        (the threshold of claim ``faults.near_duplicate_distance``).
     n_points : int, default=32
         Fingerprint samples per episode.
 

@@ -1,16 +1,50 @@
-"""Dataset-level robust scales that make per-episode metrics unit-free and length-unbiased."""
+"""Dataset-level robust scales that make per-episode metrics unit-free and length-unbiased.
+
+Rules (reasons and references in docs/metrics.md, "Scales"):
+
+- **Noise floor.** A change of at most ``NOISE_ULPS`` float32 ULPs at a dimension's largest
+  magnitude is rounding, never motion (float32 stores ~7 significant digits; a float64
+  pipeline saved as float32, or a constant joint read back, flickers by one ULP).
+- **Resolution.** A dimension's quantum is the median over episodes of each episode's
+  ``RESOLUTION_QUANTILE`` quantile of its non-noise step sizes: for quantized data (servo ticks, 0.1° commands) every step is a
+  multiple of the quantum, so the low quantile *is* the quantum; for continuous data it is
+  a small real step. Scales a detector divides by are floored by it.
+- **Bounded influence.** Step, jerk and speed scales are medians over *per-episode*
+  statistics, so one episode (however long or faulty) moves them by at most one rank:
+  faulting, adding or removing a few episodes cannot move the verdict of the others.
+- **Static dimensions.** A dimension that never changes beyond the noise floor anywhere is
+  *static*: its step scale is +inf, so it contributes nothing to any step-unit metric (jerk,
+  velocity, idle speed, frozen repeats), and it is reported once at dataset level.
+"""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.metrics._segments import step_diff
+from calibra_engine.metrics._segments import step_diff, step_episode
 
-__all__ = ["DatasetScales", "dataset_scales", "nominal_dt_s", "quantile_sample"]
+__all__ = [
+    "NOISE_ULPS",
+    "RANGE_FLOOR_QUANTA",
+    "RESOLUTION_QUANTILE",
+    "DatasetScales",
+    "dataset_scales",
+    "episode_quantile",
+    "moving_steps",
+    "nan_median_rows",
+    "noise_floor",
+    "nominal_dt_s",
+    "quantile_sample",
+]
+
+NOISE_ULPS = 4.0  # changes up to 4 float32 ULPs at the dimension's magnitude are rounding
+RESOLUTION_QUANTILE = 0.05  # low quantile of moving step sizes = the quantum of quantized data
+RANGE_FLOOR_QUANTA = 10.0  # a range scale spans at least 10 quanta (one tick is <= 10% of it)
 
 
 @dataclass(frozen=True)
@@ -26,11 +60,19 @@ class DatasetScales:
     nominal_dt_s : float
         1 / fps_hz when declared, else the median step interval.
     action_step : ndarray of shape (n_action_dims,)
-        Median |a_t - a_{t-1}| per dimension over moving steps (|Δa| > 0); 1.0 for a
-        dimension that never moves.
+        Median over episodes of each episode's median moving |a_t - a_{t-1}| (moving: above
+        ``action_noise``), floored by ``action_resolution``; +inf for a static dimension.
     action_range : ndarray of shape (n_action_dims,)
-        Interquartile range of each action dimension; falls back to the full range, then 1.0.
-    state_step, state_range : ndarray of shape (n_state_dims,) or None
+        Interquartile range of each action dimension (full range when that is 0), floored
+        by ``RANGE_FLOOR_QUANTA`` quanta; max(|median|, 1) for a static dimension.
+    action_resolution : ndarray of shape (n_action_dims,)
+        Quantum of each dimension: median over episodes of the 5th percentile of its moving
+        step sizes (see module docstring); NaN for a static dimension.
+    action_noise : ndarray of shape (n_action_dims,)
+        Largest change that is float32 rounding (``NOISE_ULPS`` ULPs at the max magnitude).
+    action_static : ndarray of shape (n_action_dims,), bool
+        Never changes beyond ``action_noise`` in the dataset.
+    state_step, state_range, state_resolution, state_noise, state_static : or None
         The same for ``state``.
     """
 
@@ -39,6 +81,27 @@ class DatasetScales:
     action_range: NDArray[np.float64]
     state_step: NDArray[np.float64] | None = None
     state_range: NDArray[np.float64] | None = None
+    action_resolution: NDArray[np.float64] | None = None
+    action_noise: NDArray[np.float64] | None = None
+    action_static: NDArray[np.bool_] | None = None
+    state_resolution: NDArray[np.float64] | None = None
+    state_noise: NDArray[np.float64] | None = None
+    state_static: NDArray[np.bool_] | None = None
+
+    def noise(self, column: str, n_dims: int) -> NDArray[np.float64]:
+        """Noise floor of ``column`` (zeros for a column these scales do not cover)."""
+        found = {"action": self.action_noise, "state": self.state_noise}.get(column)
+        return np.zeros(n_dims) if found is None else found
+
+    def resolution(self, column: str, n_dims: int) -> NDArray[np.float64]:
+        """Quantum of ``column`` with static dims as 0 (zeros when not covered)."""
+        found = {"action": self.action_resolution, "state": self.state_resolution}.get(column)
+        return np.zeros(n_dims) if found is None else np.nan_to_num(found, nan=0.0)
+
+    def static(self, column: str, n_dims: int) -> NDArray[np.bool_]:
+        """Static dims of ``column`` (none when not covered)."""
+        found = {"action": self.action_static, "state": self.state_static}.get(column)
+        return np.zeros(n_dims, bool) if found is None else found
 
 
 MAX_QUANTILE_SAMPLES = 250_000
@@ -55,32 +118,103 @@ def quantile_sample(values: NDArray) -> NDArray:
     return values[::stride]
 
 
-def _finite_median(values: NDArray[np.float64]) -> float:
-    values = quantile_sample(values)
-    values = values[np.isfinite(values)]
-    return float(np.median(values)) if values.size else np.nan
+def episode_quantile(
+    values: NDArray[np.float64], offsets: NDArray[np.int64], quantile: float
+) -> NDArray[np.float64]:
+    """Per-episode, per-dim quantile ignoring NaN (lower order statistic), shape (N, d).
+
+    One sort of all columns at once: each value is mapped into [e, e + 0.5] for its episode
+    e (NaN to e + 0.75, after every value), so a plain column sort orders by episode, then
+    value. The round trip costs ~1e-10 of a dimension's range.
+
+    Parameters
+    ----------
+    values : ndarray of shape (n_steps, d)
+    offsets : ndarray of shape (n_episodes + 1,)
+    quantile : float in [0, 1]
+    """
+    values = np.asarray(values, np.float64).reshape(values.shape[0], -1)
+    n_episodes = offsets.size - 1
+    valid = np.isfinite(values)
+    with np.errstate(all="ignore"):
+        low = np.where(valid, values, np.inf).min(axis=0, initial=np.inf)
+        span = np.where(valid, values, -np.inf).max(axis=0, initial=-np.inf) - low
+    low = np.where(np.isfinite(low), low, 0.0)
+    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
+    episode = step_episode(offsets).astype(np.float64)[:, None]
+    key = np.where(valid, episode + 0.5 * (values - low) / span, episode + 0.75)
+    key.sort(axis=0)
+    counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=0)  # (N, d)
+    pick = offsets[:-1, None] + np.floor(quantile * (counts - 1)).astype(np.int64)
+    pick = np.clip(pick, 0, max(values.shape[0] - 1, 0))
+    chosen = np.take_along_axis(key, pick, axis=0) - np.arange(n_episodes)[:, None]
+    return np.where(counts > 0, low + 2.0 * chosen * span, np.nan)
 
 
-def _step_scale(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:
+def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Median over axis 0 ignoring NaN; NaN (silently) for an all-NaN column, shape (d,)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return (
+            np.nanmedian(values, axis=0) if values.shape[0] else np.full(values.shape[1:], np.nan)
+        )
+
+
+def noise_floor(values: NDArray) -> NDArray[np.float64]:
+    """``NOISE_ULPS`` float32 ULPs at each dimension's largest finite magnitude, shape (d,)."""
+    with np.errstate(invalid="ignore"):
+        magnitude = np.where(np.isfinite(values), np.abs(values), 0.0).max(axis=0, initial=0.0)
+    magnitude = magnitude.astype(np.float32)
+    return NOISE_ULPS * np.spacing(magnitude).astype(np.float64)
+
+
+def moving_steps(
+    values: NDArray, offsets: NDArray[np.int64], noise: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """|Δx| per step and dim, NaN where the change is within ``noise`` (or not finite)."""
     with np.errstate(all="ignore"):
         steps = np.abs(step_diff(values, offsets))
-    steps[steps == 0] = np.nan  # quantized signals stand still often; scale the moving steps
-    scale = np.array([_finite_median(steps[:, d]) for d in range(values.shape[1])])
-    return np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+    steps[~(steps > noise)] = np.nan
+    return steps
 
 
-def _range_one(values: NDArray) -> float:
+def _column_scales(values: NDArray, offsets: NDArray[np.int64]) -> dict[str, NDArray]:
+    noise = noise_floor(values)
+    moving = moving_steps(values, offsets, noise)
+    static = ~np.isfinite(moving).any(axis=0)
+    with np.errstate(all="ignore"):
+        # medians over per-episode statistics: one episode (a noisy copy in a quantized
+        # dataset) moves neither the quantum nor the step by more than one rank
+        resolution = nan_median_rows(episode_quantile(moving, offsets, RESOLUTION_QUANTILE))
+        step = nan_median_rows(episode_quantile(moving, offsets, 0.5))
+    step = np.where(static, np.inf, np.fmax(step, resolution))
+    return {
+        "step": step,
+        "range": _range_scale(values, resolution, static),
+        "resolution": resolution,
+        "noise": noise,
+        "static": static,
+    }
+
+
+def _range_one(values: NDArray) -> tuple[float, float]:
+    """(spread, median) of one dimension: IQR, else full range; (0, 0) when empty."""
     values = quantile_sample(values)
     values = values[np.isfinite(values)].astype(np.float64)
     if values.size == 0:
-        return 1.0
-    q25, q75 = np.percentile(values, [25, 75])
+        return 0.0, 0.0
+    q25, q50, q75 = np.percentile(values, [25, 50, 75])
     spread = q75 - q25 if q75 > q25 else float(values.max() - values.min())
-    return spread if np.isfinite(spread) and spread > 0 else 1.0
+    return float(spread), float(q50)
 
 
-def _range_scale(values: NDArray) -> NDArray[np.float64]:
-    return np.array([_range_one(values[:, d]) for d in range(values.shape[1])])
+def _range_scale(
+    values: NDArray, resolution: NDArray[np.float64], static: NDArray[np.bool_]
+) -> NDArray[np.float64]:
+    pairs = np.array([_range_one(values[:, d]) for d in range(values.shape[1])]).reshape(-1, 2)
+    spread = np.fmax(pairs[:, 0], RANGE_FLOOR_QUANTA * np.nan_to_num(resolution, nan=0.0))
+    spread = np.where(static, np.maximum(np.abs(pairs[:, 1]), 1.0), spread)
+    return np.where(np.isfinite(spread) & (spread > 0), spread, 1.0)
 
 
 def nominal_dt_s(batch: EpisodeBatch) -> float:
@@ -95,11 +229,18 @@ def nominal_dt_s(batch: EpisodeBatch) -> float:
 
 def dataset_scales(batch: EpisodeBatch) -> DatasetScales:
     """Measure :class:`DatasetScales` over every episode of ``batch``."""
-    has_state = batch.state is not None
+    action = _column_scales(batch.action, batch.offsets)
+    state = _column_scales(batch.state, batch.offsets) if batch.state is not None else None
     return DatasetScales(
         nominal_dt_s=nominal_dt_s(batch),
-        action_step=_step_scale(batch.action, batch.offsets),
-        action_range=_range_scale(batch.action),
-        state_step=_step_scale(batch.state, batch.offsets) if has_state else None,
-        state_range=_range_scale(batch.state) if has_state else None,
+        action_step=action["step"],
+        action_range=action["range"],
+        action_resolution=action["resolution"],
+        action_noise=action["noise"],
+        action_static=action["static"],
+        state_step=None if state is None else state["step"],
+        state_range=None if state is None else state["range"],
+        state_resolution=None if state is None else state["resolution"],
+        state_noise=None if state is None else state["noise"],
+        state_static=None if state is None else state["static"],
     )

@@ -18,7 +18,14 @@ from calibra_engine.metrics._segments import (
     segment_sum,
     step_diff,
 )
-from calibra_engine.metrics.scales import DatasetScales, dataset_scales, quantile_sample
+from calibra_engine.metrics.scales import (
+    DatasetScales,
+    dataset_scales,
+    episode_quantile,
+    moving_steps,
+    nan_median_rows,
+    quantile_sample,
+)
 
 __all__ = [
     "JerkSpikes",
@@ -32,9 +39,12 @@ __all__ = [
     "velocity_discontinuities",
 ]
 
-JERK_QUANTILE = 0.90  # pooled jerk scale: bulk of |Δ³a|, robust to <~2% spike-affected steps
-SPEED_QUANTILE = 0.95
-JERK_FLOOR = 1e-3  # smallest jerk scale, as a fraction of the per-dim step scale  # pooled speed scale: a "fast" step of the dataset
+JERK_QUANTILE = 0.90  # per-episode jerk scale: bulk of |Δ³a|, robust to <~2% spike-affected steps
+SPEED_QUANTILE = 0.95  # per-episode speed scale: a "fast" step of the episode
+OWN_STEP_QUANTILE = 0.95  # an episode's own motion: 95th percentile of its moving steps
+DITHER_JERK_QUANTA = 8.0  # |Δ³| of a one-quantum dither is <= 4 quanta; 8 allows two quanta
+LEVEL_CHANGE_JERK_STEPS = 2.0  # |Δ³| of a level change of h is 2h: one typical step is motion
+DITHER_IMPULSE_QUANTA = 1.0  # an out-and-back of one quantum is dither, never an impulse
 
 
 @dataclass(frozen=True)
@@ -46,15 +56,22 @@ class SmoothnessScales:
     step : ndarray of shape (d,)
         Per-dim step scale (``DatasetScales.action_step`` / ``state_step``), column units.
     jerk : ndarray of shape (d,)
-        Per-dim 90th percentile of |Δ³x| (third difference in step units, column units)
-        over all finite steps; ``step`` where that is 0 (quantized or mostly still dims).
+        Per-dim median over episodes of each episode's 90th percentile of |Δ³x| (column
+        units); 0 where no episode has one. :func:`jerk_spikes` floors it (see there).
     speed : float
-        95th percentile of ‖Δx / step‖ over all finite steps (dimensionless); 1.0 if 0.
+        Median over episodes of each episode's 95th percentile of ‖Δx / step‖
+        (dimensionless), floored at 1 (one typical step of one dimension).
+    resolution : ndarray of shape (d,)
+        Quantum per dim (``DatasetScales.resolution``); 0 for static or uncovered dims.
+    noise : ndarray of shape (d,)
+        Float32 rounding floor per dim (``DatasetScales.noise``).
     """
 
     step: NDArray[np.float64]
     jerk: NDArray[np.float64]
     speed: float
+    resolution: NDArray[np.float64] | None = None
+    noise: NDArray[np.float64] | None = None
 
 
 def _values(batch: EpisodeBatch, column: str) -> NDArray[np.float64]:
@@ -101,19 +118,26 @@ def smoothness_scales(
 
     Watch mode should measure these once on the dataset so far and pass them to
     :func:`jerk_spikes` / :func:`velocity_discontinuities`, like ``DatasetScales``.
+    Every scale is a median over per-episode statistics, so one episode moves it by at most
+    one rank (bounded influence: faulting or removing other episodes cannot move a verdict).
     """
     scales = dataset_scales(batch) if scales is None else scales
     step, _ = _column_scales(batch, column, scales)
     values = _values(batch, column)
+    n_dims = values.shape[1]
     third = np.abs(_third_difference(values, batch.offsets))
-    jerk = np.array([_finite_quantile(third[:, d], JERK_QUANTILE) for d in range(third.shape[1])])
-    # a mostly constant channel (a binary gripper) has a 90th percentile of float32 rounding
-    # noise: below a thousandth of its step scale, fall back to the step scale
-    jerk = np.where(np.isfinite(jerk) & (jerk > JERK_FLOOR * step), jerk, step)
-    speed = np.sqrt(np.sum((step_diff(values, batch.offsets) / step) ** 2, axis=1))
-    speed_scale = _finite_quantile(speed, SPEED_QUANTILE)
-    speed_scale = speed_scale if np.isfinite(speed_scale) and speed_scale > 0 else 1.0
-    return SmoothnessScales(step=np.asarray(step, np.float64), jerk=jerk, speed=speed_scale)
+    with np.errstate(all="ignore"):
+        jerk = nan_median_rows(episode_quantile(third, batch.offsets, JERK_QUANTILE))
+        speed = np.sqrt(np.sum((step_diff(values, batch.offsets) / step) ** 2, axis=1))
+        per_episode_speed = episode_quantile(speed[:, None], batch.offsets, SPEED_QUANTILE)
+        speed_scale = float(nan_median_rows(per_episode_speed)[0])
+    return SmoothnessScales(
+        step=np.asarray(step, np.float64),
+        jerk=np.nan_to_num(jerk, nan=0.0),
+        speed=max(speed_scale, 1.0) if np.isfinite(speed_scale) else 1.0,
+        resolution=scales.resolution(column, n_dims),
+        noise=scales.noise(column, n_dims),
+    )
 
 
 # -- LDLJ ------------------------------------------------------------------------------------
@@ -316,57 +340,162 @@ def _merge_events(runs: StepRanges, *, max_gap_steps: int) -> StepRanges:
     return StepRanges(runs.episode_position[first], runs.start_step[first], stop)
 
 
+def jerk_thresholds(pooled: SmoothnessScales, *, spike_magnitude: float) -> NDArray[np.float64]:
+    """Per-dim |Δ³x| above which a step is a spike against the dataset, shape (d,).
+
+    ``max(spike_magnitude · jerk, 8 · quantum, 2 · step)``: a spike is a third difference
+    larger than ``spike_magnitude`` typical jerks of the dataset, larger than any dither of
+    up to two quanta (a one-quantum dither has |Δ³| <= 4 quanta), and larger than a level
+    change of one typical moving step (|Δ³| = 2h for a step of h), which is how binary
+    grippers and sparse quantized dims move. A static dim (step = inf) never spikes.
+    """
+    resolution = np.zeros_like(pooled.step) if pooled.resolution is None else pooled.resolution
+    return np.fmax(
+        np.fmax(spike_magnitude * pooled.jerk, DITHER_JERK_QUANTA * resolution),
+        LEVEL_CHANGE_JERK_STEPS * pooled.step,
+    )
+
+
+def _shifted_or(mask: NDArray[np.bool_], step_in_episode: NDArray, span: int) -> NDArray:
+    """mask[t] | mask[t-1] | ... | mask[t-span], never across an episode start."""
+    out = mask.copy()
+    for k in range(1, span + 1):
+        out[k:] |= mask[:-k] & (step_in_episode[k:] >= k)
+    return out
+
+
+def impulse_heights(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray:
+    """One-sample out-and-back height per step and dim, shape (n_steps, d).
+
+    ``min(|x_t − x_{t−1}|, |x_t − x_{t+1}|)`` where x_t lies on the same side of both
+    neighbours, else 0; NaN at episode edges. A level change (a gripper closing) is 0.
+    """
+    back = step_diff(values, offsets)
+    forward = np.full_like(back, np.nan)
+    forward[:-1] = -back[1:]  # x_t - x_{t+1}
+    with np.errstate(invalid="ignore"):
+        same_side = back * forward > 0
+        height = np.where(same_side, np.fmin(np.abs(back), np.abs(forward)), 0.0)
+    height[np.isnan(back) | np.isnan(forward)] = np.nan
+    return height
+
+
+def _own_impulses(
+    values: NDArray[np.float64],
+    batch: EpisodeBatch,
+    pooled: SmoothnessScales,
+    own_steps: float,
+) -> NDArray[np.bool_]:
+    """Steps holding an out-and-back above ``own_steps`` x the episode's own motion."""
+    noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
+    resolution = np.zeros_like(pooled.step) if pooled.resolution is None else pooled.resolution
+    offsets = batch.offsets
+    height = impulse_heights(values, offsets)
+    # the episode's own motion: its moving steps that neither enter nor leave an
+    # out-and-back, so the impulses being judged cannot inflate the scale they are judged by
+    reversal = np.nan_to_num(height) > 0
+    touches = reversal.copy()
+    touches[1:] |= reversal[:-1]
+    steps = moving_steps(values, offsets, noise)
+    steps[touches] = np.nan
+    own = episode_quantile(steps, offsets, OWN_STEP_QUANTILE)
+    floor = np.fmax(DITHER_IMPULSE_QUANTA * resolution, noise)
+    own = np.fmax(np.nan_to_num(own, nan=0.0), floor)  # (N, d)
+    own = np.where(np.isfinite(pooled.step), own, np.inf)  # static dims never spike
+    with np.errstate(invalid="ignore"):
+        above = height > own_steps * np.repeat(own, batch.lengths, axis=0)
+    return above.any(axis=1)
+
+
 def jerk_spikes(
     batch: EpisodeBatch,
     *,
+    spike_magnitude: float,
+    own_steps: float,
     column: str = "action",
     scales: DatasetScales | None = None,
     pooled: SmoothnessScales | None = None,
-    threshold: float = 10.0,
 ) -> JerkSpikes:
-    """Isolated jerk outliers, counted as events, against a pooled dataset jerk scale.
+    """Isolated jerk outliers, counted as events, against the dataset and the episode itself.
 
-    Jerk per dim is the third difference Δ³x in *step units* (not divided by Δt³), so clock
-    jitter cannot create spikes, divided by the pooled per-dim scale ``pooled.jerk`` (90th
-    percentile of |Δ³x| over the dataset). Because the threshold is a fixed multiple of a
-    dataset-level scale, a clean episode's flag probability per step does not depend on its
-    length (unlike the seed's μ + 5σ of the episode's own jerk). An impulse of height h at
-    step i gives Δ³ = h, −3h, 3h, −h at steps i..i+3; runs of over-threshold steps at most 2
-    apart merge into one event whose centre ``(start + stop − 3) // 2`` is i (and the jump
-    step for a level shift). Detection needs 3h > threshold · ``pooled.jerk``.
+    A step is over threshold when either holds:
+
+    - **dataset and own jerk**: the third difference Δ³x (in *step units*, not divided by
+      Δt³, so clock jitter cannot create spikes) exceeds :func:`jerk_thresholds` on some
+      dim *and* ``spike_magnitude`` x the episode's own 90th-percentile |Δ³x| there, *and*
+      a level change of the episode's own 95th-percentile moving step (2h for a step h). The
+      first is a fixed multiple of a dataset-level scale (a median over episodes), so a
+      clean episode's flag probability per step does not depend on its length (unlike the
+      seed's μ + 5σ of the episode's own jerk) nor on any single other episode; the second
+      keeps an episode that simply moves a dim more than the reference has seen (watch
+      mode after 4 episodes) from reading its ordinary motion as spikes. A 90th percentile
+      is untouched by spikes on fewer than 10% of the steps.
+    - **own motion**: a one-sample out-and-back (:func:`impulse_heights`) exceeds
+      ``own_steps`` x the episode's 95th-percentile moving step on that dim (steps into
+      and out of an out-and-back excluded, so impulses cannot inflate it; floored at one
+      quanta): an impulse several times an episode's largest steps is found even on a dim
+      whose motion is small relative to the dataset.
+
+    An impulse of height h at step i gives Δ³ = h, −3h, 3h, −h at steps i..i+3; runs of
+    over-threshold steps at most 2 apart merge into one event whose centre
+    ``(start + stop − 3) // 2`` is i (and the jump step for a level shift).
 
     Parameters
     ----------
     batch : EpisodeBatch
         Episodes to score.
+    spike_magnitude : float
+        Dataset criterion: multiple of the pooled jerk (claim ``smoothness.jerk_spike_rate``
+        parameter ``spike_magnitude``).
+    own_steps : float
+        Own-motion criterion: multiple of the episode's 95th-percentile moving step (parameter
+        ``impulse_own_steps``).
     column : str, default="action"
         Per-step column of shape (n_steps, d).
     scales : DatasetScales or None, default=None
         Used to measure ``pooled`` when that is None.
     pooled : SmoothnessScales or None, default=None
         Pooled jerk scale; measured on ``batch`` when None (pass it in watch mode).
-    threshold : float, default=10.0
-        Spike when the magnitude exceeds this. Calibrated on the shared real datasets
-        (G1 Inspire, SO-101 ×2, Piper; 56k steps): 10 gives 0.00–0.27% events per step on
-        clean data; 5 gives up to ~2% on the G1 hand dims.
 
     Returns
     -------
     JerkSpikes
 
+    Raises
+    ------
+    OptionError
+        A threshold is not positive.
+
     References
     ----------
     Hogan & Sternad (2009), "Sensitivity of smoothness measures to movement duration,
-    amplitude, and arrests", J. Motor Behavior 41(6) (jerk measures and length bias).
+    amplitude, and arrests", J. Motor Behavior 41(6) (jerk measures and length bias);
+    Hampel (1974), JASA 69 (bounded influence of medians).
     """
-    if not threshold > 0:
-        raise OptionError(f"threshold must be > 0; found {threshold}")
+    if not (spike_magnitude > 0 and own_steps > 0):
+        raise OptionError(
+            f"spike_magnitude and own_steps must be > 0; found {spike_magnitude}, {own_steps}"
+        )
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
-    third = np.abs(_third_difference(_values(batch, column), offsets)) / pooled.jerk
+    values = _values(batch, column)
+    third = np.abs(_third_difference(values, offsets))
+    noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
+    with np.errstate(invalid="ignore", divide="ignore"):
+        own_jerk = np.nan_to_num(episode_quantile(third, offsets, JERK_QUANTILE), nan=0.0)
+        own_step = episode_quantile(
+            moving_steps(values, offsets, noise), offsets, OWN_STEP_QUANTILE
+        )
+        own = np.fmax(own_jerk, LEVEL_CHANGE_JERK_STEPS * np.nan_to_num(own_step) / spike_magnitude)
+        jerk_scale = np.fmax(
+            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[None, :] / spike_magnitude,
+            np.repeat(own, batch.lengths, axis=0),
+        )
+        third = third / jerk_scale
     magnitude = np.fmax.reduce(third, axis=1)  # NaN only when every dim is NaN
+    own = _own_impulses(values, batch, pooled, own_steps)
     with np.errstate(invalid="ignore"):
-        mask = magnitude > threshold
+        mask = (magnitude > spike_magnitude) | _shifted_or(own, batch.step_in_episode, 3)
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
     lengths = batch.lengths
     centre = (events.start_step + events.stop_step - 3) // 2
@@ -378,7 +507,7 @@ def jerk_spikes(
         spikes=StepRanges(events.episode_position, centre, centre + 1),
         spike_rows=offsets[events.episode_position] + centre,
         jerk_magnitude=magnitude,
-        threshold=float(threshold),
+        threshold=float(spike_magnitude),
     )
 
 
@@ -410,15 +539,18 @@ class VelocityDiscontinuities:
 def velocity_discontinuities(
     batch: EpisodeBatch,
     *,
+    jump_speed: float,
     column: str = "action",
     scales: DatasetScales | None = None,
     pooled: SmoothnessScales | None = None,
-    threshold: float = 1.0,
 ) -> VelocityDiscontinuities:
     """Rate of steps whose velocity changes by more than a pooled fast speed in one step.
 
-    v_t = Δx_t / step (per dim, step units), jump_t = ‖v_t − v_{t−1}‖ / ``pooled.speed``
-    (95th percentile of ‖v‖ over the dataset). The seed's ‖Δv‖ > 0.2·max‖v‖ uses the
+    v_t = Δx_t / step (per dim, step units), jump_t = ‖v_t − v_{t−1}‖ / max(``pooled.speed``,
+    the episode's own 95th-percentile ‖v‖) — the own term keeps an episode that moves faster
+    than a small reference has seen (watch after 4 episodes) from reading as jumps;
+    ``pooled.speed`` is the median over episodes of each episode's 95th percentile of ‖v‖, at least 1: one typical
+    step of one dimension). The seed's ‖Δv‖ > 0.2·max‖v‖ uses the
     episode's own maximum, which grows with episode length and is inflated by the very
     glitch it should find (one spike hides the others); on the shared clean datasets it
     flags 9–17% of steps. The pooled scale makes the per-step flag probability independent
@@ -428,15 +560,15 @@ def velocity_discontinuities(
     ----------
     batch : EpisodeBatch
         Episodes to score.
+    jump_speed : float
+        Jump threshold in units of ``pooled.speed`` (claim
+        ``smoothness.velocity_discontinuity_rate`` parameter ``jump_speed``).
     column : str, default="action"
         Per-step column of shape (n_steps, d).
     scales : DatasetScales or None, default=None
         Used to measure ``pooled`` when that is None.
     pooled : SmoothnessScales or None, default=None
         Pooled step and speed scales; measured on ``batch`` when None.
-    threshold : float, default=1.0
-        Jump threshold in units of ``pooled.speed``. On the shared clean datasets 1.0 flags
-        0.04–1.7% of steps (the upper end: G1 hand closures).
 
     Returns
     -------
@@ -447,12 +579,19 @@ def velocity_discontinuities(
     Balasubramanian et al. (2015), J. NeuroEng. Rehabil. 12:112 (velocity-profile
     irregularity as a smoothness signature).
     """
-    if not threshold > 0:
-        raise OptionError(f"threshold must be > 0; found {threshold}")
+    if not jump_speed > 0:
+        raise OptionError(f"jump_speed must be > 0; found {jump_speed}")
+    threshold = jump_speed
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
     velocity = step_diff(_values(batch, column), offsets) / pooled.step
-    jump = np.sqrt(np.sum(step_diff(velocity, offsets) ** 2, axis=1)) / pooled.speed
+    with np.errstate(invalid="ignore"):
+        speed = np.sqrt(np.sum(velocity**2, axis=1))
+    own_speed = episode_quantile(speed[:, None], offsets, SPEED_QUANTILE)[:, 0]
+    scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
+    jump = np.sqrt(np.sum(step_diff(velocity, offsets) ** 2, axis=1)) / np.repeat(
+        scale, batch.lengths
+    )
     with np.errstate(invalid="ignore"):
         mask = jump > threshold
     count = segment_count(mask, offsets)

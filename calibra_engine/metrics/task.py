@@ -403,8 +403,9 @@ class IdleSegments:
 def idle_segments(
     batch: EpisodeBatch,
     *,
+    speed_threshold: float,
     scales: DatasetScales | None = None,
-    speed_threshold: float = 1.0,
+    frozen: StepRanges | None = None,
 ) -> IdleSegments:
     """Idle (still) spans at the start and end of every episode.
 
@@ -418,10 +419,16 @@ def idle_segments(
         Episodes to score.
     scales : DatasetScales or None, default=None
         ``action_step`` and ``nominal_dt_s``; measured on ``batch`` when None.
-    speed_threshold : float, default=1.0
-        In units of the pooled median step. On the shared real datasets 1.0 sits below the
-        5th percentile of moving teleop steps (G1: 4.3) and above sensor noise at rest
-        (SO-101: 0.0 median at rest).
+    speed_threshold : float
+        In units of the pooled median step (claim ``task.idle_rate`` parameter
+        ``idle_speed_steps``). 1.0 means "slower than the dataset's typical moving step in
+        every dimension at once"; on the shared real datasets it sits below the 5th
+        percentile of moving teleop steps (G1: 4.3) and above sensor noise at rest.
+    frozen : StepRanges or None, default=None
+        Mid-episode frozen blocks (:func:`faults.frozen_blocks`). An idle span ends where
+        the first (starts after the last) frozen block begins (ends): a block of exact
+        repeats after the recording has started is a frozen stream, not an operator at rest,
+        and is reported once, as ``frozen_block``.
 
     Returns
     -------
@@ -446,6 +453,15 @@ def idle_segments(
     never = last < 0
     idle_start = np.where(never, lengths, first - 1)
     idle_end = np.where(never, 0, lengths - 1 - last)
+    if frozen is not None and frozen.episode_position.size:
+        big = np.iinfo(np.int64).max
+        first_frozen = np.full(batch.n_episodes, big)
+        np.minimum.at(first_frozen, frozen.episode_position, frozen.start_step)
+        last_frozen = np.zeros(batch.n_episodes, np.int64)
+        np.maximum.at(last_frozen, frozen.episode_position, frozen.stop_step)
+        has = first_frozen < big
+        idle_start = np.where(has, np.minimum(idle_start, first_frozen), idle_start)
+        idle_end = np.where(has, np.minimum(idle_end, lengths - last_frozen), idle_end)
     positions = np.arange(batch.n_episodes, dtype=np.int64)
     has_start, has_end = idle_start > 0, idle_end > 0
     return IdleSegments(

@@ -94,8 +94,8 @@ def _jitter_cv(
 def temporal_metrics(
     batch: EpisodeBatch,
     *,
+    dropout_factor: float,
     scales: DatasetScales | None = None,
-    dropout_factor: float = 2.0,
 ) -> TemporalMetrics:
     """Jitter, dropouts and clock faults of every episode's timestamps.
 
@@ -112,9 +112,10 @@ def temporal_metrics(
     scales : DatasetScales or None, default=None
         Source of the nominal interval (``nominal_dt_s``: 1 / fps_hz when declared, else the
         median Δt); measured on ``batch`` when None.
-    dropout_factor : float, default=2.0
+    dropout_factor : float
         An interval of at least ``dropout_factor`` × nominal (1% allowance for float32
-        rounding) is a gap. One missing step gives exactly 2× nominal, so 2.0 catches
+        rounding) is a gap (claim ``temporal.n_missing_steps`` parameter
+        ``dropout_factor``). One missing step gives exactly 2× nominal, so 2.0 catches
         every single drop, while 30% Gaussian jitter reaches it on only 0.04% of intervals.
 
     Returns

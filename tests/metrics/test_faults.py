@@ -18,6 +18,7 @@ from calibra_engine.metrics.faults import (
 )
 from calibra_engine.metrics.scales import dataset_scales
 from tests.conftest import shared_dataset
+from tests.metrics.production import DEAD, FROZEN, NEAR, ZEROED
 from tests.strategies import batch_from_episodes, episode_batches, smooth_actions
 
 
@@ -74,7 +75,7 @@ def _freeze(action: np.ndarray, start: int, stop: int) -> np.ndarray:
 def test_frozen_golden_block_and_rate():
     frozen = _freeze(_smooth(2, 100), 30, 60)  # steps 30..59 all equal step 30
     batch = batch_from_episodes([_smooth(3, 100), frozen])
-    result = frozen_blocks(batch)
+    result = frozen_blocks(batch, **FROZEN)
     assert _ranges(result) == [(1, 30, 60)]
     np.testing.assert_allclose(result.frozen_rate, [0.0, 0.3])
     np.testing.assert_array_equal(result.n_frozen_steps, [0, 30])
@@ -84,8 +85,8 @@ def test_frozen_ignores_idle_edges_and_short_pauses():
     action = _freeze(_freeze(_smooth(4, 100), 0, 30), 70, 100)  # resting at start and end
     action = _freeze(action, 40, 49)  # a 9-step pause: below the 10-step floor
     batch = batch_from_episodes([action])
-    assert frozen_blocks(batch).ranges.n_steps.size == 0
-    assert _ranges(frozen_blocks(batch, include_edges=True)) == [(0, 0, 30), (0, 70, 100)]
+    assert frozen_blocks(batch, **FROZEN).ranges.n_steps.size == 0
+    assert _ranges(frozen_blocks(batch, include_edges=True, **FROZEN)) == [(0, 0, 30), (0, 70, 100)]
 
 
 def test_frozen_threshold_is_the_larger_of_steps_and_fraction():
@@ -93,7 +94,7 @@ def test_frozen_threshold_is_the_larger_of_steps_and_fraction():
     batch = batch_from_episodes(
         [_freeze(_smooth(5, 200), 50, 69), _freeze(_smooth(6, 200), 50, 70)]
     )
-    np.testing.assert_allclose(frozen_blocks(batch).frozen_rate, [0.0, 0.1])
+    np.testing.assert_allclose(frozen_blocks(batch, **FROZEN).frozen_rate, [0.0, 0.1])
 
 
 @pytest.mark.parametrize("n_steps", [50, 100, 200])
@@ -106,7 +107,7 @@ def test_frozen_detection_has_no_length_bias(n_steps):
         length = round(n_steps * rng.uniform(0.2, 0.4))
         start = int(rng.integers(n_steps // 10, n_steps - length - n_steps // 10 + 1))
         faulty.append(_freeze(action, start, start + length))
-    result = frozen_blocks(batch_from_episodes(clean + faulty))
+    result = frozen_blocks(batch_from_episodes(clean + faulty), **FROZEN)
     flagged = result.frozen_rate > 0
     assert not flagged[:40].any()
     assert flagged[40:].all()
@@ -144,7 +145,7 @@ def test_frozen_matches_reference_loop(batch, data):
     frozen_batch = batch_from_episodes(actions)
     scales = dataset_scales(frozen_batch)
     np.testing.assert_allclose(
-        frozen_blocks(frozen_batch, scales=scales).frozen_rate,
+        frozen_blocks(frozen_batch, scales=scales, **FROZEN).frozen_rate,
         _reference_frozen(frozen_batch, scales),
     )
 
@@ -162,24 +163,29 @@ def test_frozen_permutation_and_concat(a, b, random):
     a = batch_from_episodes(frozen)
     both = concat_batches([a, b])
     scales = dataset_scales(both)
-    whole = frozen_blocks(both, scales=scales).frozen_rate
+    whole = frozen_blocks(both, scales=scales, **FROZEN).frozen_rate
     parts = np.concatenate(
-        [frozen_blocks(a, scales=scales).frozen_rate, frozen_blocks(b, scales=scales).frozen_rate]
+        [
+            frozen_blocks(a, scales=scales, **FROZEN).frozen_rate,
+            frozen_blocks(b, scales=scales, **FROZEN).frozen_rate,
+        ]
     )
     np.testing.assert_array_equal(whole, parts)
     order = list(range(both.n_episodes))
     random.shuffle(order)
     np.testing.assert_array_equal(
-        frozen_blocks(both.select(order), scales=scales).frozen_rate, whole[order]
+        frozen_blocks(both.select(order), scales=scales, **FROZEN).frozen_rate, whole[order]
     )
 
 
 def test_run_options_are_checked():
     batch = batch_from_episodes([_smooth(7, 20)])
     with pytest.raises(OptionError, match="min_steps must be at least 1; found 0"):
-        frozen_blocks(batch, min_steps=0)
+        frozen_blocks(
+            batch, min_steps=0, **{k: v for k, v in FROZEN.items() if k not in ("min_steps",)}
+        )
     with pytest.raises(OptionError, match=r"min_fraction must be in \[0, 1\]; found 1.5"):
-        zeroed_blocks(batch, min_fraction=1.5)
+        zeroed_blocks(batch, min_fraction=1.5, **ZEROED)
 
 
 # -- zeroed blocks ------------------------------------------------------------------------
@@ -192,7 +198,7 @@ def test_zeroed_golden_all_dims_required():
     partly = _smooth(9, 50)
     partly[:, 0] = 0.0  # dimension 0 is always 0 (a gripper at rest): not zeroed
     batch = batch_from_episodes([action, partly])
-    result = zeroed_blocks(batch)
+    result = zeroed_blocks(batch, **ZEROED)
     assert _ranges(result) == [(0, 10, 20)]
     np.testing.assert_allclose(result.zeroed_rate, [0.2, 0.0])
 
@@ -202,7 +208,7 @@ def test_zeroed_counts_edges_and_ignores_nan():
     action[:6] = 0.0
     action[6:12, 1] = np.nan
     action[6:12, [0, 2]] = 0.0
-    result = zeroed_blocks(batch_from_episodes([action]))
+    result = zeroed_blocks(batch_from_episodes([action]), **ZEROED)
     assert _ranges(result) == [(0, 0, 6)]
 
 
@@ -224,7 +230,9 @@ def test_zeroed_matches_reference_loop(batch, data):
         edges = np.flatnonzero(np.diff(padded))
         lengths = edges[1::2] - edges[::2]
         expected.append(lengths[lengths >= 5].sum() / len(action))
-    np.testing.assert_allclose(zeroed_blocks(zero_batch, scales=scales).zeroed_rate, expected)
+    np.testing.assert_allclose(
+        zeroed_blocks(zero_batch, scales=scales, **ZEROED).zeroed_rate, expected
+    )
 
 
 # -- dead dimensions ----------------------------------------------------------------------
@@ -243,7 +251,7 @@ def test_dead_dimensions_golden():
             action[:, 1] = 0.0
         action[:, 2] = 5.0
         episodes.append(action)
-    result = dead_dimensions(batch_from_episodes(episodes))
+    result = dead_dimensions(batch_from_episodes(episodes), **DEAD)
     np.testing.assert_array_equal(result.n_dead_dims, [0, 0, 0, 1, 0, 0, 0, 0, 0, 0])
     np.testing.assert_array_equal(result.dataset_dead, [False, False, True, False])
     np.testing.assert_allclose(result.moving_rate, [0.9, 0.3, 0.0, 1.0])
@@ -256,7 +264,7 @@ def test_dead_dimensions_ignore_non_finite_and_one_step_episodes():
     episodes[0][:, 1] = 2.0
     episodes[0][5, 1] = np.nan  # constant among finite values: still constant
     episodes.append(np.array([[0.0, 0.0]]))  # one step: neither constant nor moving
-    result = dead_dimensions(batch_from_episodes(episodes))
+    result = dead_dimensions(batch_from_episodes(episodes), **DEAD)
     assert result.is_dead[0].tolist() == [False, True]
     assert not result.is_constant[10].any()
     np.testing.assert_allclose(result.moving_rate, [1.0, 0.9])
@@ -268,7 +276,7 @@ def test_dead_dimensions_match_reference_loop(batch, data):
     for action in actions:
         if data.draw(st.booleans()):
             action[:, data.draw(st.integers(0, action.shape[1] - 1))] = 1.0
-    result = dead_dimensions(batch_from_episodes(actions))
+    result = dead_dimensions(batch_from_episodes(actions), **DEAD)
     constant = np.array([np.ptp(a, axis=0) == 0 for a in actions])
     moving = ~constant
     for e in range(len(actions)):
@@ -288,7 +296,7 @@ def test_exact_and_near_duplicates_flag_only_the_later_episode():
     episodes.append(episodes[2].copy())  # position 8: exact copy of 2
     noise = rng.normal(size=episodes[5].shape) * 0.01 * scales.action_range
     episodes.append(episodes[5] + noise)  # position 9: 1% noise copy of 5
-    result = duplicate_episodes(batch_from_episodes(episodes))
+    result = duplicate_episodes(batch_from_episodes(episodes), **NEAR)
     np.testing.assert_array_equal(result.duplicate_of, [-1] * 8 + [2, 5])
     np.testing.assert_array_equal(result.is_exact_duplicate, [False] * 8 + [True, False])
     np.testing.assert_array_equal(result.is_near_duplicate, [False] * 9 + [True])
@@ -300,7 +308,9 @@ def test_exact_and_near_duplicates_flag_only_the_later_episode():
 
 def test_exact_duplicates_of_different_lengths_are_not_exact():
     base = _smooth(50, 40)
-    result = duplicate_episodes(batch_from_episodes([base, base[:39], base, _smooth(51, 40)]))
+    result = duplicate_episodes(
+        batch_from_episodes([base, base[:39], base, _smooth(51, 40)]), **NEAR
+    )
     np.testing.assert_array_equal(result.is_exact_duplicate, [False, False, True, False])
     assert result.duplicate_of[2] == 0
 
@@ -309,7 +319,7 @@ def test_duplicates_with_non_finite_fingerprints():
     base = _smooth(52, 30)
     broken = base.copy()
     broken[-1, 0] = np.nan
-    result = duplicate_episodes(batch_from_episodes([broken, _smooth(53, 30), broken]))
+    result = duplicate_episodes(batch_from_episodes([broken, _smooth(53, 30), broken]), **NEAR)
     np.testing.assert_array_equal(result.duplicate_of, [-1, -1, 0])  # found by the hash
     assert np.isnan(result.nearest_distance[[0, 2]]).all()
     np.testing.assert_array_equal(result.nearest_position, [-1, -1, -1])
@@ -347,10 +357,10 @@ def g1_batch() -> EpisodeBatch:
 def test_real_g1_is_clean(g1_batch):
     assert g1_batch.n_episodes == 100
     scales = dataset_scales(g1_batch)
-    assert not (frozen_blocks(g1_batch, scales=scales).frozen_rate > 0).any()
-    assert not (zeroed_blocks(g1_batch, scales=scales).zeroed_rate > 0).any()
-    assert not (dead_dimensions(g1_batch).n_dead_dims > 0).any()
-    duplicates = duplicate_episodes(g1_batch, scales=scales)
+    assert not (frozen_blocks(g1_batch, scales=scales, **FROZEN).frozen_rate > 0).any()
+    assert not (zeroed_blocks(g1_batch, scales=scales, **ZEROED).zeroed_rate > 0).any()
+    assert not (dead_dimensions(g1_batch, **DEAD).n_dead_dims > 0).any()
+    duplicates = duplicate_episodes(g1_batch, scales=scales, **NEAR)
     assert not (duplicates.duplicate_of >= 0).any()
     assert duplicates.nearest_distance.min() > 5 * duplicates.near_threshold  # measured 0.19
 
@@ -365,8 +375,8 @@ def test_real_g1_injected_faults_are_found(g1_batch):
     noise = np.random.default_rng(0).normal(size=episodes[42].shape) * 0.01 * scales.action_range
     episodes.append(episodes[42] + noise)
     faulty = batch_from_episodes(episodes)
-    frozen = frozen_blocks(faulty, scales=scales)
+    frozen = frozen_blocks(faulty, scales=scales, **FROZEN)
     assert _ranges(frozen) == [(10, start, stop)]
-    duplicates = duplicate_episodes(faulty, scales=scales)
+    duplicates = duplicate_episodes(faulty, scales=scales, **NEAR)
     assert np.flatnonzero(duplicates.duplicate_of >= 0).tolist() == [100]
     assert duplicates.duplicate_of[100] == 42 and not duplicates.is_exact_duplicate[100]

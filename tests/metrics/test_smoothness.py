@@ -15,6 +15,7 @@ from calibra_engine.batch import EpisodeBatch, concat_batches, offsets_from_leng
 from calibra_engine.errors import OptionError, SchemaError
 from calibra_engine.metrics.smoothness import (
     jerk_spikes,
+    jerk_thresholds,
     ldlj,
     ldlj_segments,
     ldlj_windowed,
@@ -22,6 +23,7 @@ from calibra_engine.metrics.smoothness import (
     velocity_discontinuities,
 )
 from tests.conftest import shared_dataset
+from tests.metrics.production import JUMPS, SPIKES
 from tests.strategies import batch_from_episodes, batch_scales, episode_batches
 
 LN_204_8 = -np.log(204.8)  # min-jerk: ∫(60−360τ+360τ²)² dτ = 720, v_peak = 1.875 → 720/1.875²
@@ -140,7 +142,7 @@ def test_isolated_impulse_is_one_spike_at_its_step():
     spiked = clean.copy()
     spiked[120, 1] += 0.5  # ≈ 10× the dim's median step (0.047)
     batch = batch_from_episodes([clean, spiked])
-    spikes = jerk_spikes(batch)
+    spikes = jerk_spikes(batch, **SPIKES)
     assert spikes.count.tolist() == [0, 1]
     assert spikes.spikes.episode_position.tolist() == [1]
     assert spikes.spikes.start_step.tolist() == [120]
@@ -150,7 +152,7 @@ def test_isolated_impulse_is_one_spike_at_its_step():
 
 @pytest.mark.parametrize("n_steps", [50, 100, 200])
 def test_smooth_motion_has_no_spikes_at_any_length(n_steps):
-    assert jerk_spikes(batch_from_episodes([_smooth(n_steps)])).count.tolist() == [0]
+    assert jerk_spikes(batch_from_episodes([_smooth(n_steps)]), **SPIKES).count.tolist() == [0]
 
 
 def test_jittery_clock_does_not_create_spikes():
@@ -158,20 +160,65 @@ def test_jittery_clock_does_not_create_spikes():
     actions = _smooth(100)
     rng = np.random.default_rng(1)
     t = np.cumsum(np.abs(1 / 30 * (1 + 0.5 * rng.standard_normal(100))))
-    jittery = jerk_spikes(batch_from_episodes([actions], timestamps_s=[t]))
-    steady = jerk_spikes(batch_from_episodes([actions]))
+    jittery = jerk_spikes(batch_from_episodes([actions], timestamps_s=[t]), **SPIKES)
+    steady = jerk_spikes(batch_from_episodes([actions]), **SPIKES)
     np.testing.assert_array_equal(jittery.jerk_magnitude, steady.jerk_magnitude)
 
 
-def _reference_spikes(batch, pooled, threshold):
+def _lower_quantile(column, q):
+    finite = np.sort(column[np.isfinite(column)])
+    return finite[int(np.floor(q * (finite.size - 1)))] if finite.size else np.nan
+
+
+def _reference_spikes(batch, pooled, threshold, own_steps):
+    """Loop version of jerk_spikes: dataset/own-jerk criterion OR own-motion impulse."""
     centres = []
+    base = jerk_thresholds(pooled, spike_magnitude=threshold)
     for e in range(batch.n_episodes):
         x = batch.action[batch.episode_rows(e)].astype(np.float64)
         x[~np.isfinite(x)] = np.nan
-        hot = [False] * 3
-        for i in range(3, len(x)):
-            d3 = np.abs(x[i] - 3 * x[i - 1] + 3 * x[i - 2] - x[i - 3]) / pooled.jerk
-            hot.append(bool(np.any(d3[np.isfinite(d3)] > threshold)))
+        n, d = x.shape
+        d3 = np.full((n, d), np.nan)
+        d3[3:] = np.abs(x[3:] - 3 * x[2:-1] + 3 * x[1:-2] - x[:-3])
+        steps = np.full((n, d), np.nan)
+        steps[1:] = np.abs(np.diff(x, axis=0))
+        moving = np.where(steps > pooled.noise, steps, np.nan)
+        heights = np.zeros((n, d))
+        for i in range(1, n - 1):
+            back, fwd = x[i] - x[i - 1], x[i] - x[i + 1]
+            with np.errstate(invalid="ignore"):
+                heights[i] = np.where(back * fwd > 0, np.fmin(np.abs(back), np.abs(fwd)), 0.0)
+        heights = np.nan_to_num(heights)
+        for i in range(1, n - 1):  # steps into and out of an out-and-back are not own motion
+            moving[i, heights[i] > 0] = np.nan
+            moving[i + 1, heights[i] > 0] = np.nan
+        own_jerk = np.array([_lower_quantile(d3[:, k], 0.9) for k in range(d)])
+        own_step_jerk = np.array(
+            [
+                _lower_quantile(np.where(steps > pooled.noise, steps, np.nan)[:, k], 0.95)
+                for k in range(d)
+            ]
+        )
+        own_step = np.array([_lower_quantile(moving[:, k], 0.95) for k in range(d)])
+        limit = np.fmax(
+            base,
+            threshold
+            * np.fmax(np.nan_to_num(own_jerk), 2 * np.nan_to_num(own_step_jerk) / threshold),
+        )
+        own = np.fmax(np.nan_to_num(own_step), np.fmax(pooled.resolution, pooled.noise))
+        own = np.where(np.isfinite(pooled.step), own, np.inf)
+        hot = [False] * n
+        for i in range(n):
+            row = d3[i]
+            if np.any(row[np.isfinite(row)] > limit[np.isfinite(row)]):
+                hot[i] = True
+            if 1 <= i < n - 1:
+                back, fwd = x[i] - x[i - 1], x[i] - x[i + 1]
+                with np.errstate(invalid="ignore"):
+                    height = np.where(back * fwd > 0, np.fmin(np.abs(back), np.abs(fwd)), 0.0)
+                    if np.any(height > own_steps * own):
+                        for k in range(i, min(i + 4, n)):
+                            hot[k] = True
         events, last_stop = [], -10
         for i, h in enumerate(hot):
             if not h:
@@ -188,35 +235,47 @@ def _reference_spikes(batch, pooled, threshold):
 @given(episode_batches(max_length=60, non_finite=True), st.floats(0.5, 3.0))
 def test_jerk_spikes_match_reference_loop(batch, threshold):
     pooled = smoothness_scales(batch, scales=batch_scales(batch))
-    spikes = jerk_spikes(batch, pooled=pooled, threshold=threshold)
+    spikes = jerk_spikes(
+        batch,
+        pooled=pooled,
+        spike_magnitude=threshold,
+        **{k: v for k, v in SPIKES.items() if k not in ("spike_magnitude",)},
+    )
     got = list(
         zip(spikes.spikes.episode_position.tolist(), spikes.spikes.start_step.tolist(), strict=True)
     )
-    assert got == _reference_spikes(batch, pooled, threshold)
+    assert got == _reference_spikes(batch, pooled, threshold, SPIKES["own_steps"])
     np.testing.assert_array_equal(
         spikes.count, np.bincount([e for e, _ in got], minlength=batch.n_episodes)
     )
 
 
 def test_velocity_jump_is_flagged_and_smooth_motion_is_not():
-    # Ramp up 0.1/step to step 50, then down: v = +0.1 then −0.1, so Δv = 0.2 at step 51
-    # while the pooled fast speed (p95 of |v|) is 0.1 → jump 2 > 1. The sine's Δv ≈ 0.004.
-    x = np.concatenate([0.1 * np.arange(51), 5.0 - 0.1 * np.arange(1, 50)])
-    result = velocity_discontinuities(batch_from_episodes([x, _smooth(100)[:, 0]]))
-    assert result.count.tolist() == [1, 0]
-    assert (result.ranges.start_step[0], result.ranges.stop_step[0]) == (51, 52)
-    assert result.rate[0] == pytest.approx(1 / 98)  # 100 steps → 98 step pairs
+    # Steps of 0.1 with one step of 1.0 at step 51: v = 1 except 10 there (step units), so
+    # Δv = 9 at steps 51 and 52 against a fast speed (own p95 of ‖v‖) of 1 → 9 > 6. The
+    # sine's Δv is a small fraction of its own speed.
+    steps = np.full(99, 0.1)
+    steps[50] = 1.0
+    x = np.concatenate([[0.0], np.cumsum(steps)])
+    result = velocity_discontinuities(batch_from_episodes([x]), **JUMPS)
+    assert result.count.tolist() == [2]
+    assert (result.ranges.start_step[0], result.ranges.stop_step[0]) == (51, 53)
+    assert result.rate[0] == pytest.approx(2 / 98)  # 100 steps → 98 step pairs
+    smooth = velocity_discontinuities(batch_from_episodes([_smooth(100)[:, 0]]), **JUMPS)
+    assert smooth.count.tolist() == [0]
 
 
 @given(episode_batches(max_length=50, non_finite=True), st.floats(0.05, 2.0))
 def test_velocity_discontinuities_match_reference_loop(batch, threshold):
     pooled = smoothness_scales(batch, scales=batch_scales(batch))
-    result = velocity_discontinuities(batch, pooled=pooled, threshold=threshold)
+    result = velocity_discontinuities(batch, pooled=pooled, jump_speed=threshold)
     for e in range(batch.n_episodes):
         x = batch.action[batch.episode_rows(e)].astype(np.float64)
         x[~np.isfinite(x)] = np.nan
         v = np.diff(x, axis=0) / pooled.step
-        jump = np.linalg.norm(np.diff(v, axis=0), axis=1) / pooled.speed
+        own_speed = _lower_quantile(np.linalg.norm(v, axis=1), 0.95)
+        scale = max(pooled.speed, 0.0 if np.isnan(own_speed) else own_speed)
+        jump = np.linalg.norm(np.diff(v, axis=0), axis=1) / scale
         finite = jump[np.isfinite(jump)]
         assert result.count[e] == np.sum(finite > threshold)
         if finite.size:
@@ -236,8 +295,8 @@ def test_permutation_and_concatenation(a, b):
     kernels = {
         "ldlj": lambda x: ldlj(x, scales=scales),
         "ldlj_windowed": lambda x: ldlj_windowed(x, scales=scales, window_s=1.0),
-        "spikes": lambda x: jerk_spikes(x, pooled=pooled).rate,
-        "velocity": lambda x: velocity_discontinuities(x, pooled=pooled).rate,
+        "spikes": lambda x: jerk_spikes(x, pooled=pooled, **SPIKES).rate,
+        "velocity": lambda x: velocity_discontinuities(x, pooled=pooled, **JUMPS).rate,
     }
     order = np.random.default_rng(a.n_episodes).permutation(a.n_episodes)
     for name, kernel in kernels.items():
@@ -250,8 +309,12 @@ def test_options_and_columns_are_validated():
     batch = batch_from_episodes([_smooth(20)])
     with pytest.raises(OptionError, match="window_s must be > 0 seconds; found 0"):
         ldlj_windowed(batch, window_s=0)
-    with pytest.raises(OptionError, match="threshold must be > 0; found -1"):
-        jerk_spikes(batch, threshold=-1)
+    with pytest.raises(OptionError, match="spike_magnitude and own_steps must be > 0"):
+        jerk_spikes(
+            batch,
+            spike_magnitude=-1,
+            **{k: v for k, v in SPIKES.items() if k not in ("spike_magnitude",)},
+        )
     with pytest.raises(SchemaError, match="expected a per-step column 'force'"):
         ldlj(batch, column="force")
 
@@ -272,7 +335,9 @@ def test_real_g1_teleop_has_few_jerk_spikes():
         fps_hz=30.0,
         timestamps_synthesized=True,
     )
-    spikes = jerk_spikes(batch)
+    spikes = jerk_spikes(batch, **SPIKES)
     # measured 0.15% events per step (100 episodes, 35,965 steps); clean ceiling 0.5%
     assert spikes.rate.mean() < 0.005
-    assert spikes.count.sum() > 0  # fast hand closures do exceed 10× the bulk jerk
+    # fast hand closures exceed 10x the bulk jerk, yet stay below the production 30x
+    assert np.nanmax(spikes.jerk_magnitude) > 10
+    assert spikes.count.sum() == 0

@@ -16,6 +16,7 @@ from calibra_engine.metrics.task import (
     idle_segments,
     truncated,
 )
+from tests.metrics.production import IDLE
 from tests.strategies import batch_from_episodes, batch_scales, episode_batches
 
 
@@ -117,7 +118,7 @@ def test_truncated_checks_short_shape():
 def test_idle_start_and_end_steps():
     # still for 5 steps, moves from step 5 to 14, still for 6 steps (21 steps total).
     x = np.concatenate([np.zeros(5), np.arange(1.0, 11.0), np.full(6, 10.0)])
-    idle = idle_segments(batch_from_episodes([x, np.ones(4)], fps_hz=10.0))
+    idle = idle_segments(batch_from_episodes([x, np.ones(4)], fps_hz=10.0), **IDLE)
     # first moving interval is 4→5, so steps 0..3 are trimmable (step 4 starts the motion);
     # last moving interval is 13→14, so steps 15..20 (6) are trimmable.
     assert idle.idle_start_steps.tolist() == [4, 4]  # never-moving episode: all 4 steps
@@ -135,7 +136,7 @@ def test_idle_threshold_must_be_non_negative():
 @given(episode_batches(max_length=50, non_finite=True))
 def test_idle_matches_reference_loop(batch):
     scales = batch_scales(batch)
-    idle = idle_segments(batch, scales=scales)
+    idle = idle_segments(batch, scales=scales, **IDLE)
     for e in range(batch.n_episodes):
         x = batch.action[batch.episode_rows(e)].astype(np.float64)
         x[~np.isfinite(x)] = np.nan
@@ -159,8 +160,8 @@ def test_permutation_and_concatenation(a, b):
     kernels = {
         "density": lambda x: gripper_events(x, scales=scales, pooled=pooled).contact_density,
         "grasps": lambda x: gripper_events(x, scales=scales, pooled=pooled).grasp_event_rate,
-        "idle": lambda x: idle_segments(x, scales=scales).idle_start_steps,
-        "idle_end": lambda x: idle_segments(x, scales=scales).idle_end_s,
+        "idle": lambda x: idle_segments(x, scales=scales, **IDLE).idle_start_steps,
+        "idle_end": lambda x: idle_segments(x, scales=scales, **IDLE).idle_end_s,
         "final": lambda x: (
             truncated(
                 x,
@@ -184,7 +185,7 @@ def test_non_finite_actions_never_warn(batch):
     # pytest turns warnings into errors: every kernel runs clean on NaN/inf data
     short, _ = episode_length_flags(batch.lengths)
     assert truncated(batch, short=short).truncated.shape == (batch.n_episodes,)
-    assert idle_segments(batch).idle_start_steps.shape == (batch.n_episodes,)
+    assert idle_segments(batch, **IDLE).idle_start_steps.shape == (batch.n_episodes,)
     assert gripper_events(batch).contact_density.shape == (batch.n_episodes,)
 
 
