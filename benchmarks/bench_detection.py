@@ -4,7 +4,7 @@
 
 Every shared real dataset (``../shared/datasets``, or ``$CALIBRA_DATA_DIR``) goes through
 transforms that do not change what the data *is* — quantizing actions to 0.1 and 1 unit,
-radians <-> degrees, an appended static arm (constant dims plus float32 noise), halving the
+radians <-> degrees, an appended static arm (constant dims with ±1 ULP float32 flicker), halving the
 frame rate, shuffling episode order, a float64 pipeline (one-ULP float32 rounding noise),
 random 30% subsets — and for each dataset x transform it measures:
 
@@ -94,11 +94,13 @@ def _unit_change(batch, rng, units):
 
 
 def _static_arm(batch, rng, units):
-    """Six appended dims: fixed values plus float32-level read-back noise (a still arm)."""
+    """Six appended dims: fixed values with float32 flicker (±1 ULP on half the steps)."""
     n_dims = 6
     level = rng.uniform(-2.0, 2.0, n_dims) * np.nanmax(np.abs(batch.action)).clip(1e-3)
-    noise = rng.normal(0.0, 1e-6, (batch.n_steps, n_dims)) * np.maximum(np.abs(level), 1.0)
-    static = (level + noise).astype(np.float32)
+    static = np.repeat(level[None, :].astype(np.float32), batch.n_steps, axis=0)
+    flicker = rng.random(static.shape) < 0.5
+    toward = np.where(rng.random(static.shape) < 0.5, np.inf, -np.inf).astype(np.float32)
+    static[flicker] = np.nextafter(static[flicker], toward[flicker])
     names = (*batch.action_names, *(f"static_{k}" for k in range(n_dims)))
     action = np.concatenate([batch.action, static], axis=1)
     return Transformed(_with_action(batch, action, action_names=names), np.arange(batch.n_episodes))
@@ -181,8 +183,11 @@ def _verdicts(batch: EpisodeBatch) -> tuple[np.ndarray, list[set[str]]]:
 
 
 def _range_scale(action: np.ndarray) -> np.ndarray:
-    q25, q75 = np.nanpercentile(action.astype(np.float64), [25, 75], axis=0)
-    return np.where(q75 > q25, q75 - q25, 1.0)
+    """IQR per dim, else the full range (a still dim gets still-sized faults), else 1."""
+    values = action.astype(np.float64)
+    q25, q75 = np.nanpercentile(values, [25, 75], axis=0)
+    full = np.nanmax(values, axis=0) - np.nanmin(values, axis=0)
+    return np.where(q75 > q25, q75 - q25, np.where(full > 0, full, 1.0))
 
 
 def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], seed: int):

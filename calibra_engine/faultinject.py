@@ -63,6 +63,13 @@ class Injected:
     kind: str
 
 
+def _rounding(a: NDArray) -> NDArray[np.float64]:
+    """Per-dim float32 rounding floor: changes this small are not motion (metrics.scales)."""
+    from calibra_engine.metrics.scales import noise_floor
+
+    return noise_floor(a)
+
+
 def _jerk_spikes(a, t, rng, scale, twin):
     n = a.shape[0]
     n_spikes = 3
@@ -79,7 +86,7 @@ def _small_jerk_spikes(a, t, rng, scale, twin):
     n = a.shape[0]
     steps = np.abs(np.diff(a.astype(np.float64), axis=0))
     largest = steps.max(axis=0)
-    moving = np.flatnonzero(largest > 0)
+    moving = np.flatnonzero(largest > _rounding(a))
     if moving.size == 0:
         return _jerk_spikes(a, t, rng, scale, twin)
     relative = np.ptp(a[:, moving].astype(np.float64), axis=0) / scale[moving]
@@ -148,7 +155,7 @@ def _nan_values(a, t, rng, scale, twin):
 
 
 def _dead_dimension(a, t, rng, scale, twin):
-    moving = np.flatnonzero(np.ptp(a, axis=0) > 0)
+    moving = np.flatnonzero(np.ptp(a.astype(np.float64), axis=0) > _rounding(a))
     dim = int(rng.choice(moving)) if moving.size else 0
     a = a.copy()
     a[:, dim] = a[0, dim]

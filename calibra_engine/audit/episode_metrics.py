@@ -12,7 +12,7 @@ from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.metrics import faults, smoothness, task, temporal
 from calibra_engine.metrics._segments import StepRanges, segment_max
 from calibra_engine.metrics.scales import (
-    RANGE_FLOOR_QUANTA,
+    DEAD_MIN_RANGE_QUANTA,
     DatasetScales,
     dataset_scales,
     nan_median_rows,
@@ -225,7 +225,7 @@ def _dead(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> NDArray
     typical = np.full(moves.shape[1], np.inf)
     if ref.typical_episode_range is not None:
         typical = np.nan_to_num(ref.typical_episode_range, nan=0.0)
-    coarse = typical < RANGE_FLOOR_QUANTA * resolution  # motion of < 10 quanta: see faults
+    coarse = typical < DEAD_MIN_RANGE_QUANTA * resolution  # motion of < 5 quanta: see faults
     return (
         constant
         & (others >= min_episodes - 1)

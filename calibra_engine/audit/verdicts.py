@@ -103,8 +103,14 @@ def _claim_flags(
         if fail_threshold is not None and item.exceeds(value, fail_threshold):
             severity = "FAIL"
         context = _context(metrics, batch, position)
+        parameters = dict(getattr(item, "parameters", {}))  # advice templates read {jump_speed}...
         message = fill_advice(
-            item.advice, value=value, threshold=threshold, fail_threshold=fail_threshold, **context
+            item.advice,
+            **parameters,
+            value=value,
+            threshold=threshold,
+            fail_threshold=fail_threshold,
+            **context,
         )
         flags[position] = Flag(
             kind=kind,

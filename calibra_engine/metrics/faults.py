@@ -29,7 +29,7 @@ from calibra_engine.metrics.fingerprint import (
     trajectory_fingerprint,
 )
 from calibra_engine.metrics.scales import (
-    RANGE_FLOOR_QUANTA,
+    DEAD_MIN_RANGE_QUANTA,
     DatasetScales,
     dataset_scales,
     nan_median_rows,
@@ -350,8 +350,9 @@ def dead_dimensions(
     max − min within the float32 rounding floor (``scales.noise``), so one-ULP flicker of a
     disconnected channel still reads as constant. A dimension whose typical per-episode
     motion (median range over the episodes where it moves) spans fewer than
-    ``RANGE_FLOOR_QUANTA`` quanta is never called dead: at that resolution an episode that
-    moves it less than one quantum is expected (a 0.5° motion recorded in 1° steps).
+    ``DEAD_MIN_RANGE_QUANTA`` (5) quanta is never called dead: at that resolution an episode
+    that moves it less than one quantum is expected (a 2° motion recorded in 1° steps), while
+    for a dim that typically spans 5 quanta a still episode is a 5x outlier.
 
     Parameters
     ----------
@@ -403,7 +404,7 @@ def dead_dimensions(
         & ~dataset_dead[None, :]
         & (n_others >= min_episodes - 1)
         & (others_rate >= moving_rate_min)
-        & (typical >= RANGE_FLOOR_QUANTA * resolution)[None, :]
+        & (typical >= DEAD_MIN_RANGE_QUANTA * resolution)[None, :]
     )
     return DeadDimensions(
         is_constant, is_dead, is_dead.sum(axis=1).astype(np.int64), dataset_dead, moving_rate

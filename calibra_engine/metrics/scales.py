@@ -29,6 +29,7 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics._segments import step_diff, step_episode
 
 __all__ = [
+    "DEAD_MIN_RANGE_QUANTA",
     "NOISE_ULPS",
     "RANGE_FLOOR_QUANTA",
     "RESOLUTION_QUANTILE",
@@ -45,6 +46,7 @@ __all__ = [
 NOISE_ULPS = 4.0  # changes up to 4 float32 ULPs at the dimension's magnitude are rounding
 RESOLUTION_QUANTILE = 0.05  # low quantile of moving step sizes = the quantum of quantized data
 RANGE_FLOOR_QUANTA = 10.0  # a range scale spans at least 10 quanta (one tick is <= 10% of it)
+DEAD_MIN_RANGE_QUANTA = 5.0  # a dim typically moving < 5 quanta per episode is never "dead"
 
 
 @dataclass(frozen=True)

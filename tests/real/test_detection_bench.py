@@ -1,0 +1,92 @@
+"""The detection bench's targets on the shared real datasets (a smaller, seeded subset).
+
+``benchmarks/bench_detection.py`` runs the full grid; these tests pin the issue #11 targets on
+cells small enough for CI: clean-verdict change <= 2 points under transforms a clean dataset
+must survive, per-kind recall >= 95% of injected faults, <= 1% untouched-verdict change, and
+watch (prefix reference) agreement >= 95%. A cell that misses a target today is an
+``xfail(strict=True)`` carrying its measured number, so fixing it turns the test red until
+the mark is removed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmarks import bench_detection as bench
+from calibra_engine.faultinject import FAULT_KINDS
+from tests.conftest import shared_dataset
+
+pytestmark = pytest.mark.real_data
+
+DATASETS = ("g1_inspire", "piper_pickplace", "so101_bimanual_cloth", "so101_record_test")
+CLEAN_TRANSFORMS = (
+    "quantize_0.1",
+    "quantize_1",
+    "rad<->deg",
+    "static_arm",
+    "half_fps",
+    "shuffle",
+    "float64_ulp",
+    "subset_30%",
+)
+# cells that miss a target today, with the measured value (see docs/detection.md)
+KNOWN_MISSES: dict[tuple[str, str, str], str] = {}
+
+
+def _maybe_xfail(dataset: str, transform: str, measure: str) -> None:
+    reason = KNOWN_MISSES.get((dataset, transform, measure))
+    if reason:
+        pytest.xfail(reason)  # pragma: no cover - documented miss
+
+
+_CACHE: dict = {}
+
+
+def _loaded(name: str):
+    if name not in _CACHE:
+        shared_dataset(bench.DATASETS[name][0])  # skip (or fail under CI) when absent
+        batch = bench.load(name)
+        units = bench.DATASETS[name][1]
+        base, _ = bench._verdicts(bench._identity(batch, None, units).batch)
+        _CACHE[name] = (batch, units, base)
+    return _CACHE[name]
+
+
+@pytest.mark.parametrize("transform", CLEAN_TRANSFORMS)
+@pytest.mark.parametrize("dataset", DATASETS)
+def test_clean_verdicts_survive_the_transform(dataset, transform):
+    batch, units, base = _loaded(dataset)
+    if not bench.applies(transform, units):
+        pytest.skip(f"{transform} does not apply to {units} data")
+    row = bench.run_cell(batch, base, transform, units, subset_rounds=3, faults=False, watch=False)
+    if (dataset, transform, "clean") in KNOWN_MISSES:
+        _maybe_xfail(dataset, transform, "clean")
+    assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"], row
+
+
+@pytest.mark.parametrize("transform", ("identity", "quantize_0.1", "static_arm"))
+@pytest.mark.parametrize("dataset", DATASETS[:3])
+def test_injected_faults_are_found_and_leave_the_others_alone(dataset, transform):
+    batch, units, _ = _loaded(dataset)
+    moved = bench.TRANSFORMS[transform](batch, np.random.default_rng(0), units).batch
+    verdicts, _ = bench._verdicts(moved)
+    tally = bench.fault_rounds(moved, verdicts, per_kind=2, seed=1)
+    recall = {k: tally.hits[k] / tally.totals[k] for k in FAULT_KINDS if tally.totals[k]}
+    missed = {k: r for k, r in recall.items() if r < bench.TARGETS["recall"]}
+    changed = 100.0 * tally.changed / tally.untouched
+    if missed:
+        _maybe_xfail(dataset, transform, "recall")
+    assert not missed, (missed, tally.misses)
+    if changed > bench.TARGETS["untouched_change_pct"]:
+        _maybe_xfail(dataset, transform, "untouched")
+    assert changed <= bench.TARGETS["untouched_change_pct"], (tally.changed, tally.untouched)
+
+
+@pytest.mark.parametrize("dataset", DATASETS[:3])
+def test_watch_agrees_with_the_full_audit(dataset):
+    batch, _, base = _loaded(dataset)
+    agree = bench.watch_agreement(batch, base, max_samples=12)
+    if agree < bench.TARGETS["watch"]:
+        _maybe_xfail(dataset, "identity", "watch")
+    assert agree >= bench.TARGETS["watch"], agree
