@@ -24,8 +24,8 @@ from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.claims import load_claims
 from calibra_engine.cli import main
 from calibra_engine.errors import DatasetError, OptionError
-from calibra_engine.formats.lerobot import load_lerobot
-from calibra_engine.formats.lerobot_chunks import plan_lerobot
+from calibra_engine.formats.lerobot.chunks import plan_lerobot
+from calibra_engine.formats.lerobot.read import load_lerobot
 from tests.fault_injector import inject_faults, plan_injections
 from tests.formats.lerobot_fixtures import write_lerobot_v3, write_lerobot_v21
 

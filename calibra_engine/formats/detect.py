@@ -14,13 +14,13 @@ from pathlib import Path
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import FormatNotRecognizedError, OptionError
-from calibra_engine.formats._paths import relative_name, require_exists, walk_files
+from calibra_engine.formats.paths import relative_name, require_exists, walk_files
 
 __all__ = ["FORMATS", "detect_format", "load_dataset"]
 
 #: Format name -> (module, loader function); modules are imported only when used.
 FORMATS: dict[str, tuple[str, str]] = {
-    "lerobot": ("calibra_engine.formats.lerobot", "load_lerobot"),
+    "lerobot": ("calibra_engine.formats.lerobot.read", "load_lerobot"),
     "hdf5": ("calibra_engine.formats.hdf5", "load_hdf5"),
     "mcap": ("calibra_engine.formats.mcap", "load_mcap"),
     "rlds": ("calibra_engine.formats.rlds", "load_rlds"),

@@ -12,13 +12,14 @@ from typing import Any
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
 from calibra_engine.errors import CalibraError, DatasetError
-from calibra_engine.report import EpisodeResult
+from calibra_engine.reports import EpisodeResult
 from calibra_engine.watch.advice import operator_line
 from calibra_engine.watch.completeness import FileGate
+from calibra_engine.watch.episode_source import EpisodeRead
 from calibra_engine.watch.log import EpisodeLog
 from calibra_engine.watch.observer import ChangeFeed, start_observer
 from calibra_engine.watch.scorer import IncrementalScorer, WatchSummary
-from calibra_engine.watch.sources import EpisodeRead, detect_layout, make_source
+from calibra_engine.watch.sources import detect_layout, make_source
 
 __all__ = ["ScoredEpisode", "WatchOptions", "Watcher"]
 
@@ -63,7 +64,7 @@ class ScoredEpisode:
 
     def to_record(self) -> dict[str, Any]:
         """The JSON log record (docs/watch.md)."""
-        from calibra_engine.report import _number
+        from calibra_engine.reports.report import _number
 
         return {
             "source": self.source,

@@ -15,7 +15,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
-from calibra_engine.formats.lerobot import is_lerobot, load_lerobot
+from calibra_engine.formats.detect import detect_format
+from calibra_engine.formats.lerobot.read import load_lerobot
 from tests.formats.lerobot_fixtures import write_lerobot_v3, write_lerobot_v21
 
 
@@ -60,7 +61,7 @@ def test_v3_round_trip_single_file(tmp_path):
     assert batch.state_names == tuple(f"s{i}" for i in range(9))
     assert (batch.source.format, batch.source.version) == ("lerobot", "v3.0")
     assert batch.warnings == ()
-    assert is_lerobot(root)
+    assert detect_format(root) == "lerobot"
 
 
 def test_v21_round_trip_list_double_columns(tmp_path):
@@ -75,7 +76,13 @@ def test_v21_round_trip_list_double_columns(tmp_path):
     np.testing.assert_array_equal(batch.timestamp_s[5:8], np.arange(3) / 20)  # exact in float64
     assert batch.fps_hz == 20.0
     assert batch.source.version == "v2.1"
-    assert batch.warnings == ()
+    # as in so101_bimanual_cloth, info.json says float32 over list<double> data: a warning
+    assert batch.warnings == (
+        "info.json declares features['action'] dtype 'float32'; the data stores float64 "
+        "(using the data)",
+        "info.json declares features['observation.state'] dtype 'float32'; the data stores "
+        "float64 (using the data)",
+    )
 
 
 def test_v3_many_files_gapped_episode_indices(tmp_path):
@@ -293,7 +300,6 @@ def test_loading_never_modifies_input(tmp_path):
 def test_missing_info_json(tmp_path):
     root = write_lerobot_v21(tmp_path / "ds", ACTIONS)
     (root / "meta" / "info.json").unlink()
-    assert not is_lerobot(root)
     with pytest.raises(DatasetError, match=r"meta/info.json is missing.*'data/', 'meta/'"):
         load_lerobot(root)
 

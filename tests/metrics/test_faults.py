@@ -276,13 +276,23 @@ def test_dead_dimensions_match_reference_loop(batch, data):
     for action in actions:
         if data.draw(st.booleans()):
             action[:, data.draw(st.integers(0, action.shape[1] - 1))] = 1.0
-    result = dead_dimensions(batch_from_episodes(actions), **DEAD)
-    constant = np.array([np.ptp(a, axis=0) == 0 for a in actions])
-    moving = ~constant
+    faulty = batch_from_episodes(actions)
+    result = dead_dimensions(faulty, **DEAD)
+    scales = dataset_scales(faulty)
+    noise = 4 * np.spacing(np.abs(faulty.action).max(axis=0)).astype(np.float64)
+    ranges = np.array([np.ptp(a.astype(np.float64), axis=0) for a in actions])
+    constant, moving = ranges <= noise, ranges > noise
+    typical = np.array(
+        [
+            np.median(ranges[moving[:, d], d]) if moving[:, d].any() else np.nan
+            for d in range(ranges.shape[1])
+        ]
+    )
+    fine = typical >= 5 * np.nan_to_num(scales.action_resolution, nan=0.0)
+    dead_everywhere = np.ptp(np.concatenate(actions).astype(np.float64), axis=0) <= noise
     for e in range(len(actions)):
         others = np.delete(moving, e, axis=0).mean(axis=0)
-        dead_everywhere = np.ptp(np.concatenate(actions), axis=0) == 0
-        expected = constant[e] & ~dead_everywhere & (others >= 0.9)
+        expected = constant[e] & ~dead_everywhere & (others >= DEAD["moving_rate_min"]) & fine
         np.testing.assert_array_equal(result.is_dead[e], expected)
 
 
