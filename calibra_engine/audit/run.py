@@ -23,7 +23,14 @@ from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.errors import OptionError
 from calibra_engine.reports import DiagnosticReport
 
-__all__ = ["AuditReference", "audit_batch", "audit_path", "dataset_facts", "measure_reference"]
+__all__ = [
+    "AuditReference",
+    "audit_batch",
+    "audit_path",
+    "dataset_facts",
+    "measure_reference",
+    "static_warnings",
+]
 
 
 def dataset_facts(batch: EpisodeBatch) -> dict:
@@ -42,6 +49,18 @@ def dataset_facts(batch: EpisodeBatch) -> dict:
         "state_names": list(batch.state_names) if batch.state is not None else [],
         "warnings": list(batch.warnings),
     }
+
+
+def static_warnings(reference: AuditReference, action_names: tuple[str, ...]) -> list[str]:
+    """One dataset warning naming the action dims that never move in the reference (or none)."""
+    static = np.flatnonzero(reference.static_dims)
+    if not static.size:
+        return []
+    names = [action_names[d] if d < len(action_names) else f"action_{d}" for d in static]
+    return [
+        f"{static.size} static action dimension(s) never move beyond float32 rounding: "
+        f"{', '.join(names)} (reported here once, not as a per-episode fault)"
+    ]
 
 
 def audit_batch(
@@ -101,7 +120,9 @@ def audit_batch(
             coverage_summaries(batch, scales=reference.scales, n_resamples=n_resamples, rng=rng)
         )
     return DiagnosticReport(
-        dataset=dataset_facts(batch),
+        dataset=_with_warnings(
+            dataset_facts(batch), static_warnings(reference, batch.action_names)
+        ),
         metrics=summaries,
         episodes=scored.episodes,
         per_episode=values,
@@ -110,6 +131,11 @@ def audit_batch(
         calibra_version=__version__,
         duplicate_groups=scored.groups,
     )
+
+
+def _with_warnings(facts: dict, warnings: list[str]) -> dict:
+    facts["warnings"] = [*facts["warnings"], *warnings]
+    return facts
 
 
 def audit_path(

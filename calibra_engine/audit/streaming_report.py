@@ -106,9 +106,13 @@ def _duplicate_links(table: _Table, context: ChunkContext) -> DuplicateLinks:
 
 
 def _facts(
-    sample: EpisodeBatch, table: _Table, source: EpisodeSource, streaming: Mapping[str, object]
+    sample: EpisodeBatch,
+    table: _Table,
+    source: EpisodeSource,
+    context: ChunkContext,
+    streaming: Mapping[str, object],
 ) -> dict:
-    from calibra_engine.audit.run import dataset_facts
+    from calibra_engine.audit.run import dataset_facts, static_warnings
 
     facts = dataset_facts(sample)
     facts.update(
@@ -120,6 +124,7 @@ def _facts(
             *table.warnings,
             *source.final_warnings(table.episode_index, table.lengths),
             *source_schema_warnings(source, sample),
+            *static_warnings(context.reference, tuple(sample.action_names)),
         ],
         streaming=dict(streaming),
     )
@@ -206,7 +211,7 @@ def gathered_report(
         table.moments, n_resamples=n_resamples, rng=rng
     )
     return DiagnosticReport(
-        dataset=_facts(sample, table, source, streaming),
+        dataset=_facts(sample, table, source, context, streaming),
         metrics=metric_summaries,
         episodes=scored.episodes,
         per_episode=values,

@@ -45,13 +45,19 @@ def test_ties_keep_the_lower_position():
 
 
 def test_when_the_copy_comes_first_the_clean_original_is_kept():
-    # demo episode 37 is a noisy, jerky near-copy of clean episode 3: put the copy first
+    # demo episode 37 is a noisy near-copy of clean episode 3: put the copy first and give it
+    # a clock gap of 5 frames (timestamps only, so its action fingerprint is unchanged)
     batch = load_dataset(DEMO)
     order = np.r_[37, np.delete(np.arange(batch.n_episodes), 37)]
     moved = replace(batch.select(order), episode_index=np.asarray(batch.episode_index)[order])
+    timestamp_s = np.array(moved.timestamp_s)
+    rows = moved.episode_rows(0)
+    timestamp_s[rows.start + 50 : rows.stop] += 5 / moved.fps_hz
+    moved = replace(moved, timestamp_s=timestamp_s)
     report = audit_batch(moved, claims=CLAIMS, n_resamples=10)
     by_index = {e.episode_index: e for e in report.episodes}
     assert by_index[3].verdict == "PASS"
+    assert {f.kind for f in by_index[37].flags} == {"near_duplicate", "dropped_frames"}
     (flag,) = [f for f in by_index[37].flags if f.kind == "near_duplicate"]
     assert flag.duplicate_of == 3
     assert flag.message.startswith("near-copy of episode 3 ")
@@ -62,6 +68,11 @@ def test_when_the_copy_comes_first_the_clean_original_is_kept():
     ]
     assert report.per_episode["is_duplicate"][0] == 1.0  # position 0 is episode 37
     assert report.per_episode["is_duplicate"][order.tolist().index(3)] == 0.0
+    # without the gap the two tie on their other flags and the lower position (37) is kept
+    tied = audit_batch(
+        replace(moved, timestamp_s=np.asarray(batch.select(order).timestamp_s)), n_resamples=10
+    )
+    assert (37, (37, 3)) in [(g.kept, g.members) for g in tied.duplicate_groups]
 
 
 def test_the_search_radius_is_the_claim_threshold():
