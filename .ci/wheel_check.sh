@@ -57,4 +57,9 @@ grep -q "episodes" audit.txt || { echo "wheel check: audit printed no report"; e
 grep -q "smoothness.jerk_spike_rate" claims.txt || { echo "wheel check: claims list is empty"; exit 1; }
 "$work/venv/bin/calibra" inspect --save demo.rrd > inspect.txt
 test -s demo.rrd || { echo "wheel check: inspect --save wrote no recording"; exit 1; }
-echo "wheel check: ok (audit, claims, inspect --save from the installed wheel)"
+# profiles are not written into the installed package
+if "$work/venv/bin/calibra" profile "$demo" --name wheel_check 2> profile.txt; then
+    echo "wheel check: profile wrote into the installed package"; exit 1
+fi
+grep -q "package data" profile.txt || { cat profile.txt; exit 1; }
+echo "wheel check: ok (audit, claims, inspect --save, profile refusal from the installed wheel)"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from calibra_engine.errors import CalibraError
 
-__all__ = ["data_dir", "demo_dir"]
+__all__ = ["data_dir", "demo_dir", "is_packaged"]
 
 # name -> where the repository keeps it, relative to the repository root
 _SOURCE_TREE = {"claims": Path("claims"), "demo": Path("assets") / "demo"}
@@ -41,6 +41,24 @@ def data_dir(name: str) -> Path:
         ``name`` is not a shipped data set, or the package is installed in a form that has
         no file-system path (a zip import).
     """
+    packaged = _packaged(name)
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[1] / _SOURCE_TREE[name]
+
+
+def is_packaged(name: str) -> bool:
+    """True when ``name`` resolves to the installed package's copy, not to a checkout.
+
+    Raises
+    ------
+    CalibraError
+        As :func:`data_dir`.
+    """
+    return _packaged(name).is_dir()
+
+
+def _packaged(name: str) -> Path:
     if name not in _SOURCE_TREE:
         raise CalibraError(f"unknown shipped data {name!r}; expected one of {sorted(_SOURCE_TREE)}")
     packaged = resources.files("calibra_engine").joinpath("_data", name)
@@ -49,9 +67,7 @@ def data_dir(name: str) -> Path:
             f"calibra is installed without a file-system path ({packaged}); install it as a "
             "regular wheel (pip install calibra), not as a zip"
         )
-    if packaged.is_dir():
-        return packaged
-    return Path(__file__).resolve().parents[1] / _SOURCE_TREE[name]
+    return packaged
 
 
 def demo_dir() -> Path:

@@ -58,3 +58,18 @@ def test_the_claims_directory_can_be_overridden(monkeypatch, tmp_path):
 def test_unknown_shipped_data_is_an_error():
     with pytest.raises(CalibraError, match="unknown shipped data 'profiles'"):
         data_dir("profiles")
+
+
+def test_profile_refuses_to_write_into_an_installed_package(monkeypatch, tmp_path, capsys):
+    from calibra_engine import package_data
+    from calibra_engine.cli import main
+
+    (tmp_path / "claims" / "profiles").mkdir(parents=True)  # as a wheel's _data/claims
+    monkeypatch.setattr(package_data, "_packaged", lambda name: tmp_path / name)
+    monkeypatch.delenv("CALIBRA_CLAIMS_DIR", raising=False)
+    assert package_data.is_packaged("claims")
+    assert main(["profile", str(ROOT / "assets" / "demo"), "--name", "demo"]) == 2
+    err = capsys.readouterr().err
+    assert "claims of this calibra install are package data" in err
+    assert "pass --out-dir DIR" in err
+    assert list((tmp_path / "claims" / "profiles").iterdir()) == []

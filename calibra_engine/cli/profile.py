@@ -59,6 +59,22 @@ def _relative_source(path: str) -> str:
     return path
 
 
+def _check_out_dir(out_dir: str | None) -> None:
+    """Refuse to write profiles into an installed package (a wheel's copy of claims/)."""
+    import os
+
+    from calibra_engine.claims import profiles_dir
+    from calibra_engine.errors import OptionError
+    from calibra_engine.package_data import is_packaged
+
+    if out_dir or os.environ.get("CALIBRA_CLAIMS_DIR") or not is_packaged("claims"):
+        return
+    raise OptionError(
+        f"the claims of this calibra install are package data ({profiles_dir()}); "
+        "pass --out-dir DIR, or set CALIBRA_CLAIMS_DIR to the claims/ of a checkout"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Audit, build the profile, write it, show what it says about each claim."""
     from calibra_engine.audit import audit_batch
@@ -69,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not _NAME.match(args.name):
         raise OptionError(f"--name must match {_NAME.pattern}; got '{args.name}'")
+    _check_out_dir(args.out_dir)
     claims = load_claims()
     batch = load_with_progress(args)
     report = audit_batch(batch, claims=claims, rng=args.seed)
