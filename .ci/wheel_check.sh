@@ -13,8 +13,13 @@ trap 'rm -rf "$work"' EXIT
 
 # build from a clean copy of the project's files: no stale build/ or egg-info from the checkout
 mkdir "$work/src"
-git -C "$repo" ls-files -z --cached --others --exclude-standard \
-    | (cd "$repo" && xargs -0 tar cf - --) | tar xf - -C "$work/src"
+if git -C "$repo" rev-parse --is-inside-work-tree >/dev/null 2>&1; then
+    git -C "$repo" ls-files -z --cached --others --exclude-standard \
+        | (cd "$repo" && xargs -0 tar cf - --) | tar xf - -C "$work/src"
+else  # not a git checkout: copy everything but build outputs
+    tar cf - -C "$repo" --exclude=./build --exclude=./dist --exclude='*.egg-info' . \
+        | tar xf - -C "$work/src"
+fi
 python -m pip wheel "$work/src" --no-deps --no-build-isolation --quiet -w "$work/dist"
 python -m venv --system-site-packages "$work/venv"
 venv_python="$work/venv/bin/python"
@@ -52,4 +57,9 @@ grep -q "episodes" audit.txt || { echo "wheel check: audit printed no report"; e
 grep -q "smoothness.jerk_spike_rate" claims.txt || { echo "wheel check: claims list is empty"; exit 1; }
 "$work/venv/bin/calibra" inspect --save demo.rrd > inspect.txt
 test -s demo.rrd || { echo "wheel check: inspect --save wrote no recording"; exit 1; }
-echo "wheel check: ok (audit, claims, inspect --save from the installed wheel)"
+# profiles are not written into the installed package
+if "$work/venv/bin/calibra" profile "$demo" --name wheel_check 2> profile.txt; then
+    echo "wheel check: profile wrote into the installed package"; exit 1
+fi
+grep -q "package data" profile.txt || { cat profile.txt; exit 1; }
+echo "wheel check: ok (audit, claims, inspect --save, profile refusal from the installed wheel)"

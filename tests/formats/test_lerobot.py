@@ -209,7 +209,9 @@ def test_only_needed_columns_are_read(tmp_path, monkeypatch):
 
     monkeypatch.setattr(pq.ParquetFile, "read", spy)
     load_lerobot(root)
-    assert read_columns == [("action", "timestamp", "frame_index", "episode_index", "task_index")]
+    data = ("action", "timestamp", "frame_index", "episode_index", "task_index")
+    episode_meta = ("episode_index", "length")  # meta/episodes/*.parquet, for the cross-check
+    assert sorted(read_columns) == sorted([data, episode_meta])
 
 
 # -- metadata that disagrees with the files --------------------------------------------------------
@@ -392,6 +394,7 @@ def test_symlink_loop_in_data_raises_without_hanging(tmp_path):
 # -- speed ----------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # 1M steps written and read twice, with a timing budget: run with the full suite
 def test_v3_million_steps_20k_episodes_adds_little_over_raw_read(tmp_path):
     # 1,000,000 steps x 7 dims in 20,000 episodes of 50 steps, one file (the real v3 layout)
     n_steps, n_episodes, n_dims = 1_000_000, 20_000, 7
