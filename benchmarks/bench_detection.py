@@ -56,6 +56,11 @@ DATASETS = {
     "robosuite": ("robosuite_v1.0.1/robosuite/models/assets/demonstrations", "delta"),
 }
 
+# robosuite ships one demo per task: five episodes of five different tasks are no dataset a
+# fault could be relative to (length fences, near copies, "moves in 90% of the others"), so
+# only the clean transforms and watch are measured there
+NO_FAULTS = {"robosuite"}
+
 TARGETS = {"clean_change_pp": 2.0, "recall": 0.95, "untouched_change_pct": 1.0, "watch": 95.0}
 DUPLICATE_KINDS = ("near_duplicate", "exact_duplicate")
 
@@ -237,7 +242,10 @@ def fault_rounds(
     rng = np.random.default_rng(seed)
     passing = np.flatnonzero(verdicts == "PASS")
     per_round = max(1, batch.n_episodes // 10)
-    queue = [k for k in FAULT_KINDS for _ in range(per_kind)]
+    kinds_here = [
+        k for k in FAULT_KINDS if not (k == "timestamp_jitter" and batch.timestamps_synthesized)
+    ]  # synthesized stamps are rebuilt from fps by the adapter: jitter cannot exist there
+    queue = [k for k in kinds_here for _ in range(per_kind)]
     rng.shuffle(queue)
     if batch.n_episodes < 3 or passing.size < 2:
         return tally
@@ -364,7 +372,13 @@ def main(argv: list[str] | None = None) -> int:
             if not applies(transform, units):
                 continue
             row = run_cell(
-                batch, base, transform, units, per_kind=per_kind, watch_samples=watch_samples
+                batch,
+                base,
+                transform,
+                units,
+                per_kind=per_kind,
+                watch_samples=watch_samples,
+                faults=name not in NO_FAULTS,
             )
             cells[f"{name}/{transform}"] = row
             print(_format_row(name, transform, row), flush=True)

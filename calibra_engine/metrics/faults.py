@@ -1,4 +1,6 @@
-"""Fault detectors: non-finite values, frozen and zeroed blocks, dead dimensions, duplicates.
+"""Fault detectors: non-finite values, frozen and zeroed blocks, dead dimensions.
+
+Duplicates (exact and near, as groups) live in :mod:`calibra_engine.audit.duplicates`.
 
 Every detector runs on all episodes at once (flat columns plus ``offsets``) and returns a
 frozen dataclass of per-episode arrays, with :class:`StepRanges` for the located faults.
@@ -24,9 +26,6 @@ from calibra_engine.metrics._segments import (
 from calibra_engine.metrics.fingerprint import (
     column_range,
     column_values,
-    exact_twins,
-    fingerprint_neighbors,
-    trajectory_fingerprint,
 )
 from calibra_engine.metrics.scales import (
     DEAD_MIN_RANGE_QUANTA,
@@ -37,12 +36,10 @@ from calibra_engine.metrics.scales import (
 
 __all__ = [
     "DeadDimensions",
-    "Duplicates",
     "FrozenBlocks",
     "NonFinite",
     "ZeroedBlocks",
     "dead_dimensions",
-    "duplicate_episodes",
     "frozen_blocks",
     "non_finite",
     "zeroed_blocks",
@@ -127,37 +124,6 @@ class DeadDimensions:
     n_dead_dims: NDArray[np.int64]
     dataset_dead: NDArray[np.bool_]
     moving_rate: NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class Duplicates:
-    """Exact and near-duplicate episodes; only the later episode of a pair is flagged.
-
-    Attributes
-    ----------
-    duplicate_of : ndarray of shape (n_episodes,), int64
-        Episode position of the earlier twin, or -1.
-    is_exact_duplicate : ndarray of shape (n_episodes,), bool
-        Bit-identical action array (and length) to ``duplicate_of``.
-    nearest_distance : ndarray of shape (n_episodes,)
-        RMS distance to the nearest other episode in fingerprint space, in units of the
-        dataset range scale; NaN where the fingerprint is non-finite.
-    nearest_position : ndarray of shape (n_episodes,), int64
-        Position of that episode, or -1.
-    near_threshold : float
-        The ``nearest_distance`` at or below which a later episode counts as a duplicate.
-    """
-
-    duplicate_of: NDArray[np.int64]
-    is_exact_duplicate: NDArray[np.bool_]
-    nearest_distance: NDArray[np.float64]
-    nearest_position: NDArray[np.int64]
-    near_threshold: float
-
-    @property
-    def is_near_duplicate(self) -> NDArray[np.bool_]:
-        """Flagged as a duplicate without being bit-identical, shape (n_episodes,)."""
-        return (self.duplicate_of >= 0) & ~self.is_exact_duplicate
 
 
 def _rate(n_flagged: NDArray[np.int64], batch: EpisodeBatch) -> NDArray[np.float64]:
@@ -408,59 +374,4 @@ def dead_dimensions(
     )
     return DeadDimensions(
         is_constant, is_dead, is_dead.sum(axis=1).astype(np.int64), dataset_dead, moving_rate
-    )
-
-
-def duplicate_episodes(
-    batch: EpisodeBatch,
-    *,
-    column: str = "action",
-    near_threshold: float,
-    scales: DatasetScales | None = None,
-    n_points: int = 32,
-) -> Duplicates:
-    """Exact duplicates (bit-identical) and near-duplicates (nearly the same trajectory).
-
-    Exact duplicates come from a 64-bit content hash per episode, confirmed element by
-    element. Near-duplicates compare :func:`trajectory_fingerprint` rows: the nearest
-    other episode's Euclidean distance divided by sqrt(n_features) (an RMS difference in
-    units of the dataset range scale). A later episode whose nearest earlier neighbour
-    (among up to 8 within ``near_threshold``) is flagged. Calibration: a copy
-    with 1% Gaussian noise per step (σ = 0.01 × range) lies at 0.008, with 2% at 0.016;
-    distinct episodes of the shared real LeRobot datasets (Unitree G1, Piper, SO-101
-    single and bimanual) lie at 0.18 or more. The radius is the claim's threshold
-    (``faults.near_duplicate_distance``), so the claim and the search cannot disagree.
-
-    Parameters
-    ----------
-    batch : EpisodeBatch
-    column : str, default="action"
-    scales : DatasetScales or None, default=None
-    near_threshold : float
-        Largest RMS fingerprint distance counted as a duplicate, in range-scale units
-        (the threshold of claim ``faults.near_duplicate_distance``).
-    n_points : int, default=32
-        Fingerprint samples per episode.
-
-    Returns
-    -------
-    Duplicates
-    """
-    if near_threshold < 0:
-        raise OptionError(f"near_threshold must be >= 0; found {near_threshold}")
-    exact_twin = exact_twins(batch, column=column)
-    fingerprints = trajectory_fingerprint(batch, n_points=n_points, column=column, scales=scales)
-    scale = np.sqrt(fingerprints.shape[1])
-    neighbors = fingerprint_neighbors(fingerprints, radius=near_threshold * scale)
-    position = neighbors.within_position
-    close = (position >= 0) & (position < np.arange(batch.n_episodes)[:, None])
-    has_near = close.any(axis=1)
-    near_twin = np.where(has_near, position[np.arange(batch.n_episodes), close.argmax(axis=1)], -1)
-    is_exact = exact_twin >= 0
-    return Duplicates(
-        duplicate_of=np.where(is_exact, exact_twin, near_twin).astype(np.int64),
-        is_exact_duplicate=is_exact,
-        nearest_distance=neighbors.nearest_distance / scale,
-        nearest_position=neighbors.nearest_position,
-        near_threshold=float(near_threshold),
     )

@@ -11,14 +11,13 @@ from calibra_engine.batch import EpisodeBatch, concat_batches, offsets_from_leng
 from calibra_engine.errors import OptionError
 from calibra_engine.metrics.faults import (
     dead_dimensions,
-    duplicate_episodes,
     frozen_blocks,
     non_finite,
     zeroed_blocks,
 )
 from calibra_engine.metrics.scales import dataset_scales
 from tests.conftest import shared_dataset
-from tests.metrics.production import DEAD, FROZEN, NEAR, ZEROED
+from tests.metrics.production import DEAD, FROZEN, ZEROED
 from tests.strategies import batch_from_episodes, episode_batches, smooth_actions
 
 
@@ -299,42 +298,6 @@ def test_dead_dimensions_match_reference_loop(batch, data):
 # -- duplicates ---------------------------------------------------------------------------
 
 
-def test_exact_and_near_duplicates_flag_only_the_later_episode():
-    rng = np.random.default_rng(40)
-    episodes = [_smooth(40 + e, 60) for e in range(8)]
-    scales = dataset_scales(batch_from_episodes(episodes))
-    episodes.append(episodes[2].copy())  # position 8: exact copy of 2
-    noise = rng.normal(size=episodes[5].shape) * 0.01 * scales.action_range
-    episodes.append(episodes[5] + noise)  # position 9: 1% noise copy of 5
-    result = duplicate_episodes(batch_from_episodes(episodes), **NEAR)
-    np.testing.assert_array_equal(result.duplicate_of, [-1] * 8 + [2, 5])
-    np.testing.assert_array_equal(result.is_exact_duplicate, [False] * 8 + [True, False])
-    np.testing.assert_array_equal(result.is_near_duplicate, [False] * 9 + [True])
-    assert result.nearest_distance[8] == 0.0 and result.nearest_position[8] == 2
-    assert 0.005 < result.nearest_distance[9] < 0.012  # 1% noise, lerp-averaged a little
-    assert result.nearest_distance[[0, 1, 3, 4, 6, 7]].min() > result.near_threshold
-    assert result.nearest_position[2] == 8 and result.nearest_position[5] == 9  # twins see twins
-
-
-def test_exact_duplicates_of_different_lengths_are_not_exact():
-    base = _smooth(50, 40)
-    result = duplicate_episodes(
-        batch_from_episodes([base, base[:39], base, _smooth(51, 40)]), **NEAR
-    )
-    np.testing.assert_array_equal(result.is_exact_duplicate, [False, False, True, False])
-    assert result.duplicate_of[2] == 0
-
-
-def test_duplicates_with_non_finite_fingerprints():
-    base = _smooth(52, 30)
-    broken = base.copy()
-    broken[-1, 0] = np.nan
-    result = duplicate_episodes(batch_from_episodes([broken, _smooth(53, 30), broken]), **NEAR)
-    np.testing.assert_array_equal(result.duplicate_of, [-1, -1, 0])  # found by the hash
-    assert np.isnan(result.nearest_distance[[0, 2]]).all()
-    np.testing.assert_array_equal(result.nearest_position, [-1, -1, -1])
-
-
 # -- real data ----------------------------------------------------------------------------
 
 
@@ -370,9 +333,7 @@ def test_real_g1_is_clean(g1_batch):
     assert not (frozen_blocks(g1_batch, scales=scales, **FROZEN).frozen_rate > 0).any()
     assert not (zeroed_blocks(g1_batch, scales=scales, **ZEROED).zeroed_rate > 0).any()
     assert not (dead_dimensions(g1_batch, **DEAD).n_dead_dims > 0).any()
-    duplicates = duplicate_episodes(g1_batch, scales=scales, **NEAR)
-    assert not (duplicates.duplicate_of >= 0).any()
-    assert duplicates.nearest_distance.min() > 5 * duplicates.near_threshold  # measured 0.19
+    assert not scales.action_static.any()  # every G1 dim moves somewhere
 
 
 @pytest.mark.real_data
@@ -387,6 +348,10 @@ def test_real_g1_injected_faults_are_found(g1_batch):
     faulty = batch_from_episodes(episodes)
     frozen = frozen_blocks(faulty, scales=scales, **FROZEN)
     assert _ranges(frozen) == [(10, start, stop)]
-    duplicates = duplicate_episodes(faulty, scales=scales, **NEAR)
-    assert np.flatnonzero(duplicates.duplicate_of >= 0).tolist() == [100]
-    assert duplicates.duplicate_of[100] == 42 and not duplicates.is_exact_duplicate[100]
+    # one-ULP flicker (a float64 pipeline saved as float32) keeps the frozen block frozen
+    flicker = faulty.action.copy()
+    flicker[::2] = np.nextafter(flicker[::2], np.float32(np.inf))
+    flickered = batch_from_episodes(
+        [flicker[faulty.episode_rows(e)] for e in range(faulty.n_episodes)]
+    )
+    assert _ranges(frozen_blocks(flickered, scales=scales, **FROZEN)) == [(10, start, stop)]
