@@ -391,13 +391,7 @@ def _own_impulses(
     resolution = np.zeros_like(pooled.step) if pooled.resolution is None else pooled.resolution
     offsets = batch.offsets
     height = impulse_heights(values, offsets)
-    # the episode's own motion: its moving steps that neither enter nor leave an
-    # out-and-back, so the impulses being judged cannot inflate the scale they are judged by
-    reversal = np.nan_to_num(height) > 0
-    touches = reversal.copy()
-    touches[1:] |= reversal[:-1]
     steps = moving_steps(values, offsets, noise)
-    steps[touches] = np.nan
     own = episode_quantile(steps, offsets, OWN_STEP_QUANTILE)
     floor = np.fmax(DITHER_IMPULSE_QUANTA * resolution, noise)
     own = np.fmax(np.nan_to_num(own, nan=0.0), floor)  # (N, d)
@@ -431,9 +425,8 @@ def jerk_spikes(
       mode after 4 episodes) from reading its ordinary motion as spikes. A 90th percentile
       is untouched by spikes on fewer than 10% of the steps.
     - **own motion**: a one-sample out-and-back (:func:`impulse_heights`) exceeds
-      ``own_steps`` x the episode's 95th-percentile moving step on that dim (steps into
-      and out of an out-and-back excluded, so impulses cannot inflate it; floored at one
-      quanta): an impulse several times an episode's largest steps is found even on a dim
+      ``own_steps`` x the episode's 95th-percentile moving step on that dim (floored at one
+      quantum; a clean out-and-back never exceeds the episode's largest step): an impulse several times an episode's largest steps is found even on a dim
       whose motion is small relative to the dataset.
 
     An impulse of height h at step i gives Δ³ = h, −3h, 3h, −h at steps i..i+3; runs of

@@ -183,15 +183,6 @@ def _reference_spikes(batch, pooled, threshold, own_steps):
         steps = np.full((n, d), np.nan)
         steps[1:] = np.abs(np.diff(x, axis=0))
         moving = np.where(steps > pooled.noise, steps, np.nan)
-        heights = np.zeros((n, d))
-        for i in range(1, n - 1):
-            back, fwd = x[i] - x[i - 1], x[i] - x[i + 1]
-            with np.errstate(invalid="ignore"):
-                heights[i] = np.where(back * fwd > 0, np.fmin(np.abs(back), np.abs(fwd)), 0.0)
-        heights = np.nan_to_num(heights)
-        for i in range(1, n - 1):  # steps into and out of an out-and-back are not own motion
-            moving[i, heights[i] > 0] = np.nan
-            moving[i + 1, heights[i] > 0] = np.nan
         own_jerk = np.array([_lower_quantile(d3[:, k], 0.9) for k in range(d)])
         own_step_jerk = np.array(
             [
