@@ -199,23 +199,29 @@ def _column_scales(values: NDArray, offsets: NDArray[np.int64]) -> dict[str, NDA
     }
 
 
-def _range_one(values: NDArray) -> tuple[float, float]:
-    """(spread, median) of one dimension: IQR, else full range; (0, 0) when empty."""
-    values = quantile_sample(values)
-    values = values[np.isfinite(values)].astype(np.float64)
-    if values.size == 0:
-        return 0.0, 0.0
-    q25, q50, q75 = np.percentile(values, [25, 50, 75])
-    spread = q75 - q25 if q75 > q25 else float(values.max() - values.min())
-    return float(spread), float(q50)
-
-
 def _range_scale(
     values: NDArray, resolution: NDArray[np.float64], static: NDArray[np.bool_]
 ) -> NDArray[np.float64]:
-    pairs = np.array([_range_one(values[:, d]) for d in range(values.shape[1])]).reshape(-1, 2)
-    spread = np.fmax(pairs[:, 0], RANGE_FLOOR_QUANTA * np.nan_to_num(resolution, nan=0.0))
-    spread = np.where(static, np.maximum(np.abs(pairs[:, 1]), 1.0), spread)
+    """IQR per dim (full range when 0), >= RANGE_FLOOR_QUANTA quanta; max(|median|, 1) if static.
+
+    One vectorized percentile call over all dims (a 10,000-D action is one call, not 10,000).
+    """
+    sample = quantile_sample(values).astype(np.float64)
+    finite = np.isfinite(sample)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN dims -> NaN, handled below
+        if finite.all():
+            q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=0)
+            low, high = sample.min(axis=0, initial=np.inf), sample.max(axis=0, initial=-np.inf)
+        else:
+            sample[~finite] = np.nan
+            q25, q50, q75 = np.nanpercentile(sample, [25, 50, 75], axis=0)
+            low, high = np.nanmin(sample, axis=0), np.nanmax(sample, axis=0)
+    spread = np.where(q75 > q25, q75 - q25, high - low)
+    spread = np.fmax(
+        np.nan_to_num(spread, nan=0.0), RANGE_FLOOR_QUANTA * np.nan_to_num(resolution, nan=0.0)
+    )
+    spread = np.where(static, np.maximum(np.abs(np.nan_to_num(q50, nan=0.0)), 1.0), spread)
     return np.where(np.isfinite(spread) & (spread > 0), spread, 1.0)
 
 
