@@ -41,6 +41,7 @@ __all__ = [
 
 JERK_QUANTILE = 0.90  # per-episode jerk scale: bulk of |Δ³a|, robust to <~2% spike-affected steps
 SPEED_QUANTILE = 0.95  # per-episode speed scale: a "fast" step of the episode
+OWN_JERK_QUANTILE = 0.50  # an episode's own jerk: median |Δ³|, robust to spikes on < 50% of rows
 OWN_STEP_QUANTILE = 0.95  # an episode's own motion: 95th percentile of its moving steps
 DITHER_JERK_QUANTA = 8.0  # |Δ³| of a one-quantum dither is <= 4 quanta; 8 allows two quanta
 LEVEL_CHANGE_JERK_STEPS = 2.0  # |Δ³| of a level change of h is 2h: one typical step is motion
@@ -416,14 +417,15 @@ def jerk_spikes(
 
     - **dataset and own jerk**: the third difference Δ³x (in *step units*, not divided by
       Δt³, so clock jitter cannot create spikes) exceeds :func:`jerk_thresholds` on some
-      dim *and* ``spike_magnitude`` x the episode's own 90th-percentile |Δ³x| there, *and*
+      dim *and* ``spike_magnitude`` x the episode's own median |Δ³x| there, *and*
       a level change of the episode's own 95th-percentile moving step (2h for a step h). The
       first is a fixed multiple of a dataset-level scale (a median over episodes), so a
       clean episode's flag probability per step does not depend on its length (unlike the
       seed's μ + 5σ of the episode's own jerk) nor on any single other episode; the second
       keeps an episode that simply moves a dim more than the reference has seen (watch
-      mode after 4 episodes) from reading its ordinary motion as spikes. A 90th percentile
-      is untouched by spikes on fewer than 10% of the steps.
+      mode after 4 episodes) from reading its ordinary motion as spikes. A median is
+      untouched by spikes on fewer than half of the steps (each spike touches 4 rows of Δ³),
+      so an episode that is mostly spikes cannot hide them in its own scale.
     - **own motion**: a one-sample out-and-back (:func:`impulse_heights`) exceeds
       ``own_steps`` x the episode's 95th-percentile moving step on that dim (floored at one
       quantum; a clean out-and-back never exceeds the episode's largest step): an impulse several times an episode's largest steps is found even on a dim
@@ -475,7 +477,7 @@ def jerk_spikes(
     third = np.abs(_third_difference(values, offsets))
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
     with np.errstate(invalid="ignore", divide="ignore"):
-        own_jerk = np.nan_to_num(episode_quantile(third, offsets, JERK_QUANTILE), nan=0.0)
+        own_jerk = np.nan_to_num(episode_quantile(third, offsets, OWN_JERK_QUANTILE), nan=0.0)
         own_step = episode_quantile(
             moving_steps(values, offsets, noise), offsets, OWN_STEP_QUANTILE
         )

@@ -183,7 +183,7 @@ def _reference_spikes(batch, pooled, threshold, own_steps):
         steps = np.full((n, d), np.nan)
         steps[1:] = np.abs(np.diff(x, axis=0))
         moving = np.where(steps > pooled.noise, steps, np.nan)
-        own_jerk = np.array([_lower_quantile(d3[:, k], 0.9) for k in range(d)])
+        own_jerk = np.array([_lower_quantile(d3[:, k], 0.5) for k in range(d)])
         own_step_jerk = np.array(
             [
                 _lower_quantile(np.where(steps > pooled.noise, steps, np.nan)[:, k], 0.95)
