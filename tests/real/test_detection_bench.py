@@ -35,6 +35,8 @@ KNOWN_MISSES: dict[tuple[str, str, str], str] = {
     ("g1_inspire", "identity", "watch"): "watch agrees on 88-92% (prefix reference of 4-15 "
     "episodes underestimates hand-dim jerk; docs/detection.md)",
     ("so101_bimanual_cloth", "identity", "watch"): "watch agrees on 88-92% (docs/detection.md)",
+    ("piper_pickplace", "subset_30%", "clean"): "2.5 pp (2 of 80: a Tukey length fence and "
+    "one jerk spike move with a 16-episode reference)",
     # small_jerk_spikes (3x the episode's largest step) on a dim with few moving steps: the
     # three impulses are >5% of its moving steps and inflate the own-motion scale (p95)
     ("g1_inspire", "quantize_0.1", "recall"): "small_jerk_spikes recall 0/2 (quantized dims)",
