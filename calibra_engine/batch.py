@@ -27,11 +27,17 @@ class DatasetSource:
         The path the user gave.
     version : str or None
         Source format version (``v2.1``, ``v3.0``, ``robosuite-1.x`` ...).
+    control : str or None
+        What the action commands, when the source declares it: ``position`` (absolute
+        targets), ``delta`` (per-step offsets, e.g. robosuite OSC) or ``velocity``; None when
+        unknown (treated as position). Under delta/velocity control an all-zero or repeated
+        command means "hold still", so frozen and zeroed blocks are not faults there.
     """
 
     format: str
     path: str
     version: str | None = None
+    control: str | None = None
 
 
 def offsets_from_lengths(lengths: Sequence[int] | NDArray[np.integer]) -> NDArray[np.int64]:

@@ -196,7 +196,16 @@ def _task(
         )
 
 
+HOLD_STILL_CONTROLS = ("delta", "velocity")
+
+
+def _no_runs(n_episodes: int) -> tuple[NDArray[np.int64], StepRanges]:
+    return np.zeros(n_episodes, np.int64), StepRanges.empty()
+
+
 def _frozen(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> faults.FrozenBlocks:
+    if batch.source.control in HOLD_STILL_CONTROLS:  # a repeated command = keep moving/holding
+        return faults.FrozenBlocks(np.zeros(batch.n_episodes), *_no_runs(batch.n_episodes))
     return faults.frozen_blocks(
         batch,
         scales=ref.scales,
@@ -248,6 +257,8 @@ def _faults(
         batch, scales=ref.scales, min_steps=int(claims.parameter("zeroed_rate", "min_steps"))
     )
     dead = _dead(batch, ref, claims)
+    if batch.source.control in HOLD_STILL_CONTROLS:  # an all-zero command = hold still
+        zeroed = faults.ZeroedBlocks(np.zeros(batch.n_episodes), *_no_runs(batch.n_episodes))
     out.values.update(
         n_non_finite_steps=bad.n_non_finite_steps.astype(np.float64),
         frozen_rate=frozen.frozen_rate,

@@ -23,6 +23,9 @@ Policies
   ``fps_hz`` the declared control frequency (robomimic ``env_kwargs.control_freq``, robosuite
   ``env_info.control_freq`` or a ``control_freq`` attribute), else robosuite's default
   ``DEFAULT_CONTROL_FREQ_HZ`` = 20 Hz with a warning.
+- Control mode: ``source.control`` is ``delta`` for OSC / IK / JOINT_POSITION controllers
+  (robosuite's default ``control_delta``), ``velocity`` for JOINT_VELOCITY and the robosuite
+  0.3 ``joint_velocities`` layout, None when undeclared or when files disagree.
 - Gripper: for a single-arm robot the last action dimension is the gripper when the action
   has one more value than the arm controller takes (OSC_POSE: 6, OSC_POSITION: 3, joint
   controllers: the robot's joint count, e.g. Panda 7); robosuite 0.3 ``gripper_actuations``
@@ -70,6 +73,7 @@ class _FileInfo:
     version: str
     fps_hz: float | None
     arm_dims: int | None
+    control: str | None = None
 
 
 @dataclass(frozen=True)
@@ -237,7 +241,32 @@ def _file_info(data: h5py.Group, demo_names: list[str]) -> _FileInfo:
         version, config = f"robosuite-{repository}", env_info
     freq = config.get("control_freq", data.attrs.get("control_freq"))
     fps_hz = float(freq) if isinstance(freq, int | float | np.number) and freq > 0 else None
-    return _FileInfo(version=version, fps_hz=fps_hz, arm_dims=_arm_dims(config))
+    control = "velocity" if version == "robosuite-0.3" else _control_mode(config)
+    return _FileInfo(version=version, fps_hz=fps_hz, arm_dims=_arm_dims(config), control=control)
+
+
+def _control_mode(config: dict) -> str | None:
+    """``delta``/``velocity``/``position`` from robosuite/robomimic ``controller_configs``.
+
+    OSC and IK controllers take per-step deltas unless ``control_delta`` is false;
+    ``JOINT_VELOCITY`` takes velocities; ``JOINT_POSITION`` takes deltas by default in
+    robosuite (``control_delta`` absent or true) — the ``input_max``/``input_min`` scaling
+    applies to an offset from the current pose. None when no controller is declared.
+    """
+    controller = config.get("controller_configs")
+    if not isinstance(controller, dict):
+        return None
+    parts = controller.get("body_parts")  # robosuite >= 1.5 composite controllers
+    if isinstance(parts, dict) and parts:
+        controller = next(iter(parts.values()))
+        if not isinstance(controller, dict):
+            return None
+    kind = str(controller.get("type", "")).upper()
+    if kind == "JOINT_VELOCITY":
+        return "velocity"
+    if kind.startswith(("OSC", "IK", "JOINT_POSITION")):
+        return "delta" if controller.get("control_delta", True) else "position"
+    return None
 
 
 def _arm_dims(config: dict) -> int | None:
@@ -411,6 +440,8 @@ def _assemble(
         warnings.append(f"episode_index renumbered 0..{len(demos) - 1} across files: {spans}")
         episode_index = np.arange(len(demos), dtype=np.int64)
     versions = sorted({info.version for _, info, _, _ in per_file})
+    controls = {info.control for _, info, _, _ in per_file}
+    control = controls.pop() if len(controls) == 1 else None  # files disagree: unknown
     return EpisodeBatch(
         action=action,
         state=state,
@@ -422,7 +453,7 @@ def _assemble(
         action_names=_action_names(n_arm, n_gripper),
         state_names=state_names,
         extras={"gripper": action[:, n_arm:]} if n_gripper else {},
-        source=DatasetSource("hdf5", str(root), "+".join(versions)),
+        source=DatasetSource("hdf5", str(root), "+".join(versions), control),
         warnings=tuple(warnings),
     )
 
