@@ -1,8 +1,9 @@
-"""The inspector's behaviour: panel callbacks → session changes → Rerun streams and panel text.
+"""The inspector's panel state: panel callbacks → session changes → draws and panel text.
 
-Long work (open, re-audit, re-plan, exports, prediction) runs on one background worker and
-shows progress in the panel, so callbacks return at once and the panel never freezes. A
-retention change runs inline: it re-sends the embedding's class ids only.
+Long work (open, re-audit, re-plan, exports, prediction) runs on the job runner
+(:mod:`inspector.jobs`) and shows progress in the panel, so callbacks return at once and the
+panel never freezes. A retention change runs inline: it re-sends the embedding's class ids
+only. What is logged to Rerun and the viser scene is in :mod:`inspector.draw`.
 """
 
 from __future__ import annotations
@@ -10,9 +11,8 @@ from __future__ import annotations
 import sys
 import threading
 import time
-import traceback
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
 
@@ -21,18 +21,15 @@ import rerun as rr
 import viser
 
 from calibra_engine.errors import CalibraError
-from inspector import streams
-from inspector.classes import SELECTION_CLASSES, metric_colors, verdict_colors
+from inspector import draw, streams
+from inspector.jobs import JobRunner
 from inspector.panel import COLOUR_BY_FIXED, build_panel, selection_text, summary_markdown
 from inspector.prediction import prediction_markdown
 from inspector.recent import RecentDatasets
 from inspector.scene import EmbeddingCloud, scene_points
 from inspector.session import DatasetSession, Planner, open_session, parse_keep
-from layouts.inspector import inspector_blueprint
 
 __all__ = ["Inspector"]
-
-_SELECTION_RGB = np.array([rgb for _, _, rgb in SELECTION_CLASSES], dtype=np.uint8)
 
 
 class Inspector:
@@ -87,8 +84,7 @@ class Inspector:
         self._embedding_notes: dict[str, str] = {}
         self._lock = threading.RLock()
         self._syncing = False
-        self._closed = False
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="calibra-inspect")
+        self.jobs = JobRunner(self.panel, on_error=self._error)
         self._wire()
 
     # -- wiring -------------------------------------------------------------------------------
@@ -145,30 +141,8 @@ class Inspector:
             client.add_notification("calibra", message, color="red", auto_close_seconds=10.0)
 
     def _submit(self, label: str, job: Callable[[], None], *, quiet: bool = False) -> Future | None:
-        """Run ``job`` on the worker with an animated progress bar; errors go to the panel."""
-
-        def run() -> None:
-            self.panel.gui_progress.animated = True
-            busy = f"_{label}…_"
-            if not quiet:
-                self.panel.gui_status.content = busy
-            try:
-                job()
-                if self.panel.gui_status.content == busy:
-                    self.panel.gui_status.content = f"Done: {label}."
-            except CalibraError as err:
-                self._error(str(err))
-            except Exception:
-                traceback.print_exc()  # a bug: keep the traceback, keep the server alive
-                self._error(f"internal error while {label} (traceback on the terminal)")
-                raise
-            finally:
-                self.panel.gui_progress.animated = False
-                self.panel.gui_progress.value = 100.0
-
-        if self._closed:
-            return None
-        return self._executor.submit(run)
+        """Run ``job`` on the job runner (progress bar, errors to the panel)."""
+        return self.jobs.submit(label, job, quiet=quiet)
 
     # -- opening ------------------------------------------------------------------------------
     def _on_recent(self) -> None:
@@ -222,9 +196,7 @@ class Inspector:
             self.rec.disconnect()
         self.rec = self.make_recording()
         self._notes.clear()
-        streams.log_annotations(self.rec)
-        streams.log_overview(self.rec, session.report)
-        streams.log_verdict_log(self.rec, session.report)
+        draw.draw_session(self.rec, session)
         self._log_embedding()
         p = self.panel
         p.gui_summary.content = summary_markdown(session.report)
@@ -235,22 +207,12 @@ class Inspector:
         p.gui_episode.min, p.gui_episode.max = int(indexes.min()), int(indexes.max())
         self._set_quietly(p.gui_keep, str(session.n_keep))
         self._send_selection()
-        self.show_episode(_first_flagged(session))
+        self.show_episode(draw.first_flagged(session))
         p.gui_prediction.content = prediction_markdown(session.report, p.gui_policy.value)
 
     def _log_embedding(self) -> None:
-        session = self.session
-        pca_2d, pca_3d = session.embedding()
-        self._embedding_notes = {}
-        if pca_2d is None or not np.isfinite(pca_2d).all(axis=1).any():
-            why = session.planner_error or "no episode has finite features"
-            self._embedding_notes["embedding"] = f"No PCA embedding: {why}."
-            streams.log_notes(self.rec, self._embedding_notes)
-            self.cloud.show(None, np.zeros((0, 3), np.uint8))
-            return
-        class_ids = session.class_ids()
-        streams.log_embedding(self.rec, session.report, pca_2d, pca_3d, class_ids)
-        self.cloud.show(scene_points(pca_2d, pca_3d), self._colours()[0])
+        mode = self.panel.gui_colour_by.value
+        self._embedding_notes = draw.draw_embedding(self.rec, self.cloud, self.session, mode)
 
     # -- live mode (inspector.live) ------------------------------------------------------------
     def begin_live(self, root: str) -> rr.RecordingStream:
@@ -300,13 +262,12 @@ class Inspector:
         self._send_selection()
 
     def _send_selection(self) -> None:
-        """Re-send the embedding's class ids (the only Rerun data a retention change touches)."""
+        """Re-send the embedding's class ids and the selection count line."""
         session = self.session
-        class_ids = session.class_ids()
-        if "embedding" not in self._embedding_notes and session.index is not None:
-            streams.log_selection_classes(self.rec, class_ids, has_3d=True)
-            if self.panel.gui_colour_by.value == COLOUR_BY_FIXED[0]:
-                self.cloud.recolor(_SELECTION_RGB[class_ids])
+        draw.draw_selection(
+            self.rec, self.cloud, session, self.panel.gui_colour_by.value,
+            has_embedding="embedding" not in self._embedding_notes,
+        )  # fmt: skip
         self.panel.gui_selection.content = selection_text(
             session.counts(), session.n_episodes, session.planner_error
         )
@@ -327,24 +288,13 @@ class Inspector:
     # -- colours ------------------------------------------------------------------------------
     def _colours(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(viser colours, explicit Rerun colours or None for class colours) for colour-by."""
-        session, mode = self.session, self.panel.gui_colour_by.value
-        if mode == COLOUR_BY_FIXED[0] and session.index is not None:
-            return _SELECTION_RGB[session.class_ids()], None
-        if mode == COLOUR_BY_FIXED[0]:  # no plan (live mode): Rerun's class colours = verdicts
-            return verdict_colors(session.report.verdicts), None
-        if mode == COLOUR_BY_FIXED[1]:
-            colours = verdict_colors(session.report.verdicts)
-        else:
-            colours = metric_colors(session.report.per_episode[mode])
-        return colours, colours
+        return draw.colours(self.session, self.panel.gui_colour_by.value)
 
     def apply_colours(self) -> None:
         """Colour the embedding by the colour-by choice (Rerun and the viser scene)."""
         if "embedding" in self._embedding_notes:
             return
-        scene_colours, rerun_colours = self._colours()
-        streams.log_embedding_colors(self.rec, rerun_colours, has_3d=True)
-        self.cloud.recolor(scene_colours)
+        draw.draw_colours(self.rec, self.cloud, self.session, self.panel.gui_colour_by.value)
 
     # -- episodes -----------------------------------------------------------------------------
     def show_episode_index(self, episode_index: float) -> None:
@@ -360,14 +310,11 @@ class Inspector:
             )
         result = session.report.episodes[position]
         self.episode_position = position
-        has_3d = session.embedding()[1] is not None
-        notes = {**self._notes[position], **self._embedding_notes}
-        streams.log_notes(self.rec, notes)
-        self.rec.send_blueprint(
-            inspector_blueprint(episode_index=result.episode_index, has_3d=has_3d, notes=notes)
+        draw.draw_episode(
+            self.rec, session, position, {**self._notes[position], **self._embedding_notes}
         )
         self._set_quietly(self.panel.gui_episode, result.episode_index)
-        self.panel.gui_episode_info.content = _episode_markdown(result)
+        self.panel.gui_episode_info.content = draw.episode_markdown(result)
         self.cloud.highlight(position)
 
     def _on_scene_click(self, event: viser.SceneClickEvent) -> None:
@@ -426,8 +373,7 @@ class Inspector:
 
     def close(self) -> None:
         """Finish background work and flush the recording."""
-        self._closed = True
-        self._executor.shutdown(wait=True, cancel_futures=True)
+        self.jobs.close()
         if self.rec is None:
             return
         try:
@@ -443,19 +389,3 @@ def _export_function(name: str) -> Callable[..., Any]:
     except ImportError as err:
         raise CalibraError(f"coreset export is not available in this installation ({err})") from err
     return getattr(export, name)
-
-
-def _first_flagged(session: DatasetSession) -> int:
-    """Position of the first FAIL episode, else the first WARN, else 0."""
-    verdicts = session.report.verdicts
-    for verdict in ("FAIL", "WARN"):
-        hits = np.flatnonzero(verdicts == verdict)
-        if hits.size:
-            return int(hits[0])
-    return 0
-
-
-def _episode_markdown(result: Any) -> str:
-    lines = [f"**Episode {result.episode_index}: {result.verdict}** ({result.length} steps)"]
-    lines += [f"- {f.kind}: {f.message}" for f in result.flags] or ["- no flags"]
-    return "\n".join(lines)
