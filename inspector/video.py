@@ -19,7 +19,7 @@ import rerun as rr
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.formats.lerobot_video import VideoClip, VideoIndex, read_video_index
+from calibra_engine.formats.lerobot.video import VideoClip, VideoIndex, read_video_index
 from layouts.inspector import (
     camera_name,
     episode_root,
