@@ -6,7 +6,9 @@ The output is deterministic (seeded).
 
 Contents: 60 episodes of a simulated 6-joint arm with a gripper at 30 Hz, three behaviours
 (reach-left, reach-right, lift), 4–8 s each, built from minimum-jerk sub-movements with
-small operator tremor. Eleven episodes carry one injected fault each (see FAULTS).
+small operator tremor. Eleven episodes carry one injected fault each (see FAULTS). One camera,
+``observation.images.front``, shows the arm drawn from its actions (``assets/demo_camera.py``;
+rebuilding it needs PyAV, ``pip install av``).
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ sys.path.insert(0, str(ROOT.parent))
 from calibra_engine.batch import DatasetSource, EpisodeBatch, offsets_from_lengths  # noqa: E402
 from calibra_engine.faultinject import DETECTED_BY, inject  # noqa: E402
 from calibra_engine.formats.lerobot.write import write_lerobot_v3  # noqa: E402
+
+sys.path.insert(0, str(ROOT))
+from demo_camera import add_camera  # noqa: E402
 
 FPS_HZ = 30.0
 N_EPISODES = 60
@@ -120,6 +125,7 @@ def build(out_dir: Path = ROOT / "demo") -> dict:
         source=DatasetSource("synthetic", "assets/build_demo.py"),
     )
     write_lerobot_v3(batch, out_dir, tasks=TASKS, robot_type="calibra_demo_arm", overwrite=True)
+    add_camera(out_dir, actions, times, FPS_HZ)
     document = {
         "dataset": "assets/demo",
         "generator": "assets/build_demo.py",

@@ -16,11 +16,10 @@ import numpy as np
 import rerun as rr
 
 from calibra_engine.errors import CalibraError
-from inspector import streams
+from inspector import draw, streams
 from inspector.ports import check_port_free
 from inspector.session import Planner, open_session
 from inspector.viewer import RerunServer, new_recording, save_path_checked, start_rerun_server
-from layouts.inspector import inspector_blueprint
 
 __all__ = ["DEMO_PATH", "InspectorApp", "serve_inspector", "write_recording"]
 
@@ -148,28 +147,24 @@ def write_recording(
     session = open_session(path, planner=planner, **(load_options or {}))
     rec = new_recording()
     rec.save(out_file)
-    streams.log_annotations(rec)
-    streams.log_overview(rec, session.report)
-    streams.log_verdict_log(rec, session.report)
+    draw.draw_session(rec, session)
     pca_2d, pca_3d = session.embedding()
     notes: dict[str, str] = {}
     if pca_2d is not None and np.isfinite(pca_2d).all(axis=1).any():
         streams.log_embedding(rec, session.report, pca_2d, pca_3d, session.class_ids())
+        notes.update(draw.legend_notes(rec, session))
     else:
         notes["embedding"] = f"No PCA embedding: {session.planner_error or 'no finite features'}."
     verdicts = session.report.verdicts
     order = np.concatenate([np.flatnonzero(verdicts == "FAIL"), np.flatnonzero(verdicts == "WARN")])
     positions = order[:max_episodes] if order.size else np.array([0])
+    videos = draw.episode_videos(session)
     first_notes = {}
     for rank, position in enumerate(positions):
-        episode_notes = streams.log_episode(rec, session.batch, session.report, int(position))
+        episode_notes = draw.log_episode(rec, session, int(position), videos)
         first_notes = episode_notes if rank == 0 else first_notes
     notes.update(first_notes)
-    streams.log_notes(rec, notes)
-    first = session.report.episodes[int(positions[0])].episode_index
-    rec.send_blueprint(
-        inspector_blueprint(episode_index=first, has_3d=pca_3d is not None, notes=notes)
-    )
+    draw.draw_episode(rec, session, int(positions[0]), notes, videos=videos)
     rec.flush()
     rec.disconnect()
     return out_file

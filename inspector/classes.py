@@ -26,11 +26,12 @@ __all__ = [
 ]
 
 NOT_SELECTED, SELECTED, FILTERED = 0, 1, 2
-# (class id, label, RGB) for rerun.AnnotationContext
+# (class id, label, RGB) for rerun.AnnotationContext. Selection uses blue / grey / purple so
+# that it never reads as a verdict (green / amber / red below): a colour means one thing.
 SELECTION_CLASSES = (
-    (NOT_SELECTED, "not selected", (150, 150, 150)),
-    (SELECTED, "selected", (30, 160, 80)),
-    (FILTERED, "rejected by filter", (220, 50, 47)),
+    (NOT_SELECTED, "not selected", (160, 160, 160)),
+    (SELECTED, "selected", (40, 120, 230)),
+    (FILTERED, "rejected by filter", (160, 70, 210)),
 )
 # verdict classes, in the sorted order FAIL < PASS < WARN (for np.searchsorted)
 VERDICT_CLASS_IDS = np.array([12, 10, 11], dtype=np.uint16)

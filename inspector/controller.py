@@ -21,7 +21,7 @@ import rerun as rr
 import viser
 
 from calibra_engine.errors import CalibraError
-from inspector import draw, streams
+from inspector import draw
 from inspector.jobs import JobRunner
 from inspector.panel import COLOUR_BY_FIXED, build_panel, selection_text, summary_markdown
 from inspector.prediction import prediction_markdown
@@ -81,6 +81,7 @@ class Inspector:
         self.rec: rr.RecordingStream | None = None
         self.episode_position = 0
         self._notes: dict[int, dict[str, str]] = {}
+        self.videos = None  # draw.EpisodeVideos of the current recording
         self._embedding_notes: dict[str, str] = {}
         self._lock = threading.RLock()
         self._syncing = False
@@ -196,6 +197,7 @@ class Inspector:
             self.rec.disconnect()
         self.rec = self.make_recording()
         self._notes.clear()
+        self.videos = draw.episode_videos(session)
         draw.draw_session(self.rec, session)
         self._log_embedding()
         p = self.panel
@@ -305,14 +307,13 @@ class Inspector:
         """Log the traces of the episode at ``position`` (once) and point the views at it."""
         session = self.session
         if position not in self._notes:
-            self._notes[position] = streams.log_episode(
-                self.rec, session.batch, session.report, position
-            )
+            self._notes[position] = draw.log_episode(self.rec, session, position, self.videos)
         result = session.report.episodes[position]
         self.episode_position = position
         draw.draw_episode(
-            self.rec, session, position, {**self._notes[position], **self._embedding_notes}
-        )
+            self.rec, session, position, {**self._notes[position], **self._embedding_notes},
+            videos=self.videos,
+        )  # fmt: skip
         self._set_quietly(self.panel.gui_episode, result.episode_index)
         self.panel.gui_episode_info.content = draw.episode_markdown(result)
         self.cloud.highlight(position)

@@ -14,14 +14,15 @@ def scene_points(
 ) -> NDArray[np.float64] | None:
     """3-D points for the scene, (n, 3): the 3-D PCA if finite somewhere, else 2-D at z = 0.
 
-    Non-finite rows are placed at the origin (they are episodes without features).
+    Non-finite rows stay NaN: they are episodes without features, which the cloud does not
+    draw (never at the origin) and the Rerun views list in their "Not in the embedding" note.
     """
     for coordinates in (pca_3d, pca_2d):
         if coordinates is None or not np.isfinite(coordinates).all(axis=1).any():
             continue
         points = np.zeros((coordinates.shape[0], 3), dtype=np.float64)
         points[:, : coordinates.shape[1]] = coordinates
-        points[~np.isfinite(points).all(axis=1)] = 0.0
+        points[~np.isfinite(points).all(axis=1)] = np.nan
         return points
     return None
 
@@ -56,6 +57,7 @@ class EmbeddingCloud:
         self._cloud: viser.PointCloudHandle | None = None
         self._marker: viser.IcosphereHandle | None = None
         self.points: NDArray[np.float64] | None = None
+        self.drawn: NDArray[np.int64] = np.zeros(0, dtype=np.int64)  # positions with a point
         self.point_size = 0.1
 
     def show(self, points: NDArray[np.float64] | None, colors: NDArray[np.uint8]) -> None:
@@ -66,25 +68,29 @@ class EmbeddingCloud:
         self._cloud = self._marker = None
         self.points = points
         if points is None:
+            self.drawn = np.zeros(0, dtype=np.int64)
             return
-        extent = float(np.ptp(points, axis=0).max()) or 1.0
+        self.drawn = np.flatnonzero(np.isfinite(points).all(axis=1))
+        shown = points[self.drawn]
+        extent = (float(np.ptp(shown, axis=0).max()) if shown.size else 0.0) or 1.0
         self.point_size = 0.015 * extent
         self._cloud = self._server.scene.add_point_cloud(
-            "/embedding", points=points.astype(np.float32), colors=colors,
+            "/embedding", points=shown.astype(np.float32), colors=colors[self.drawn],
             point_size=self.point_size, point_shape="circle", precision="float32",
         )  # fmt: skip
 
     def recolor(self, colors: NDArray[np.uint8]) -> None:
-        """New colours (n, 3) for the same points."""
+        """New colours (n_episodes, 3) for the same points."""
         if self._cloud is not None:
-            self._cloud.colors = colors
+            self._cloud.colors = colors[self.drawn]
 
     def highlight(self, position: int) -> None:
-        """Put the marker on the point of episode ``position``."""
-        if self.points is None:
-            return
+        """Put the marker on the point of episode ``position`` (none when it has no point)."""
         if self._marker is not None:
             self._marker.remove()
+            self._marker = None
+        if self.points is None or not np.isfinite(self.points[position]).all():
+            return
         self._marker = self._server.scene.add_icosphere(
             "/embedding_pick", radius=1.5 * self.point_size, color=(20, 20, 20),
             position=tuple(float(v) for v in self.points[position]),
@@ -92,6 +98,9 @@ class EmbeddingCloud:
 
     def pick(self, origin: tuple, direction: tuple) -> int | None:
         """Episode position under a click ray, or None."""
-        if self.points is None:
+        if self.points is None or self.drawn.size == 0:
             return None
-        return nearest_to_ray(self.points, origin, direction, max_distance=2.0 * self.point_size)
+        row = nearest_to_ray(
+            self.points[self.drawn], origin, direction, max_distance=2.0 * self.point_size
+        )
+        return None if row is None else int(self.drawn[row])

@@ -15,44 +15,57 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.reports import DiagnosticReport, EpisodeResult
 from inspector.classes import (
+    FILTERED,
+    NOT_SELECTED,
+    SELECTED,
     SELECTION_CLASSES,
     VERDICT_CLASS_IDS,
     VERDICT_CLASSES,
 )
-from layouts.inspector import EMBEDDING_2D, EMBEDDING_3D, LOG, OVERVIEW, episode_root
+from inspector.legend import (
+    NO_VALUE_RGB,
+    LegendEntry,
+    legend_positions,
+    selection_legend,
+    unplaced_episodes,
+    verdict_legend,
+)
+from inspector.traces import log_episode
+from layouts.inspector import (
+    EMBEDDING_2D,
+    EMBEDDING_3D,
+    EMBEDDING_LEGEND,
+    EMBEDDING_PICK_2D,
+    EMBEDDING_PICK_3D,
+    LOG,
+    OVERVIEW,
+    OVERVIEW_LEGEND,
+    OVERVIEW_PICK,
+    UNPLACED_NOTE,
+)
 
 __all__ = [
     "append_episode",
     "log_annotations",
     "log_embedding",
     "log_embedding_colors",
+    "log_embedding_legend",
     "log_episode",
+    "log_legend",
     "log_notes",
     "log_overview",
+    "log_pick",
     "log_selection_classes",
     "log_verdict_log",
     "normalized_unit",
+    "overview_positions",
 ]
 
 STEP_TIMELINE = "step"
-# Tableau-10: one colour per dimension, shared by a trace and its spike markers
-_PALETTE = np.array(
-    [
-        [31, 119, 180],
-        [255, 127, 14],
-        [44, 160, 44],
-        [214, 39, 40],
-        [148, 103, 189],
-        [140, 86, 75],
-        [227, 119, 194],
-        [127, 127, 127],
-        [188, 189, 34],
-        [23, 190, 207],
-    ],
-    dtype=np.uint8,
-)
 _LEVEL = {"PASS": "INFO", "WARN": "WARN", "FAIL": "ERROR"}
 _POINT_RADIUS = rr.Radius.ui_points(5.0)
+_PICK_RADIUS = rr.Radius.ui_points(10.0)
+_PICK_RGB = (255, 255, 255)
 
 
 def log_annotations(rec: rr.RecordingStream) -> None:
@@ -103,7 +116,7 @@ def log_overview(
     """
     x = np.asarray(report.per_episode[x_metric], dtype=np.float64)
     y = np.asarray(report.per_episode[y_metric], dtype=np.float64)
-    positions = np.column_stack([normalized_unit(x), 1.0 - normalized_unit(y)])  # y up
+    positions = overview_positions(report, x_metric=x_metric, y_metric=y_metric)
     class_ids = VERDICT_CLASS_IDS[np.searchsorted(["FAIL", "PASS", "WARN"], report.verdicts)]
     labels = [
         f"{label} · {x_metric} {a:.4g}"
@@ -116,6 +129,85 @@ def log_overview(
         ),
         static=True,
     )
+    entries = verdict_legend(report.verdicts)
+    n_missing = int((~np.isfinite(positions).all(axis=1)).sum())
+    if n_missing:
+        entries.append((f"no {y_metric} value ({n_missing}, not drawn)", NO_VALUE_RGB))
+    log_legend(
+        rec, OVERVIEW_LEGEND, entries, legend_positions(np.array([[0, 0], [1, 1.0]]), len(entries))
+    )
+
+
+def overview_positions(
+    report: DiagnosticReport, *, x_metric: str = "length", y_metric: str = "jerk_spike_rate"
+) -> NDArray[np.float64]:
+    """Overview coordinates (n_episodes, 2) in [0, 1]², y up; NaN where a metric is not finite.
+
+    An episode without a value is not drawn (never placed at a corner as if its value were
+    the minimum); the overview's legend counts such episodes.
+    """
+    x = np.asarray(report.per_episode[x_metric], dtype=np.float64)
+    y = np.asarray(report.per_episode[y_metric], dtype=np.float64)
+    positions = np.column_stack([normalized_unit(x), 1.0 - normalized_unit(y)])
+    positions[~(np.isfinite(x) & np.isfinite(y))] = np.nan
+    return positions
+
+
+def log_legend(
+    rec: rr.RecordingStream, entity: str, entries: list[LegendEntry], positions: NDArray
+) -> None:
+    """A legend drawn inside a 2-D view: one labelled swatch per entry at ``positions`` (n, 2).
+
+    An entry whose colour is None is a title: its label without a swatch.
+    """
+    colors = np.array([rgb or (200, 200, 200) for _, rgb in entries], dtype=np.uint8)
+    radii = [0.0 if rgb is None else 5.0 for _, rgb in entries]
+    rec.log(
+        entity,
+        rr.Points2D(
+            positions,
+            colors=colors.reshape(-1, 3),
+            labels=[label for label, _ in entries],
+            radii=rr.Radius.ui_points(radii),
+            show_labels=True,
+        ),
+        static=True,
+    )
+
+
+def log_pick(
+    rec: rr.RecordingStream,
+    report: DiagnosticReport,
+    position: int,
+    pca_2d: NDArray[np.float64] | None,
+    pca_3d: NDArray[np.float64] | None,
+) -> None:
+    """Ring the shown episode in the overview and in the 2-D / 3-D embedding.
+
+    A larger white disc drawn under the episode's own point (its class colour stays visible
+    inside the ring), labelled ``episode <i> (shown)``. An episode without a finite position
+    clears the marker.
+    """
+    label = [f"episode {report.episodes[position].episode_index} (shown)"]
+    targets = [(OVERVIEW_PICK, overview_positions(report))]
+    targets += [(EMBEDDING_PICK_2D, pca_2d), (EMBEDDING_PICK_3D, pca_3d)]
+    for entity, points in targets:
+        if points is None:
+            continue
+        where = np.asarray(points, dtype=np.float64)[position : position + 1]
+        if not np.isfinite(where).all():
+            rec.log(entity, rr.Clear(recursive=False), static=True)
+            continue
+        archetype = rr.Points3D if where.shape[1] == 3 else rr.Points2D
+        extra = {} if where.shape[1] == 3 else {"draw_order": 29.0}
+        rec.log(
+            entity,
+            archetype(
+                where, colors=[_PICK_RGB], radii=_PICK_RADIUS, labels=label, show_labels=True,
+                **extra,
+            ),
+            static=True,
+        )  # fmt: skip
 
 
 def log_embedding(
@@ -124,15 +216,24 @@ def log_embedding(
     pca_2d: NDArray[np.float64],
     pca_3d: NDArray[np.float64] | None,
     class_ids: NDArray[np.uint16],
-) -> None:
-    """PCA embedding points (static); hovering shows episode id and verdict.
+) -> dict[str, str]:
+    """PCA embedding points (static), their legend, and the note on episodes without a place.
+
+    Every episode keeps its row (class ids and colours are per episode); a row that is not
+    finite is not drawn and is listed in ``notes/unplaced`` with its verdict and flags.
 
     Parameters
     ----------
     pca_2d : ndarray of shape (n_episodes, 2)
     pca_3d : ndarray of shape (n_episodes, 3) or None
     class_ids : ndarray of shape (n_episodes,), uint16
-        Selection class of every episode (:data:`inspector.classes.SELECTION_CLASSES`).
+        Selection class of every episode (:data:`inspector.classes.SELECTION_CLASSES`), or
+        verdict class ids (live mode).
+
+    Returns
+    -------
+    dict of str to str
+        ``{"unplaced": text}`` when some episode has no finite position, else empty.
     """
     novelty = np.asarray(
         report.per_episode.get("novelty", np.full(len(report.episodes), np.nan)), np.float64
@@ -142,6 +243,40 @@ def log_embedding(
     rec.log(EMBEDDING_2D, rr.Points2D(pca_2d, show_labels=False, **common), static=True)
     if pca_3d is not None:
         rec.log(EMBEDDING_3D, rr.Points3D(pca_3d, show_labels=False, **common), static=True)
+    if class_ids.size and int(class_ids.max()) >= int(VERDICT_CLASS_IDS.min()):
+        entries = verdict_legend(report.verdicts)
+    else:
+        counts = np.bincount(class_ids, minlength=3)
+        keys = {"selected": SELECTED, "not_selected": NOT_SELECTED, "filtered": FILTERED}
+        entries = selection_legend({k: int(counts[v]) for k, v in keys.items()})
+    return log_embedding_legend(rec, report, entries, pca_2d)
+
+
+def log_embedding_legend(
+    rec: rr.RecordingStream,
+    report: DiagnosticReport,
+    entries: list[LegendEntry],
+    pca_2d: NDArray[np.float64],
+) -> dict[str, str]:
+    """The 2-D embedding's legend for the active colouring, plus the unplaced-episodes note.
+
+    Returns
+    -------
+    dict of str to str
+        ``{"unplaced": text}`` when some episode has no finite position, else empty.
+    """
+    flags = [[f.kind for f in e.flags] for e in report.episodes]
+    positions, text = unplaced_episodes(
+        np.array([e.episode_index for e in report.episodes]), report.verdicts, flags, pca_2d
+    )
+    entries = list(entries)
+    if positions.size:
+        entries.append((f"no features ({positions.size}, not drawn: see list)", NO_VALUE_RGB))
+        rec.log(
+            f"notes/{UNPLACED_NOTE}", rr.TextDocument(text, media_type="text/markdown"), static=True
+        )
+    log_legend(rec, EMBEDDING_LEGEND, entries, legend_positions(pca_2d, len(entries)))
+    return {UNPLACED_NOTE: text} if positions.size else {}
 
 
 def log_selection_classes(
@@ -161,98 +296,6 @@ def log_embedding_colors(
     rec.log(EMBEDDING_2D, rr.Points2D.from_fields(colors=colors), static=True)
     if has_3d:
         rec.log(EMBEDDING_3D, rr.Points3D.from_fields(colors=colors), static=True)
-
-
-def _flag_steps(result: EpisodeResult, kind: str) -> NDArray[np.int64]:
-    """Every step inside ``kind``'s ranges, sorted, no repeats."""
-    ranges = [r for f in result.flags if f.kind == kind for r in f.steps]
-    if not ranges:
-        return np.zeros(0, dtype=np.int64)
-    return np.unique(np.concatenate([np.arange(a, b) for a, b in ranges]))
-
-
-def _log_series(
-    rec: rr.RecordingStream,
-    path: str,
-    values: NDArray,
-    steps: NDArray[np.int64],
-    names: tuple[str, ...],
-    *,
-    points: bool = False,
-) -> None:
-    colors = _PALETTE[np.arange(len(names)) % len(_PALETTE)]
-    style = (
-        rr.SeriesPoints(names=list(names), colors=colors, markers=["cross"] * len(names))
-        if points
-        else rr.SeriesLines(names=list(names), colors=colors)
-    )
-    rec.log(path, style, static=True)
-    rec.send_columns(
-        path,
-        indexes=[rr.TimeColumn(STEP_TIMELINE, sequence=steps)],
-        columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
-    )
-
-
-def _log_flag_ranges(
-    rec: rr.RecordingStream, root: str, result: EpisodeResult, n_steps: int
-) -> bool:
-    """0/1 indicator per flag kind with step ranges, plus a text event at each range start."""
-    ranged = [f for f in result.flags if f.steps]
-    if not ranged:
-        return False
-    kinds = tuple(dict.fromkeys(f.kind for f in ranged))
-    inside = np.zeros((n_steps, len(kinds)), dtype=np.float64)
-    for column, kind in enumerate(kinds):
-        inside[np.clip(_flag_steps(result, kind), 0, n_steps - 1), column] = 1.0
-    _log_series(rec, f"{root}/flags", inside, np.arange(n_steps), kinds)
-    starts = np.array([r[0] for f in ranged for r in f.steps], dtype=np.int64)
-    texts = [f"{f.kind} steps {a}–{b}: {f.message}" for f in ranged for a, b in f.steps]
-    levels = ["ERROR" if f.severity == "FAIL" else "WARN" for f in ranged for _ in f.steps]
-    rec.send_columns(
-        f"{root}/flag_events",
-        indexes=[rr.TimeColumn(STEP_TIMELINE, sequence=starts)],
-        columns=rr.TextLog.columns(text=texts, level=levels),
-    )
-    return True
-
-
-def log_episode(
-    rec: rr.RecordingStream, batch: EpisodeBatch, report: DiagnosticReport, position: int
-) -> dict[str, str]:
-    """Traces of the episode at ``position`` under ``episodes/<episode_index>``.
-
-    Logs the action (one series per dimension, named after the joints), the state, jerk-spike
-    markers and the flagged step ranges, each with one ``send_columns`` call on the ``step``
-    timeline.
-
-    Returns
-    -------
-    dict of str to str
-        Views this episode cannot fill (keys ``state``, ``flags``), with the reason; pass it
-        to :func:`layouts.inspector.inspector_blueprint` as ``notes``.
-    """
-    result = report.episodes[position]
-    root = episode_root(result.episode_index)
-    rows = batch.episode_rows(position)
-    action = batch.action[rows]
-    steps = np.arange(action.shape[0], dtype=np.int64)
-    _log_series(rec, f"{root}/action", action, steps, batch.action_names)
-    notes: dict[str, str] = {}
-    if batch.state is None:
-        notes["state"] = "This dataset has no state channel, so there is no state trace."
-    else:
-        _log_series(rec, f"{root}/state", batch.state[rows], steps, batch.state_names)
-    spikes = _flag_steps(result, "jerk_spikes")
-    spikes = spikes[spikes < action.shape[0]]
-    if spikes.size:
-        names = tuple(f"{n} jerk spike" for n in batch.action_names)
-        _log_series(rec, f"{root}/action_spikes", action[spikes], spikes, names, points=True)
-    if not _log_flag_ranges(rec, root, result, action.shape[0]):
-        notes["flags"] = (
-            f"Episode {result.episode_index} has no flagged step ranges (verdict {result.verdict})."
-        )
-    return notes
 
 
 def _verdict_line(result: EpisodeResult) -> str:

@@ -19,7 +19,7 @@ import rerun as rr
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.report import DiagnosticReport, EpisodeResult
+from calibra_engine.reports import DiagnosticReport, EpisodeResult
 from inspector.trace_groups import TraceGroup, group_dimensions, short_names
 from layouts.inspector import episode_root
 
@@ -147,11 +147,11 @@ def _overlays(
         _send(rec, f"{path}/flag/{kind}", np.full(steps.size, level), steps, style)
 
 
-def _log_flag_events(rec: rr.RecordingStream, root: str, result: EpisodeResult) -> bool:
+def _log_flag_events(rec: rr.RecordingStream, root: str, result: EpisodeResult) -> None:
     """A text event at the start of each flagged range (visible on the timeline)."""
     ranged = [f for f in result.flags if f.steps]
     if not ranged:
-        return False
+        return
     starts = np.array([r[0] for f in ranged for r in f.steps], dtype=np.int64)
     texts = [f"{f.kind} steps {a}–{b}: {f.message}" for f in ranged for a, b in f.steps]
     levels = ["ERROR" if f.severity == "FAIL" else "WARN" for f in ranged for _ in f.steps]
@@ -160,7 +160,6 @@ def _log_flag_events(rec: rr.RecordingStream, root: str, result: EpisodeResult) 
         indexes=[rr.TimeColumn(STEP_TIMELINE, sequence=starts)],
         columns=rr.TextLog.columns(text=texts, level=levels),
     )
-    return True
 
 
 def range_kinds(result: EpisodeResult) -> list[str]:
@@ -181,7 +180,7 @@ def log_episode(
     Returns
     -------
     dict of str to str
-        Views this episode cannot fill (keys ``state``, ``flags``), with the reason; pass it
+        Views this episode cannot fill (key ``state``), with the reason; pass it
         to :func:`layouts.inspector.inspector_blueprint` as ``notes``.
     """
     result = report.episodes[position]
@@ -204,8 +203,5 @@ def log_episode(
         for group in groups["state"]:
             names = [batch.state_names[d] for d in group.dims]
             _log_group(rec, f"{root}/state/{group.slug}", state[:, list(group.dims)], names, steps)
-    if not _log_flag_events(rec, root, result):
-        notes["flags"] = (
-            f"Episode {result.episode_index} has no flagged step ranges (verdict {result.verdict})."
-        )
+    _log_flag_events(rec, root, result)
     return notes

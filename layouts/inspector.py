@@ -187,14 +187,12 @@ def _bounds(bounds: tuple[tuple[float, float], tuple[float, float]] | None) -> A
     return rrb.VisualBounds2D(x_range=[x0, x1], y_range=[y0, y1])
 
 
-def _embedding_tabs(
-    has_3d: bool, notes: Mapping[str, str], colouring: str, bounds: Any
-) -> list[rrb.View]:
+def _embedding_tabs(has_3d: bool, notes: Mapping[str, str], bounds: Any) -> list[rrb.View]:
     embedding_2d = _note_or(
         rrb.Spatial2DView(
             origin="embedding",
             contents=[f"/{EMBEDDING_2D}", f"/{EMBEDDING_LEGEND}", f"/{EMBEDDING_PICK_2D}"],
-            name=f"PCA 2-D · colour = {colouring}",
+            name="PCA 2-D (legend on the right names the colouring)",
             visual_bounds=_bounds(bounds),
         ),
         "embedding",
@@ -207,7 +205,7 @@ def _embedding_tabs(
             rrb.Spatial3DView(
                 origin="embedding",
                 contents=[f"/{EMBEDDING_3D}", f"/{EMBEDDING_PICK_3D}"],
-                name=f"PCA 3-D · colour = {colouring}",
+                name="PCA 3-D (colours as in the 2-D legend)",
             )
         )
     tabs.append(
@@ -235,7 +233,6 @@ def inspector_blueprint(
     n_steps: int | None = None,
     fps_hz: float | None = None,
     embedding_bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
-    colouring: str = "selection",
 ) -> rrb.Blueprint:
     """The default inspector layout.
 
@@ -261,8 +258,6 @@ def inspector_blueprint(
         The dataset's rate: the ``step`` timeline plays at this many steps per second.
     embedding_bounds : ((x0, x1), (y0, y1)), optional
         What the 2-D embedding view opens on (all its points and its legend).
-    colouring : str, default="selection"
-        The active colouring, named in the embedding views' titles.
 
     Returns
     -------
@@ -273,7 +268,7 @@ def inspector_blueprint(
     if shown_groups is not None and pairs.get("action"):
         picked = [p for p in pairs["action"] if p[1] in set(shown_groups)]
         pairs["action"] = picked or pairs["action"][:1]
-    tabs = _embedding_tabs(has_3d, notes, colouring, embedding_bounds)
+    tabs = _embedding_tabs(has_3d, notes, embedding_bounds)
     log_contents = [f"/{LOG}"]
     if episode_index is not None:
         log_contents.append(f"/{episode_root(episode_index)}/flag_events")

@@ -59,3 +59,18 @@ def rows_of(chunks, entity: str, component: str) -> list[np.ndarray]:
             one = pa.RecordBatch.from_arrays([batch.column(component).slice(i, 1)], [component])
             out.append(column(one, component))
     return out
+
+
+def trace_chunks(chunks, root: str, channel: str) -> dict[str, np.ndarray]:
+    """Scalars of every trace group of ``channel`` under ``root`` (``/episodes/7``), by group.
+
+    Groups are the entities ``<root>/<channel>/<group>``; their overlays (spike markers, flag
+    bands) are children and are not included.
+    """
+    prefix = f"{root}/{channel}/"
+    out: dict[str, list[np.ndarray]] = {}
+    for path, batch in chunks:
+        group = path[len(prefix) :]
+        if path.startswith(prefix) and "/" not in group and "Scalars:scalars" in batch.schema.names:
+            out.setdefault(group, []).append(column(batch, "Scalars:scalars"))
+    return {group: np.concatenate(parts) for group, parts in out.items()}

@@ -20,7 +20,7 @@ from inspector.live_state import align_signs
 from inspector.ports import free_port
 from inspector.recent import RecentDatasets
 from tests.formats.lerobot_fixtures import write_lerobot_v21
-from tests.inspector import chunks_of, drain, rows_of
+from tests.inspector import chunks_of, drain, rows_of, trace_chunks
 from tests.watch.session import FPS, FakeClock, faulty_episode, smooth_episode, write_v21_episode
 
 # verdicts of this session (as in tests/watch/test_watcher.py): an injected frozen block is a
@@ -90,9 +90,10 @@ def test_each_saved_episode_gains_a_point_a_log_line_and_the_trace_view(
     assert "frozen_block" in texts[3] and "jerk_spikes" in texts[4]
     levels = np.concatenate(chunks_of(chunks, "/log", "TextLog:level")).tolist()
     assert levels[3:5] == ["ERROR", "WARN"]
-    action = chunks_of(chunks, "/episodes/5/action", "Scalars:scalars")
-    assert action[0].size == 300 * 6  # the newest episode's trace: 300 steps × 6 dims
-    assert chunks_of(chunks, "/episodes/3/flags", "SeriesLines:names")[0][0] == "frozen_block"
+    action = trace_chunks(chunks, "/episodes/5", "action")
+    assert sum(a.size for a in action.values()) == 300 * 6  # newest episode: 300 steps × 6 dims
+    bands = [p for p, _ in chunks if p.startswith("/episodes/3/action/")]
+    assert any(p.endswith("/flag/frozen_block") for p in bands)  # its range drawn on the trace
     assert shown == [None, 0, 1, 2, 3, 4, 5]  # waiting view, then always the newest episode
     overview = rows_of(chunks, "/overview/points", "Points2D:class_ids")[-1]
     assert overview.tolist() == class_ids.tolist()

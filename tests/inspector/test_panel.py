@@ -17,7 +17,7 @@ from inspector.classes import SELECTED
 from inspector.controller import Inspector
 from inspector.ports import free_port
 from inspector.recent import RecentDatasets
-from tests.inspector import chunks_of, drain, rows_of
+from tests.inspector import chunks_of, drain, rows_of, trace_chunks
 
 DEMO = Path(__file__).resolve().parents[2] / "assets" / "demo"
 
@@ -78,7 +78,7 @@ def test_open_fills_summary_selection_and_episode(demo_inspector, tmp_path):
     assert panel.gui_recent.options == (str(DEMO.resolve()),)
     chunks = demo_inspector.recordings.chunks(tmp_path / "open.rrd")
     paths = {p for p, _ in chunks}
-    assert {"/embedding/pca_2d", "/overview/points", "/log", "/episodes/7/action"} <= paths
+    assert {"/embedding/pca_2d", "/overview/points", "/log", "/episodes/7/action/arm"} <= paths
 
 
 def test_slider_resends_class_ids_of_the_prefix(demo_inspector, tmp_path):
@@ -121,8 +121,9 @@ def test_episode_picker_logs_that_episode_once(demo_inspector, tmp_path):
     panel.gui_episode.value = 7
     panel.gui_episode.value = 25
     chunks = demo_inspector.recordings.chunks(tmp_path / "pick.rrd")
-    actions = chunks_of(chunks, "/episodes/25/action", "Scalars:scalars")
-    assert [a.size for a in actions] == [156 * 7]  # logged once, re-shown by blueprint only
+    groups = trace_chunks(chunks, "/episodes/25", "action")  # arm (6 joints) and gripper
+    # logged once, re-shown by blueprint only
+    assert {g: a.size for g, a in groups.items()} == {"arm": 156 * 6, "gripper": 156}
     panel.gui_episode.value = 999
     assert "no episode 999" in panel.gui_status.content
 

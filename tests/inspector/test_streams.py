@@ -14,7 +14,7 @@ from calibra_engine.coreset.plan import plan_coreset
 from inspector import streams
 from inspector.classes import FILTERED, SELECTED
 from inspector.session import open_session
-from tests.inspector import chunks_of, drain
+from tests.inspector import chunks_of, column, drain, trace_chunks
 
 DEMO = Path(__file__).resolve().parents[2] / "assets" / "demo"
 
@@ -68,25 +68,43 @@ def test_retention_change_resends_only_class_ids(demo, recording, tmp_path):
     assert int((class_ids == SELECTED).sum()) == 30
 
 
-def test_episode_traces_spikes_and_flag_ranges(demo, recording, tmp_path):
+def test_episode_traces_are_grouped_with_spikes_and_flag_bands_on_them(demo, recording, tmp_path):
     rec, memory = recording
     position = demo.batch.position_of(25)  # demo fault: frozen block at steps 92–128
     notes = streams.log_episode(rec, demo.batch, demo.report, position)
     chunks = drain(memory, tmp_path / "ep.rrd")
     n_steps = int(demo.batch.lengths[position])
+    action = demo.batch.action[demo.batch.episode_rows(position)]
     assert notes == {}
-    action = chunks_of(chunks, "/episodes/25/action", "Scalars:scalars")[0]
-    assert action.size == n_steps * 7  # one series per action dimension
-    names = chunks_of(chunks, "/episodes/25/action", "SeriesLines:names")[0]
-    assert list(names) == list(demo.batch.action_names)
-    steps = chunks_of(chunks, "/episodes/25/action", "step")[0]
+    groups = trace_chunks(chunks, "/episodes/25", "action")
+    # the demo's names: six *.pos joints and a gripper → two plots, every dimension once
+    assert {g: v.size for g, v in groups.items()} == {"arm": n_steps * 6, "gripper": n_steps}
+    np.testing.assert_allclose(groups["arm"].reshape(n_steps, 6), action[:, :6], rtol=1e-6)
+    names = chunks_of(chunks, "/episodes/25/action/arm", "SeriesLines:names")[0]
+    assert list(names) == list(demo.batch.action_names[:6])
+    steps = chunks_of(chunks, "/episodes/25/action/arm", "step")[0]
     np.testing.assert_array_equal(steps, np.arange(n_steps))
-    spike_steps = chunks_of(chunks, "/episodes/25/action_spikes", "step")[0]
-    np.testing.assert_array_equal(spike_steps, [128])  # the audit's jerk_spikes range (128, 129)
-    flag_names = list(chunks_of(chunks, "/episodes/25/flags", "SeriesLines:names")[0])
-    assert flag_names == ["frozen_block", "jerk_spikes", "velocity_discontinuity"]
-    inside = chunks_of(chunks, "/episodes/25/flags", "Scalars:scalars")[0].reshape(n_steps, 3)
-    np.testing.assert_array_equal(np.flatnonzero(inside[:, 0]), np.arange(92, 128))
+    # the jerk spike: one white × on the arm plot at step 128, on one of the arm's own lines
+    spike = "/episodes/25/action/arm/jerk_spikes"
+    np.testing.assert_array_equal(chunks_of(chunks, spike, "step")[0], [128])
+    value = chunks_of(chunks, spike, "Scalars:scalars")[0][0]
+    assert np.isclose(action[128, :6], value).any()
+    assert list(chunks_of(chunks, spike, "SeriesPoints:names")[0]) == ["jerk spike"]
+    assert chunks_of(chunks, spike, "SeriesPoints:marker_sizes")[0][0] >= 8
+    # the frozen block: a band above the arm's lines over exactly its steps
+    band = "/episodes/25/action/arm/flag/frozen_block"
+    np.testing.assert_array_equal(chunks_of(chunks, band, "step")[0], np.arange(92, 128))
+    level = chunks_of(chunks, band, "Scalars:scalars")[0]
+    assert np.unique(level).size == 1 and level[0] > np.nanmax(action[:, :6])
+    # one legend entry per flag kind on the plot, not one per joint
+    legend = [
+        str(n)
+        for path, batch in chunks
+        if path.startswith("/episodes/25/action/arm/")
+        and "SeriesPoints:names" in batch.schema.names
+        for n in column(batch, "SeriesPoints:names")
+    ]
+    assert sorted(legend) == ["frozen_block", "jerk spike", "velocity_discontinuity"]
     events = chunks_of(chunks, "/episodes/25/flag_events", "TextLog:text")[0]
     assert events[0].startswith("frozen_block steps 92–128: RE-RECORD")
 
@@ -124,8 +142,8 @@ def test_episode_without_state_or_flags_says_why(recording, tmp_path):
 
     report = DiagnosticReport({}, {}, [EpisodeResult(4, 10, "PASS", ())])
     notes = streams.log_episode(rec, batch, report, 0)
-    assert set(notes) == {"state", "flags"}
+    assert set(notes) == {"state"}
     assert "no state channel" in notes["state"]
     chunks = drain(memory, tmp_path / "n.rrd")
-    assert {path for path, _ in chunks} >= {"/episodes/4/action"}
+    assert {path for path, _ in chunks} >= {"/episodes/4/action/dims_0"}
     assert not any(path.startswith("/episodes/4/state") for path, _ in chunks)
