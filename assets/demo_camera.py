@@ -95,7 +95,7 @@ def add_camera(out_dir: Path, actions: list[np.ndarray], times: list[np.ndarray]
     for action, t in zip(actions, times, strict=True):
         order = np.argsort(t, kind="stable")
         t_sorted = np.asarray(t, np.float64)[order] - float(np.min(t))
-        n_frames = int(round(t_sorted[-1] * fps)) + 1
+        n_frames = round(float(t_sorted[-1]) * fps) + 1
         at = np.arange(n_frames) / fps
         filled = np.nan_to_num(np.asarray(action, np.float64)[order])
         clips.append(np.column_stack([np.interp(at, t_sorted, filled[:, d]) for d in range(7)]))
