@@ -77,7 +77,9 @@ def _encode(frames: np.ndarray, path: Path, fps: int) -> None:
         container.mux(stream.encode())
 
 
-def add_camera(out_dir: Path, actions: list[np.ndarray], times: list[np.ndarray], fps: float) -> int:
+def add_camera(
+    out_dir: Path, actions: list[np.ndarray], times: list[np.ndarray], fps: float
+) -> int:
     """Render, encode and declare the camera of the demo at ``out_dir``; returns bytes written.
 
     Parameters
