@@ -125,7 +125,7 @@ def build(out_dir: Path = ROOT / "demo") -> dict:
         source=DatasetSource("synthetic", "assets/build_demo.py"),
     )
     write_lerobot_v3(batch, out_dir, tasks=TASKS, robot_type="calibra_demo_arm", overwrite=True)
-    add_camera(out_dir, actions, times, FPS_HZ)
+    add_camera(out_dir, actions, times)
     document = {
         "dataset": "assets/demo",
         "generator": "assets/build_demo.py",

@@ -4,9 +4,10 @@
 ``observation.images.front``, in LeRobot v3.0's layout: every episode in one concatenated
 file ``videos/observation.images.front/chunk-000/file-000.mp4`` and per-episode
 ``videos/observation.images.front/{chunk_index,file_index,from_timestamp,to_timestamp}``
-columns in ``meta/episodes``. The camera runs at a constant 30 fps for each episode's whole
-duration (as a real camera keeps recording when the robot's data stream drops rows); frame
-``j`` of an episode shows the action interpolated at ``j / fps`` seconds.
+columns in ``meta/episodes``. The camera runs at a constant :data:`CAMERA_FPS` (half the
+data's 30 Hz, to keep the file small; each row shows the nearest frame) for each episode's
+whole duration, as a real camera keeps recording when the robot's data stream drops rows;
+frame ``j`` of an episode shows the action interpolated at ``j / CAMERA_FPS`` seconds.
 
 The picture is a side view of a planar arm (shoulder lift and elbow from the action, the base
 pan as a sway), the gripper a disc whose size follows its opening, on a teal background that
@@ -22,9 +23,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["BACKGROUND_RGB", "CAMERA", "HEIGHT_PX", "WIDTH_PX", "add_camera", "render"]
+__all__ = [
+    "BACKGROUND_RGB",
+    "CAMERA",
+    "CAMERA_FPS",
+    "HEIGHT_PX",
+    "WIDTH_PX",
+    "add_camera",
+    "render",
+]
 
 CAMERA = "observation.images.front"
+CAMERA_FPS = 15
 HEIGHT_PX, WIDTH_PX = 96, 128
 BACKGROUND_RGB = (20, 120, 130)
 _ARM_RGB = np.array([235, 235, 225], np.float32)
@@ -71,14 +81,16 @@ def _encode(frames: np.ndarray, path: Path, fps: int) -> None:
     with av.open(str(path), mode="w") as container:
         stream = container.add_stream("libsvtav1", rate=fps)
         stream.width, stream.height, stream.pix_fmt = WIDTH_PX, HEIGHT_PX, "yuv420p"
-        stream.options = {"crf": "56", "preset": "8", "g": str(4 * fps)}  # a keyframe every 4 s
+        # a keyframe every 8 frames: the web viewer (WebCodecs, software decode in headless
+        # Chromium) showed no frame of files with 15+ frame GOPs; LeRobot itself uses g=2
+        stream.options = {"crf": "56", "preset": "8", "g": "8"}
         for frame in frames:
             container.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")))
         container.mux(stream.encode())
 
 
 def add_camera(
-    out_dir: Path, actions: list[np.ndarray], times: list[np.ndarray], fps: float
+    out_dir: Path, actions: list[np.ndarray], times: list[np.ndarray], fps: float = CAMERA_FPS
 ) -> int:
     """Render, encode and declare the camera of the demo at ``out_dir``; returns bytes written.
 
@@ -88,7 +100,7 @@ def add_camera(
     times : list of ndarray of shape (n_steps_i,)
         Each episode's row timestamps, seconds.
     fps : float
-        Camera rate (the dataset's).
+        Camera rate, frames per second.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq

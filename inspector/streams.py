@@ -64,8 +64,10 @@ __all__ = [
 STEP_TIMELINE = "step"
 _LEVEL = {"PASS": "INFO", "WARN": "WARN", "FAIL": "ERROR"}
 _POINT_RADIUS = rr.Radius.ui_points(5.0)
-_PICK_RADIUS = rr.Radius.ui_points(10.0)
-_PICK_RGB = (255, 255, 255)
+# the shown episode: a black disc under a white one under its own point, a ring that reads
+# on light and dark themes whatever the point's colour
+_PICK_RADII = rr.Radius.ui_points([11.0, 8.0])
+_PICK_RGB = np.array([[0, 0, 0], [255, 255, 255]], dtype=np.uint8)
 
 
 def log_annotations(rec: rr.RecordingStream) -> None:
@@ -184,7 +186,7 @@ def log_pick(
 ) -> None:
     """Ring the shown episode in the overview and in the 2-D / 3-D embedding.
 
-    A larger white disc drawn under the episode's own point (its class colour stays visible
+    A black and a white disc drawn under the episode's own point (its colour stays visible
     inside the ring), labelled ``episode <i> (shown)``. An episode without a finite position
     clears the marker.
     """
@@ -194,7 +196,7 @@ def log_pick(
     for entity, points in targets:
         if points is None:
             continue
-        where = np.asarray(points, dtype=np.float64)[position : position + 1]
+        where = np.asarray(points, dtype=np.float64)[[position, position]]
         if not np.isfinite(where).all():
             rec.log(entity, rr.Clear(recursive=False), static=True)
             continue
@@ -203,7 +205,7 @@ def log_pick(
         rec.log(
             entity,
             archetype(
-                where, colors=[_PICK_RGB], radii=_PICK_RADIUS, labels=label, show_labels=True,
+                where, colors=_PICK_RGB, radii=_PICK_RADII, labels=["", *label], show_labels=True,
                 **extra,
             ),
             static=True,

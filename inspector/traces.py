@@ -5,7 +5,7 @@ Each group of :func:`inspector.trace_groups.group_dimensions` is one entity
 with one ``send_columns`` call. On every action group the audit's findings are drawn on the
 traces themselves, one legend entry per flag kind (not per joint):
 
-- ``…/action/<group>/jerk_spikes``: a large white × at each jerk-spike step, on the line of
+- ``…/action/<group>/jerk_spikes``: a large magenta × at each jerk-spike step, on the line of
   the group's dimension whose third difference is the most extreme there (in units of that
   dimension's own median absolute third difference), i.e. on the joint that jumped;
 - ``…/action/<group>/flag/<kind>``: a band of square markers above the traces over every step
@@ -29,9 +29,10 @@ __all__ = [
     "STEP_TIMELINE",
     "TRACE_PALETTE",
     "flag_steps",
+    "jerk_units",
     "log_episode",
     "range_kinds",
-    "spike_dimensions",
+    "spike_scores",
     "trace_groups",
 ]
 
@@ -50,15 +51,18 @@ TRACE_PALETTE = np.array(
     ],
     dtype=np.uint8,
 )
-SPIKE_COLOR = (255, 255, 255)
-SPIKE_SIZE = 9.0
+# saturated magenta reads on the viewer's light and dark themes; no line is magenta
+SPIKE_COLOR = (255, 0, 255)
+SPIKE_SIZE = 10.0
+# a group shows a spike when its own jump is at least this share of the largest one there
+SPIKE_SHARE = 0.5
 # flag-range bands: (colour, marker) cycled per kind; none is a line colour
 FLAG_STYLES = (
     ((188, 189, 34), "square"),
     ((23, 190, 207), "diamond"),
-    ((255, 255, 255), "square"),
-    ((255, 215, 0), "diamond"),
-    ((0, 255, 170), "square"),
+    ((90, 90, 90), "square"),
+    ((205, 140, 0), "diamond"),
+    ((0, 150, 110), "square"),
 )
 BAND_SIZE = 3.5
 _BAND_GAP = 0.07  # of the group's value span, between the traces' top and each band
@@ -80,22 +84,29 @@ def flag_steps(result: EpisodeResult, kind: str) -> NDArray[np.int64]:
     return np.unique(np.concatenate([np.arange(a, b) for a, b in ranges]))
 
 
-def spike_dimensions(values: NDArray, steps: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Column of ``values`` (n_steps, n_dims) that jumped at each of ``steps``, (n_spikes,).
+def jerk_units(values: NDArray) -> NDArray[np.float64]:
+    """|third difference| of every column in units of its own median, (n_steps - 3, n_dims).
 
-    The jerk at step ``s`` is the third difference over rows ``s-3 … s+3``; each column's is
-    divided by that column's median absolute third difference (its ordinary jerk), so a joint
-    measured in large units does not win by scale alone.
+    Row ``i`` spans steps ``i … i+3``. Dividing by each column's median absolute third
+    difference (its ordinary jerk) keeps a joint measured in large units from standing out by
+    scale alone; NaN becomes 0.
     """
     values = np.asarray(values, dtype=np.float64)
-    if values.shape[0] < 4 or steps.size == 0:
-        return np.zeros(steps.size, dtype=np.int64)
-    third = np.abs(np.diff(values, n=3, axis=0))  # row i spans steps i … i+3
-    scale = np.nanmedian(third, axis=0)
+    if values.shape[0] < 4:
+        return np.zeros((0, values.shape[1]))
+    third = np.abs(np.diff(values, n=3, axis=0))
+    with np.errstate(all="ignore"):
+        scale = np.nanmedian(third, axis=0) if third.size else np.ones(values.shape[1])
     scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
-    unit = np.nan_to_num(third / scale, nan=0.0)
-    window = np.clip(steps[:, None] + np.arange(-3, 1), 0, third.shape[0] - 1)  # (n, 4)
-    return np.argmax(unit[window].max(axis=1), axis=1).astype(np.int64)
+    return np.nan_to_num(third / scale, nan=0.0)
+
+
+def spike_scores(units: NDArray[np.float64], steps: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Largest jerk unit of each column in the window ending at each of ``steps``, (n, n_dims)."""
+    if units.shape[0] == 0 or steps.size == 0:
+        return np.zeros((steps.size, units.shape[1]))
+    window = np.clip(steps[:, None] + np.arange(-3, 1), 0, units.shape[0] - 1)  # (n, 4)
+    return units[window].max(axis=1)
 
 
 def _send(
@@ -118,18 +129,31 @@ def _log_group(
 
 
 def _overlays(
-    rec: rr.RecordingStream, path: str, values: NDArray, result: EpisodeResult, kinds: list[str]
+    rec: rr.RecordingStream,
+    path: str,
+    values: NDArray,
+    result: EpisodeResult,
+    kinds: list[str],
+    spikes: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]],
 ) -> None:
-    """Spike markers and flag bands of one action group."""
+    """Spike markers and flag bands of one action group.
+
+    ``spikes`` = (steps, this group's scores (n, n_group_dims), every dimension's best score
+    (n,)): a spike is marked on this group only where one of its dimensions jumped at least
+    half as much as the episode's most extreme dimension did there, on that dimension's line.
+    """
     n_steps = values.shape[0]
-    spikes = flag_steps(result, "jerk_spikes")
-    spikes = spikes[spikes < n_steps]
-    if spikes.size:
-        dims = spike_dimensions(values, spikes)
-        style = rr.SeriesPoints(
-            names=["jerk spike"], colors=[SPIKE_COLOR], markers=["cross"], marker_sizes=[SPIKE_SIZE]
-        )
-        _send(rec, f"{path}/jerk_spikes", values[spikes, dims], spikes, style)
+    steps, scores, best = spikes
+    if steps.size and scores.size:
+        dims = np.argmax(scores, axis=1)
+        mine = scores[np.arange(steps.size), dims] >= SPIKE_SHARE * best
+        if mine.any():
+            style = rr.SeriesPoints(
+                names=["jerk spike"], colors=[SPIKE_COLOR], markers=["cross"],
+                marker_sizes=[SPIKE_SIZE],
+            )  # fmt: skip
+            at = steps[mine]
+            _send(rec, f"{path}/jerk_spikes", values[at, dims[mine]], at, style)
     finite = values[np.isfinite(values)]
     top = float(finite.max()) if finite.size else 1.0
     span = float(np.ptp(finite)) if finite.size else 1.0
@@ -190,11 +214,17 @@ def log_episode(
     steps = np.arange(action.shape[0], dtype=np.int64)
     groups = trace_groups(batch)
     kinds = range_kinds(result)
+    spike_steps = flag_steps(result, "jerk_spikes")
+    spike_steps = spike_steps[spike_steps < action.shape[0]]
+    scores = spike_scores(jerk_units(action), spike_steps)
+    best = scores.max(axis=1) if scores.size else np.zeros(spike_steps.size)
     for group in groups["action"]:
-        values = action[:, list(group.dims)]
-        names = [batch.action_names[d] for d in group.dims]
+        dims = list(group.dims)
+        values = action[:, dims]
+        names = [batch.action_names[d] for d in dims]
         _log_group(rec, f"{root}/action/{group.slug}", values, names, steps)
-        _overlays(rec, f"{root}/action/{group.slug}", values, result, kinds)
+        spikes = (spike_steps, scores[:, dims], best)
+        _overlays(rec, f"{root}/action/{group.slug}", values, result, kinds, spikes)
     notes: dict[str, str] = {}
     if batch.state is None:
         notes["state"] = "This dataset has no state channel, so there is no state trace."

@@ -110,7 +110,8 @@ def _time_axis(n_steps: int | None) -> rrb.TimeAxis | None:
     view = TimeRange(
         start=TimeRangeBoundary.absolute(seq=0), end=TimeRangeBoundary.absolute(seq=end)
     )
-    return rrb.TimeAxis(view_range=view)
+    # independent: a linked axis follows the global time view and ignores its own range
+    return rrb.TimeAxis(view_range=view, link="Independent")
 
 
 def _plot(origin: str, name: str, n_steps: int | None) -> rrb.TimeSeriesView:
