@@ -74,3 +74,32 @@ def trace_chunks(chunks, root: str, channel: str) -> dict[str, np.ndarray]:
         if path.startswith(prefix) and "/" not in group and "Scalars:scalars" in batch.schema.names:
             out.setdefault(group, []).append(column(batch, "Scalars:scalars"))
     return {group: np.concatenate(parts) for group, parts in out.items()}
+
+
+def blueprint_views(blueprint, path: Path) -> dict[str, dict[str, object]]:
+    """Views of a blueprint by display name: ``origin``, ``kind`` and ``bounds`` ((x0, x1), (y0, y1))
+    of 2-D views, read back from a saved ``.rbl``; plus ``"/time_panel"`` with its ``fps``."""
+    from rerun.chunk import RrdReader
+
+    blueprint.save("calibra_test", path)
+    reader = RrdReader(path)
+    by_view: dict[str, dict[str, object]] = {}
+    for chunk in reader.stream(store=reader.blueprints()[0]).to_chunks():
+        batch, entity = chunk.to_record_batch(), chunk.entity_path
+        names = batch.schema.names
+        view = entity.split("/")[2] if entity.startswith("/view/") else entity
+        info = by_view.setdefault(view, {})
+        if "ViewBlueprint:display_name" in names:
+            info["name"] = str(column(batch, "ViewBlueprint:display_name")[0])
+            info["origin"] = str(column(batch, "ViewBlueprint:space_origin")[0])
+            info["kind"] = str(column(batch, "ViewBlueprint:class_identifier")[0])
+        if "VisualBounds2D:range" in names:
+            ranges = batch.column("VisualBounds2D:range").flatten()
+            info["bounds"] = tuple(
+                tuple(float(v) for v in ranges.field(axis)[0].as_py()) for axis in (0, 1)
+            )
+        if "TimePanelBlueprint:fps" in names:
+            info["fps"] = float(column(batch, "TimePanelBlueprint:fps")[0])
+    out = {str(v["name"]): v for v in by_view.values() if "name" in v}
+    out["/time_panel"] = by_view.get("/time_panel", {})
+    return out
