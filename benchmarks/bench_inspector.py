@@ -1,6 +1,8 @@
 """Inspector responsiveness: slider change → Rerun update sent, and opening a dataset.
 
-Run: ``python -m benchmarks.bench_inspector`` (or ``python benchmarks/bench_inspector.py``).
+Run: ``python -m benchmarks.bench_inspector`` (or ``python benchmarks/bench_inspector.py``);
+``--browser`` adds open G1 → first traces and camera frame in headless Chromium
+(:mod:`benchmarks.bench_inspector_browser`).
 Targets (issue #5): slider → update sent ≤ 250 ms at 50,000 episodes; opening a 100-episode
 dataset ≤ 3 s to the first view. The Rerun stream goes to an in-memory sink (what is sent is
 the same as to a served viewer; the network hop is not timed).
@@ -132,6 +134,10 @@ def main() -> None:
         bench_open(tmp)
         for n in (1_000, 50_000):
             bench_slider(n, tmp)
+    if "--browser" in sys.argv:  # headless Chromium: slow, and it loads the shared CPU
+        from benchmarks.bench_inspector_browser import bench_open_g1_browser
+
+        bench_open_g1_browser()
 
 
 if __name__ == "__main__":

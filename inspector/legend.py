@@ -32,7 +32,7 @@ __all__ = [
 LegendEntry = tuple[str, tuple[int, int, int] | None]
 NO_VALUE_RGB = (110, 110, 110)  # metric_colors' colour for NaN
 _MARGIN = 0.06  # of the data span, around the points
-_LEGEND_WIDTH = 0.55  # of the data span: the legend column right of the points
+_LEGEND_WIDTH = 0.7  # of the data span: the legend column right of the points
 _ROW = 0.075  # legend row height, of the data span
 
 
@@ -78,7 +78,7 @@ def view_bounds(
     """((x0, x1), (y0, y1)) holding every finite point of ``points`` (n, 2) and the legend.
 
     A margin of 6 % of the span on every side; with ``n_legend`` entries, a legend column of
-    55 % of the x span on the right (tall enough for the rows). None without a finite point.
+    70 % of the x span on the right (tall enough for the rows). None without a finite point.
     """
     if points is None:
         return None
@@ -107,7 +107,7 @@ def legend_positions(points: NDArray[np.float64] | None, n_legend: int) -> NDArr
         (finite.min(axis=0), finite.max(axis=0)) if finite.size else (np.zeros(2), np.ones(2))
     )
     span = np.where(high - low > 0, high - low, 1.0)
-    x = high[0] + (_MARGIN + 0.04) * span[0]
+    x = high[0] + (_MARGIN + 0.3) * span[0]  # labels are centred on their swatch
     y = low[1] + (np.arange(n_legend) + 0.5) * _ROW * span[1]
     return np.column_stack([np.full(n_legend, x), y])
 

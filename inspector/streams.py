@@ -162,7 +162,7 @@ def log_legend(
 
     An entry whose colour is None is a title: its label without a swatch.
     """
-    colors = np.array([rgb or (200, 200, 200) for _, rgb in entries], dtype=np.uint8)
+    colors = np.array([rgb or (90, 90, 90) for _, rgb in entries], dtype=np.uint8)
     radii = [0.0 if rgb is None else 5.0 for _, rgb in entries]
     rec.log(
         entity,
