@@ -123,17 +123,17 @@ def bench_open_g1_browser(path: Path = G1, episode: int = 28) -> None:
     print(f"open G1 → episode {episode} with its camera in headless Chromium: {shown}")
 
 
-def screenshots(out_dir: Path) -> None:
+def screenshots(out_dir: Path, only: list[str] | None = None) -> None:
     """The docs' Rerun screenshots: demo, G1 with and without a video file, Piper."""
     out_dir.mkdir(parents=True, exist_ok=True)
     demo = Path(__file__).resolve().parents[1] / "assets" / "demo"
     for name, path, episode, frame in (
-        ("inspector_rerun.png", demo, 7, True),
-        ("inspector_g1_video.png", G1, 28, True),
-        ("inspector_g1_no_video.png", G1, 0, False),
-        ("inspector_piper.png", DATA_DIR / "piper_act_pickplace" / "dataset", 3, False),
+        ("inspector_rerun_demo.png", demo, 7, True),
+        ("inspector_rerun_g1_video.png", G1, 28, True),
+        ("inspector_rerun_g1_no_video.png", G1, 0, False),
+        ("inspector_rerun_piper.png", DATA_DIR / "piper_act_pickplace" / "dataset", 3, False),
     ):
-        if path.exists():
+        if path.exists() and (only is None or name in only):
             marks = open_in_browser(path, episode, want_frame=frame, shot=out_dir / name)
             print(name, {k: round(v, 1) for k, v in marks.items()})
 
@@ -150,6 +150,7 @@ class _NoCloud:
 
 if __name__ == "__main__":
     if "--screenshots" in sys.argv:
-        screenshots(Path(sys.argv[sys.argv.index("--screenshots") + 1]))
+        at = sys.argv.index("--screenshots")
+        screenshots(Path(sys.argv[at + 1]), sys.argv[at + 2 :] or None)
     else:
         bench_open_g1_browser()

@@ -126,8 +126,8 @@ def group_dimensions(names: tuple[str, ...] | list[str], n_dims: int) -> list[Tr
 def short_names(names: tuple[str, ...] | list[str]) -> list[str]:
     """``names`` without the prefix they all share, cut at a word boundary (for legends).
 
-    ``kLeftHandPinky, kLeftHandRing`` → ``Pinky, Ring``; one name, or names sharing no
-    prefix, come back unchanged.
+    ``kLeftHandPinky, kLeftHandRing`` → ``Pinky, Ring``; one name, names sharing no prefix,
+    or names whose rest would start with a digit (``joint_1.pos``) come back unchanged.
     """
     names = [str(n) for n in names]
     if len(names) < 2:
@@ -140,7 +140,8 @@ def short_names(names: tuple[str, ...] | list[str]) -> list[str]:
     while cut > 0 and not all(_boundary(n, cut) for n in names):
         cut -= 1
     out = [n[cut:].lstrip("_.-/ ") for n in names]
-    return out if all(out) else names
+    # "joint_1.pos" → "1.pos" says less than the name: keep names whose rest is a number
+    return out if all(o and not o[0].isdigit() for o in out) else names
 
 
 def _boundary(name: str, at: int) -> bool:

@@ -93,7 +93,7 @@ def test_video_view_shows_a_decoded_frame(viewer_with_demo_episode, tmp_path):
             shots = os.environ.get("CALIBRA_SCREENSHOTS")
             if shots:
                 Path(shots).mkdir(parents=True, exist_ok=True)
-                page.screenshot(path=str(Path(shots) / "inspector_rerun.png"))
+                page.screenshot(path=str(Path(shots) / "inspector_rerun_demo.png"))
         finally:
             browser.close()
     assert count >= MIN_TEAL_PIXELS, f"no decoded camera frame: {count} teal pixels"

@@ -36,8 +36,9 @@ def test_bimanual_numbered_arms_and_a_gripper():
              "wrist_roll.pos", "gripper.pos"]  # fmt: skip
     groups = group_dimensions(so101, 6)
     assert [(g.label, g.dims) for g in groups] == [("arm", (0, 1, 2, 3, 4)), ("gripper", (5,))]
-    # no common prefix: legend names stay whole
+    # no common prefix, or only a number left after it: legend names stay whole
     assert short_names(so101[:5]) == so101[:5]
+    assert short_names(["joint_1.pos", "joint_2.pos"]) == ["joint_1.pos", "joint_2.pos"]
 
 
 def test_unnamed_dimensions_fall_back_to_balanced_chunks():
