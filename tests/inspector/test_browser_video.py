@@ -53,6 +53,7 @@ def viewer_with_demo_episode(tmp_path):
     if not Path(CHROMIUM).exists():
         pytest.skip(f"Chromium is missing at {CHROMIUM} (apt-get install -y chromium)")
     pytest.importorskip("playwright.sync_api", reason="python playwright is not installed")
+    pytest.importorskip("PIL", reason="pillow is not installed (pip install pillow)")
     from calibra_engine.coreset.plan import plan_coreset
     from inspector import draw
     from inspector.session import open_session
