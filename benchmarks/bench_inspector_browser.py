@@ -61,8 +61,9 @@ def open_in_browser(
 ) -> dict[str, float]:  # fmt: skip
     """Open ``path`` on ``episode`` as the inspector logs it; seconds until each mark.
 
-    Marks: ``audit`` (load + audit + plan), ``logged`` (every view sent), ``traces`` and,
-    with ``want_frame``, ``frame`` (first visible in headless Chromium). ``shot`` saves the
+    Marks: ``audit`` (load + audit + plan), ``logged`` (every view sent), ``viewer`` (the
+    viewer's canvas exists), ``traces`` and, with ``want_frame``, ``frame`` (first visible in
+    headless Chromium). ``shot`` saves the
     last screenshot.
     """
     from playwright.sync_api import sync_playwright
@@ -95,6 +96,8 @@ def open_in_browser(
             )
             page = browser.new_page(viewport=VIEWPORT)
             page.goto(server.viewer_url, timeout=60_000)
+            page.locator("canvas").first.wait_for(timeout=120_000)
+            marks["viewer"] = time.perf_counter() - t0  # the web viewer itself is up
             while time.perf_counter() - t0 < timeout_s and not wanted <= set(marks):
                 rgb = _rgb(page.screenshot(timeout=60_000))
                 now = time.perf_counter() - t0
