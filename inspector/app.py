@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from calibra_engine.errors import CalibraError
+from calibra_engine.errors import CalibraError, OptionError
 from inspector import streams
-from inspector.ports import check_port_free
+from inspector.ports import choose_port
 from inspector.session import Planner, open_session
 from inspector.viewer import RerunServer, new_recording, save_path_checked, start_rerun_server
 from layouts.inspector import inspector_blueprint
@@ -40,6 +40,9 @@ class InspectorApp:
         viser panel port.
     rerun_port : int, default=9090
         Rerun web viewer port; its gRPC server listens on ``rerun_port + 1``.
+    explicit_port, explicit_rerun_port : bool, default=True
+        The user chose ``port`` / ``rerun_port``: taken is an error. False (the CLI's
+        defaults): a taken port falls back to the next free one, said in :attr:`notes`.
     connect : str or None
         Stream to this running viewer (``rerun+http://…/proxy``) instead of serving one.
     planner : Planner or None
@@ -52,6 +55,8 @@ class InspectorApp:
     host: str = "127.0.0.1"
     port: int = 8080
     rerun_port: int = 9090
+    explicit_port: bool = True
+    explicit_rerun_port: bool = True
     connect: str | None = None
     planner: Planner | None = None
     load_options: dict[str, Any] = field(default_factory=dict)
@@ -60,6 +65,7 @@ class InspectorApp:
     viser_server: Any = None
     watcher: Any = None
     live: Any = None
+    notes: list[str] = field(default_factory=list)
 
     @property
     def url(self) -> str:
@@ -78,7 +84,7 @@ class InspectorApp:
 
         from inspector.controller import Inspector
 
-        check_port_free(self.host, self.port, option="--port")
+        self._choose_ports()
         if self.connect is None:
             self.rerun_server = start_rerun_server(
                 host=self.host, grpc_port=self.rerun_port + 1, web_port=self.rerun_port
@@ -104,6 +110,37 @@ class InspectorApp:
         if self.watcher is None:
             self.inspector.open(self.path)
         return self.url
+
+    def _choose_ports(self) -> None:
+        """Settle :attr:`port` and :attr:`rerun_port` (and its gRPC port) before binding.
+
+        Raises
+        ------
+        PortInUseError
+            An explicit port is taken, or no default one is free nearby.
+        OptionError
+            The explicit ports overlap (the panel's port is the viewer's or its gRPC one).
+        """
+        self.port, note = choose_port(
+            self.host, self.port, option="--port", explicit=self.explicit_port
+        )
+        self.notes += [note] if note else []
+        if self.connect is not None:
+            return
+        start = self.rerun_port
+        while True:  # the viewer's web + gRPC span must not hold the panel's port
+            self.rerun_port, note = choose_port(
+                self.host, start, option="--rerun-port", explicit=self.explicit_rerun_port, span=2
+            )
+            if self.port not in (self.rerun_port, self.rerun_port + 1):
+                break
+            if self.explicit_rerun_port:
+                raise OptionError(
+                    f"--rerun-port {self.rerun_port} uses ports {self.rerun_port} and "
+                    f"{self.rerun_port + 1}; the panel's --port {self.port} must be another one"
+                )
+            start = self.rerun_port + 2
+        self.notes += [note] if note else []
 
     def _make_recording(self) -> rr.RecordingStream:
         rec = new_recording()
@@ -182,6 +219,8 @@ def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
 def serve_inspector(app: InspectorApp, *, open_browser: bool = True) -> int:
     """Start ``app``, print its URL, serve until Ctrl-C (or SIGTERM), shut down cleanly."""
     url = app.start()
+    for note in app.notes:
+        sys.stdout.write(f"calibra inspect: {note}\n")
     sys.stdout.write(f"calibra inspect: open {url}\n")
     if app.rerun_server is not None:
         sys.stdout.write(f"  (Rerun view: {app.rerun_server.viewer_url})\n")

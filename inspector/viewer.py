@@ -3,10 +3,14 @@ an already running viewer."""
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import subprocess
+import sys
 import tempfile
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
@@ -16,7 +20,15 @@ import rerun as rr
 from calibra_engine.errors import CalibraError, MissingDependencyError
 from inspector.ports import check_port_free, wait_for_port
 
-__all__ = ["RerunServer", "new_recording", "save_path_checked", "start_rerun_server"]
+__all__ = [
+    "RerunServer",
+    "die_with_parent",
+    "new_recording",
+    "save_path_checked",
+    "start_rerun_server",
+]
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 APPLICATION_ID = "calibra_inspect"
 
@@ -73,6 +85,35 @@ def _rerun_command() -> list[str]:
     return [exe]
 
 
+def die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` that makes the child die (SIGKILL) when this process ends, or None.
+
+    Linux only (``prctl(PR_SET_PDEATHSIG)``): the kernel signals the child when the parent
+    exits for any reason, SIGKILL and the OOM killer included, so a ``rerun --serve-web``
+    child never outlives ``calibra inspect`` and keeps its ports. The signal follows the
+    thread that started the child, so start it from the main thread. A parent that died
+    before the child's ``prctl`` is caught by comparing the child's parent id afterwards.
+    Elsewhere None: :meth:`RerunServer.close` is then the only stop.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        prctl = libc.prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def preexec() -> None:  # runs in the child between fork and exec: no allocation-heavy work
+        prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return preexec
+
+
 def start_rerun_server(
     *, host: str, grpc_port: int, web_port: int, memory_limit: str = "25%"
 ) -> RerunServer:
@@ -101,7 +142,7 @@ def start_rerun_server(
     ]
     # output to a file, not a pipe: a chatty child never blocks on a full pipe. A session of
     # its own keeps a terminal Ctrl-C from reaching the viewer before calibra has flushed
-    # to it; calibra stops it in close() (and on exit, via the app's shutdown path).
+    # to it; calibra stops it in close(), and the kernel kills it if calibra dies first.
     with tempfile.TemporaryFile() as log:
         process = subprocess.Popen(
             command,
@@ -109,6 +150,7 @@ def start_rerun_server(
             stdout=log,
             stderr=log,
             start_new_session=True,
+            preexec_fn=die_with_parent(),
         )
         if not (wait_for_port(host, grpc_port, timeout_s=20) and wait_for_port(host, web_port)):
             process.kill()

@@ -6,7 +6,10 @@ import argparse
 
 from calibra_engine.cli._common import FORMATS, add_command
 
-__all__ = ["register"]
+__all__ = ["DEFAULT_PORT", "DEFAULT_RERUN_PORT", "register"]
+
+DEFAULT_PORT = 8080
+DEFAULT_RERUN_PORT = 9090
 
 HELP = "inspect a dataset visually: control panel + Rerun viewer in the browser"
 EPILOG = """\
@@ -18,7 +21,10 @@ examples:
   calibra inspect --watch ~/lerobot_data/my_task      live: new episodes appear as they are saved
 
 The panel (viser) listens on --host:--port, the Rerun web viewer on --host:--rerun-port and
-its gRPC server on --rerun-port + 1. Both bind 127.0.0.1 by default. Ctrl-C stops both.
+its gRPC server on --rerun-port + 1. Both bind 127.0.0.1 by default. A default port that
+is taken falls back to the next free one (the terminal says so); a port given with --port or
+--rerun-port that is taken is an error (exit 2). Ctrl-C stops both, and the viewer process
+ends with calibra however calibra ends.
 """
 
 
@@ -31,12 +37,16 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--format", choices=FORMATS, default="auto", help="dataset format")
     parser.add_argument("--action-key", help="column/key/topic holding the actions")
     parser.add_argument("--state-key", help="column/key/topic holding the state")
-    parser.add_argument("--port", type=int, default=8080, help="panel port (default 8080)")
+    parser.add_argument(
+        "--port",
+        type=int,
+        help=f"panel port (default {DEFAULT_PORT}, or the next free one; a given port must be free)",
+    )
     parser.add_argument(
         "--rerun-port",
         type=int,
-        default=9090,
-        help="Rerun web viewer port; gRPC uses the next port (default 9090)",
+        help=f"Rerun web viewer port; gRPC uses the next port (default {DEFAULT_RERUN_PORT}, "
+        "or the next free pair)",
     )
     parser.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
     parser.add_argument("--no-open", action="store_true", help="do not open a browser")
@@ -60,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
     for name in ("port", "rerun_port"):
         value = getattr(args, name)
-        if not 1 <= value <= 65534:
+        if value is not None and not 1 <= value <= 65534:
             flag = "--" + name.replace("_", "-")
             raise OptionError(f"{flag} must be a port in 1..65534; got {value}")
     options = {"format": args.format, "action_key": args.action_key, "state_key": args.state_key}
@@ -73,14 +83,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"calibra inspect: wrote {written} (open it with: rerun {written})")
         return 0
     app = InspectorApp(
-        path,
-        host=args.host,
-        port=args.port,
-        rerun_port=args.rerun_port,
-        connect=args.connect,
-        planner=planner,
-        load_options=options,
-    )
+        path, host=args.host, connect=args.connect, planner=planner, load_options=options,
+        **_ports(args),
+    )  # fmt: skip
     return serve_inspector(app, open_browser=not args.no_open)
 
 
@@ -95,12 +100,17 @@ def _run_live(args: argparse.Namespace, options: dict) -> int:
         raise OptionError(f"--watch DIR shows a directory being recorded; found {given} as well")
     watcher = Watcher(args.watch, **options)  # DatasetError (exit 2) when DIR is not a directory
     app = InspectorApp(
-        args.watch,
-        host=args.host,
-        port=args.port,
-        rerun_port=args.rerun_port,
-        connect=args.connect,
-        planner=None,
-        watcher=watcher,
-    )
+        args.watch, host=args.host, connect=args.connect, planner=None, watcher=watcher,
+        **_ports(args),
+    )  # fmt: skip
     return serve_inspector(app, open_browser=not args.no_open)
+
+
+def _ports(args: argparse.Namespace) -> dict:
+    """InspectorApp's port arguments: the given ports (explicit) or the defaults (may move)."""
+    return {
+        "port": DEFAULT_PORT if args.port is None else args.port,
+        "explicit_port": args.port is not None,
+        "rerun_port": DEFAULT_RERUN_PORT if args.rerun_port is None else args.rerun_port,
+        "explicit_rerun_port": args.rerun_port is not None,
+    }

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +16,7 @@ import pytest
 from calibra_engine.cli import main
 from calibra_engine.errors import OptionError
 from inspector.classes import FILTERED, NOT_SELECTED, SELECTED, SelectionIndex, metric_colors
-from inspector.ports import PortInUseError, check_port_free, free_port
+from inspector.ports import PortInUseError, check_port_free, choose_port, free_port, port_is_free
 from inspector.scene import nearest_to_ray
 from inspector.session import parse_keep
 from tests.inspector import chunks_of, read_rrd
@@ -90,3 +96,118 @@ def test_nearest_to_ray_ignores_points_behind_and_far():
 def test_metric_colors_endpoints_are_viridis_and_nan_is_grey():
     colours = metric_colors(np.array([0.0, 1.0, np.nan]))
     np.testing.assert_array_equal(colours, [[68, 1, 84], [253, 231, 37], [110, 110, 110]])
+
+
+def _time_wait_port() -> int:
+    """A port whose only socket is in TIME_WAIT (the server side closed its connection first).
+
+    The listener sets SO_REUSEADDR as viser's (asyncio's) does; Linux lets a new bind reuse a
+    TIME_WAIT port only when both sockets set it.
+    """
+    with socket.socket() as listener:
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        port = listener.getsockname()[1]
+        client = socket.create_connection(("127.0.0.1", port))
+        accepted, _ = listener.accept()
+        accepted.close()  # the side that closes first keeps TIME_WAIT on the server's port
+        client.recv(1)
+        client.close()
+    return port
+
+
+def test_a_time_wait_socket_does_not_block_a_restart():
+    port = _time_wait_port()
+    with socket.socket() as plain, pytest.raises(OSError):  # what the old probe hit
+        plain.bind(("127.0.0.1", port))
+    assert port_is_free("127.0.0.1", port)
+    check_port_free("127.0.0.1", port, option="--port")
+    assert choose_port("127.0.0.1", port, option="--port", explicit=True) == (port, "")
+
+
+def test_a_taken_default_port_falls_back_and_says_so_an_explicit_one_is_an_error():
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        chosen, note = choose_port("127.0.0.1", port, option="--port", explicit=False)
+        assert chosen > port and port_is_free("127.0.0.1", chosen)
+        assert (
+            note == f"default port {port} on 127.0.0.1 is in use; using {chosen} (--port picks one)"
+        )
+        with pytest.raises(PortInUseError, match=f"port {port} on 127.0.0.1 is in use"):
+            choose_port("127.0.0.1", port, option="--port", explicit=True)
+        # a span of two (Rerun web + gRPC) that starts just below the taken port moves past it
+        start, _ = choose_port("127.0.0.1", port - 1, option="--rerun-port", explicit=False, span=2)
+        assert start not in (port - 1, port)
+
+
+def test_app_moves_a_default_rerun_port_off_the_panel_port():
+    from inspector.app import InspectorApp
+
+    port = free_port()
+    app = InspectorApp(
+        "x", port=port, explicit_port=True, rerun_port=port - 1, explicit_rerun_port=False
+    )
+    app._choose_ports()
+    assert app.port == port and app.rerun_port not in (port - 1, port)
+    assert app.rerun_port >= port + 1
+    clash = InspectorApp("x", port=port, rerun_port=port - 1)
+    with pytest.raises(OptionError, match="--rerun-port"):
+        clash._choose_ports()
+
+
+def _children(pid: int) -> set[int]:
+    """Child process ids of ``pid`` (Linux /proc)."""
+    found: set[int] = set()
+    for children in Path(f"/proc/{pid}/task").glob("*/children"):
+        found |= {int(c) for c in children.read_text().split()}
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_the_rerun_child_dies_when_the_inspector_is_sigkilled(tmp_path):
+    port, rerun_port = free_port(), free_port()
+    while abs(rerun_port - port) <= 1:
+        rerun_port = free_port()
+    env = {**os.environ, "CALIBRA_HOME": str(tmp_path / "home")}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "calibra_engine.cli", "inspect", "--no-open",
+         "--port", str(port), "--rerun-port", str(rerun_port)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, cwd=tmp_path, text=True,
+    )  # fmt: skip
+    children: set[int] = set()
+    try:
+        for line in process.stdout:  # the URL line comes once both servers listen
+            if "open http" in line:
+                break
+        assert process.poll() is None, "the inspector did not start"
+        children = _children(process.pid)
+        assert children, "no rerun child process"
+        assert not port_is_free("127.0.0.1", rerun_port)
+        process.kill()  # SIGKILL: no cleanup code of calibra runs
+        process.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while any(_alive(c) for c in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(c) for c in children), "the rerun child outlived the inspector"
+        for p in (port, rerun_port, rerun_port + 1):
+            assert port_is_free("127.0.0.1", p)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        for child in children:  # a failed run leaves no orphan behind
+            if _alive(child):
+                os.kill(child, signal.SIGKILL)
+        process.stdout.close()
