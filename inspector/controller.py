@@ -27,7 +27,7 @@ from inspector.panel import COLOUR_BY_FIXED, build_panel, selection_text, summar
 from inspector.prediction import prediction_markdown
 from inspector.recent import RecentDatasets
 from inspector.scene import EmbeddingCloud, scene_points
-from inspector.session import DatasetSession, Planner, open_session, parse_keep
+from inspector.session import DatasetSession, Planner, open_session
 
 __all__ = ["Inspector"]
 
@@ -249,14 +249,14 @@ class Inspector:
     def set_retention_percent(self, percent: float) -> None:
         """Keep ``percent`` % of all episodes (slider)."""
         session = self.session
-        session.n_keep = max(1, round(float(percent) / 100.0 * session.n_episodes))
+        session.set_keep(min(1.0, max(0.01, float(percent) / 100.0)))
         self._set_quietly(self.panel.gui_keep, str(session.n_keep))
         self._send_selection()
 
     def set_keep_text(self, text: str) -> None:
         """Keep a ``--keep``-style fraction or count (number field)."""
         session = self.session
-        session.n_keep = parse_keep(text, session.n_episodes)
+        session.set_keep(text)
         percent = min(100, max(1, round(100 * session.n_keep / session.n_episodes)))
         self._set_quietly(self.panel.gui_retention, percent)
         self._send_selection()
@@ -335,6 +335,14 @@ class Inspector:
 
         return self._submit(f"predicting for {policy}", job, quiet=True)
 
+    def _coreset(self, session: DatasetSession) -> Any:
+        """The current selection through the engine's one call (as ``calibra prune``)."""
+        select_coreset = _select_coreset()
+        return select_coreset(
+            session.batch, session.report, keep=session.keep_value, marks=session.marks,
+            plan=session.plan,
+        )  # fmt: skip
+
     def export_coreset(self, path: str) -> Future | None:
         """Write the current selection as a coreset list (JSON or CSV by suffix)."""
         if self.session is None or self.session.plan is None:
@@ -343,12 +351,10 @@ class Inspector:
         session = self.session
 
         def job() -> None:
-            write_coreset_list = _export_function("write_coreset_list")
-
-            selection = session.plan.selection(int(min(session.n_keep, session.n_episodes)))
-            written = write_coreset_list(session.plan, selection, path, dataset_path=session.path)
+            coreset = self._coreset(session)
+            written = coreset.write_list(path, dataset_path=session.path)
             self.panel.gui_status.content = (
-                f"Wrote coreset of {len(selection.selected)} to `{written or path}`"
+                f"Wrote coreset of {len(coreset.selection.selected)} to `{written}`"
             )
 
         return self._submit(f"exporting the coreset to {path}", job)
@@ -361,12 +367,10 @@ class Inspector:
         session = self.session
 
         def job() -> None:
-            export_filtered_dataset = _export_function("export_filtered_dataset")
-
-            selection = session.plan.selection(int(min(session.n_keep, session.n_episodes)))
-            export_filtered_dataset(session.path, session.batch, selection, Path(out_dir))
+            coreset = self._coreset(session)
+            coreset.export_dataset(session.path, session.batch, Path(out_dir))
             self.panel.gui_status.content = (
-                f"Exported {len(selection.selected)} episodes to `{out_dir}`"
+                f"Exported {len(coreset.selection.selected)} episodes to `{out_dir}`"
             )
 
         return self._submit(f"exporting the filtered dataset to {out_dir}", job)
@@ -382,10 +386,10 @@ class Inspector:
             sys.stderr.write(f"calibra inspect: the Rerun viewer closed first ({err})\n")
 
 
-def _export_function(name: str) -> Callable[..., Any]:
-    """``calibra_engine.coreset.export.<name>``, or a CalibraError saying it is missing."""
+def _select_coreset() -> Callable[..., Any]:
+    """``calibra_engine.coreset.api.select_coreset``, or a CalibraError saying it is missing."""
     try:
-        from calibra_engine.coreset import export
+        from calibra_engine.coreset.api import select_coreset
     except ImportError as err:
         raise CalibraError(f"coreset export is not available in this installation ({err})") from err
-    return getattr(export, name)
+    return select_coreset

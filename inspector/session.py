@@ -1,7 +1,10 @@
 """One opened dataset: batch, audit report, coreset plans per strategy, the current selection.
 
 Nothing here knows viser or Rerun; the panel and the streams read it. Plans are computed once
-per strategy and cached, so a retention change is :meth:`SelectionIndex.class_ids` only.
+per strategy and cached, so a retention change is :meth:`SelectionIndex.class_ids` only. The
+``keep`` rule and the manual marks are the engine's (:mod:`calibra_engine.coreset.keep`,
+:mod:`calibra_engine.coreset.marks`): the panel selects exactly what ``calibra prune`` and
+:func:`calibra_engine.coreset.api.select_coreset` select.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
+from calibra_engine.coreset.keep import DEFAULT_KEEP, Keep, n_for_keep, parse_keep
+from calibra_engine.coreset.marks import Marks
 from calibra_engine.coreset.strategies import STRATEGIES
 from calibra_engine.errors import CalibraError, MissingDependencyError, OptionError
 from calibra_engine.report import DiagnosticReport
@@ -26,7 +31,6 @@ __all__ = [
     "Planner",
     "default_planner",
     "open_session",
-    "parse_keep",
 ]
 
 ProgressFn = Callable[[int, int], None]
@@ -57,32 +61,6 @@ def default_planner() -> Planner:
     return plan_coreset
 
 
-def parse_keep(text: str, n_episodes: int) -> int:
-    """Episodes to keep from a ``--keep``-style value: ``0.3`` (fraction) or ``120`` (count).
-
-    Raises
-    ------
-    OptionError
-        Not a number, or a fraction outside (0, 1], or a count < 1.
-    """
-    text = text.strip()
-    if text.isdigit():
-        value = int(text)
-    else:
-        try:
-            fraction = float(text)
-        except ValueError as err:
-            raise OptionError(
-                f"keep must be a fraction in (0, 1] or an episode count; got {text!r}"
-            ) from err
-        if not 0 < fraction <= 1:
-            raise OptionError(f"keep fraction must be in (0, 1]; got {fraction}")
-        return max(1, round(fraction * n_episodes))
-    if value < 1:
-        raise OptionError(f"keep count must be at least 1; got {value}")
-    return min(value, n_episodes)
-
-
 @dataclass
 class DatasetSession:
     """An opened dataset and what the inspector derived from it.
@@ -97,6 +75,11 @@ class DatasetSession:
     strategy : str
     n_keep : int
         Episodes the retention control asks for (the selection holds at most ``n_ranked``).
+    keep : float, int or None
+        The ``keep`` value behind ``n_keep`` as entered (fraction or count; recorded in
+        exports); None: ``n_keep`` itself.
+    marks : Marks
+        Manual keep / drop marks (source episode numbers).
     planner_error : str
         Why there is no coreset (empty when there is one).
     live_embedding : tuple of ndarray or None
@@ -113,6 +96,8 @@ class DatasetSession:
     n_keep: int = 1
     planner_error: str = ""
     live_embedding: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+    keep: Keep | None = None
+    marks: Marks = field(default_factory=Marks)
 
     @property
     def n_episodes(self) -> int:
@@ -129,6 +114,46 @@ class DatasetSession:
         """Selection index of the current strategy."""
         return self.indexes.get(self.strategy)
 
+    @property
+    def keep_value(self) -> Keep:
+        """The ``keep`` of the current retention (as entered, else the count)."""
+        return self.n_keep if self.keep is None else self.keep
+
+    def set_keep(self, keep: Keep | str) -> int:
+        """Retain ``keep`` (a fraction, a count, or their text); returns the count.
+
+        Raises
+        ------
+        OptionError
+            Not a number, or out of range for this dataset (the one ``keep`` rule).
+        """
+        value = parse_keep(keep) if isinstance(keep, str) else keep
+        self.n_keep = n_for_keep(value, self.n_episodes)
+        self.keep = value
+        return self.n_keep
+
+    def set_marks(self, marks: Marks) -> None:
+        """Apply manual marks to every cached plan's selection index.
+
+        Raises
+        ------
+        OptionError
+            A marked episode is not in this dataset.
+        """
+        indexes = {name: self._index(plan, marks) for name, plan in self.plans.items()}
+        self.marks, self.indexes = marks, indexes
+
+    def _index(self, plan: Any, marks: Marks) -> SelectionIndex:
+        if not hasattr(plan, "marked_order"):  # a stand-in planner's plan: no marks
+            return SelectionIndex.from_order(plan.order, plan.filtered, self.n_episodes)
+        marked = plan.marked_order(marks)
+        return SelectionIndex.from_order(marked.order, marked.filtered, self.n_episodes)
+
+    @property
+    def n_selected_budget(self) -> int:
+        """The prefix the selection index keeps: the budget, or every forced keep if more."""
+        return max(self.n_keep, len(self.marks.keep))
+
     def use_strategy(self, strategy: str) -> None:
         """Plan ``strategy`` (once; cached) and make it current.
 
@@ -144,22 +169,20 @@ class DatasetSession:
             return
         plan = self.planner(self.batch, self.report, strategy=strategy)
         self.plans[strategy] = plan
-        self.indexes[strategy] = SelectionIndex.from_order(
-            plan.order, plan.filtered, self.n_episodes
-        )
+        self.indexes[strategy] = self._index(plan, self.marks)
         self.planner_error = ""
 
     def class_ids(self) -> NDArray[np.uint16]:
         """Selection class per episode at the current retention, (n_episodes,)."""
         if self.index is None:
             return np.zeros(self.n_episodes, dtype=np.uint16)
-        return self.index.class_ids(self.n_keep)
+        return self.index.class_ids(self.n_selected_budget)
 
     def counts(self) -> dict[str, int]:
         """Selected / filtered / not-selected counts at the current retention."""
         if self.index is None:
             return {"selected": 0, "filtered": 0, "not_selected": self.n_episodes}
-        return self.index.counts(self.n_keep)
+        return self.index.counts(self.n_selected_budget)
 
     def embedding(self) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
         """PCA 2-D (n, 2) and 3-D (n, 3) coordinates of the current plan (else of live mode).
@@ -177,7 +200,7 @@ def open_session(
     *,
     planner: Planner | None,
     strategy: str = "calibra",
-    keep_rate: float = 0.3,
+    keep_rate: Keep = DEFAULT_KEEP,
     progress: ProgressFn | None = None,
     format: str = "auto",
     action_key: str | None = None,
@@ -189,8 +212,8 @@ def open_session(
     ----------
     planner : Planner or None
         ``plan_coreset`` or a stand-in; None → no coreset (the panel says why).
-    keep_rate : float, default=0.3
-        Initial retention, fraction of all episodes.
+    keep_rate : float or int, default=0.3
+        Initial retention: a fraction of all episodes or a count (the ``keep`` rule).
 
     Raises
     ------
@@ -209,8 +232,8 @@ def open_session(
         batch=batch,
         report=report,
         planner=planner,
-        n_keep=max(1, round(keep_rate * batch.n_episodes)),
     )
+    session.set_keep(keep_rate)
     try:
         session.use_strategy(strategy)
     except (CalibraError, ValueError, FloatingPointError, np.linalg.LinAlgError) as err:

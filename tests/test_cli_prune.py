@@ -113,3 +113,39 @@ def test_embeddings_file_checks(dataset, tmp_path, capsys):
 def test_empty_directory_is_a_clear_error(tmp_path, capsys):
     assert main(["prune", str(tmp_path)]) == 2
     assert "calibra: error:" in capsys.readouterr().err
+
+
+def test_manual_marks_on_the_command_line(dataset, capsys):
+    document = run_json(
+        capsys, str(dataset), "--keep", "0.5", "--keep-episodes", "1,2", "--drop-episodes", "3-4"
+    )
+    assert document["n_requested"] == 5 and len(document["selected"]) == 5
+    assert document["selected"][:2] == [1, 2]  # forced keeps first, inside the budget
+    manual = sorted(r["episode_index"] for r in document["rejected"] if r["reason"] == "manual")
+    assert manual == [3, 4]
+    assert document["summary"]["rejected_by_reason"]["manual"] == 2
+    assert document["summary"]["n_manual_keep"] == 2
+
+
+def test_marks_file_is_what_the_inspector_saves(dataset, tmp_path, capsys):
+    from calibra_engine.coreset.marks import Marks, save_marks
+
+    path = save_marks(Marks(frozenset({9}), frozenset({0})), tmp_path / "m.json", dataset="x")
+    assert main(["prune", str(dataset), "--keep", "3", "--marks", str(path)]) == 0
+    printed = capsys.readouterr().out
+    assert "kept: 3 of 10 episodes; 1 kept by hand" in printed
+    assert "rejected, manual: 1" in printed
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--keep-episodes", "2", "--drop-episodes", "1-3"], "both keep and drop: 2"),
+        (["--drop-episodes", "42"], "not in the dataset: 42"),
+        (["--keep-episodes", "1-"], "--keep-episodes: expected episode numbers"),
+        (["--keep", "11"], r"count in [1, 10]"),
+    ],
+)
+def test_bad_marks_and_keep_exit_2(dataset, capsys, argv, message):
+    assert main(["prune", str(dataset), *argv]) == 2
+    assert message in capsys.readouterr().err

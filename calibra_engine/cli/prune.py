@@ -17,23 +17,28 @@ examples:
   calibra prune mydata --keep 200 --out coreset.csv --strategy kcenter
   calibra prune mydata --keep 0.5 --export-dataset mydata_coreset
   calibra prune mydata --embeddings episode_embeddings.npy --json | jq '.selected'
+  calibra prune mydata --keep 0.3 --keep-episodes 3,7 --drop-episodes 10-14 --out c.json
+  calibra prune mydata --marks ~/.calibra/inspector/marks/<id>.json --out c.json
 
 --keep: a fraction in (0, 1] of all episodes (0.3, 1.0) or a count (30); "1" is one episode.
+A fraction rounds half up (0.5 of 9 episodes keeps 5), the same rule as the inspector's.
+Manual marks (source episode numbers): a kept episode is selected first and counts against
+the budget; a dropped one is rejected with reason "manual". --marks reads the JSON file the
+inspector saves ({"keep": [...], "drop": [...]}); it combines with the two lists.
 strategies and the auto rule: docs/prune.md.
 exit codes: 0 selection written, 2 the dataset or an option is unusable.
 """
 
 
 def parse_keep(text: str) -> float | int:
-    """``--keep`` value: a fraction when written with a point or exponent, else a count."""
+    """``--keep`` value (:func:`calibra_engine.coreset.keep.parse_keep`) for argparse."""
+    from calibra_engine.coreset.keep import parse_keep as parse
+    from calibra_engine.errors import OptionError
+
     try:
-        if any(c in text for c in ".eE"):
-            return float(text)
-        return int(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(
-            f"expected a fraction in (0, 1] or an episode count; found {text!r}"
-        ) from err
+        return parse(text)
+    except OptionError as err:
+        raise argparse.ArgumentTypeError(str(err)) from err
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -58,20 +63,39 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--export-dataset", metavar="DIR", help="write a filtered dataset copy")
     parser.add_argument("--force", action="store_true", help="replace a non-empty export DIR")
+    parser.add_argument(
+        "--keep-episodes", metavar="LIST", help="always keep these episodes (3,5,10-12)"
+    )
+    parser.add_argument(
+        "--drop-episodes", metavar="LIST", help="never keep these episodes (reason: manual)"
+    )
+    parser.add_argument(
+        "--marks", metavar="FILE.json", help="keep/drop marks saved by the inspector"
+    )
     parser.set_defaults(handler=run)
 
 
-def _print_summary(
-    args: argparse.Namespace, plan: object, summary: object, command: str | None
-) -> None:
+def _marks(args: argparse.Namespace) -> object:
+    """The manual marks of ``--keep-episodes``, ``--drop-episodes`` and ``--marks``."""
+    from calibra_engine.coreset.marks import Marks, load_marks, parse_episode_list
+
+    marks = Marks(
+        parse_episode_list(args.keep_episodes or "", option="--keep-episodes"),
+        parse_episode_list(args.drop_episodes or "", option="--drop-episodes"),
+    )
+    return marks.merged(load_marks(args.marks)) if args.marks else marks
+
+
+def _print_summary(args: argparse.Namespace, coreset: object, command: str | None) -> None:
     from rich.console import Console
 
     console = Console(highlight=False)
     console.print(f"[bold]calibra prune[/bold] {args.path}")
+    plan, s = coreset.plan, coreset.summary
     console.print(f"  strategy: {plan.strategy} ({plan.strategy_reason})")
-    s = summary
     capped = "" if s.n_selected == s.n_requested else f" (requested {s.n_requested})"
-    console.print(f"  kept: {s.n_selected} of {s.n_episodes} episodes{capped}")
+    by_hand = f"; {s.n_manual_keep} kept by hand" if s.n_manual_keep else ""
+    console.print(f"  kept: {s.n_selected} of {s.n_episodes} episodes{capped}{by_hand}")
     for reason, count in s.rejected_by_reason.items():
         console.print(f"  rejected, {reason}: {count}")
     console.print(f"  k-center radius: {s.kcenter_radius:.4g} (feature units)")
@@ -91,50 +115,34 @@ def _print_summary(
 
 
 def run(args: argparse.Namespace) -> int:
-    """Load, audit, plan, select, write."""
+    """Load, audit, select (one engine call), write."""
     import json
 
     from calibra_engine.audit import audit_batch
-    from calibra_engine.coreset.export import (
-        coreset_document,
-        export_filtered_dataset,
-        write_coreset_list,
-    )
+    from calibra_engine.coreset.api import select_coreset
     from calibra_engine.coreset.features import load_embeddings
-    from calibra_engine.coreset.plan import n_for_keep, plan_coreset
-    from calibra_engine.coreset.summary import coreset_summary
+    from calibra_engine.coreset.keep import n_for_keep
 
     batch = load_with_progress(args, quiet=args.json)
-    n_keep = n_for_keep(args.keep, batch.n_episodes)  # validates --keep against N first
+    n_for_keep(args.keep, batch.n_episodes)  # a bad --keep fails before the audit
+    marks = _marks(args)
     embeddings = None
     if args.embeddings:
         embeddings = load_embeddings(args.embeddings, n_episodes=batch.n_episodes)
-    report = audit_batch(batch, dataset_metrics=False)
-    plan = plan_coreset(
-        batch,
-        report,
-        strategy=args.strategy,
-        embeddings=embeddings,
-        seed=args.seed,
+    coreset = select_coreset(
+        batch, audit_batch(batch, dataset_metrics=False), keep=args.keep,
+        strategy=args.strategy, marks=marks, embeddings=embeddings, seed=args.seed,
         method="exact" if args.exact else "approx" if args.approx else "auto",
-        keep=args.keep,
-        max_rank=n_keep,
         pca_components=args.pca_components,
-    )
-    selection = plan.selection(args.keep)
-    summary = coreset_summary(plan, selection, seed=0 if args.seed is None else args.seed)
-    document = coreset_document(
-        plan, selection, dataset_path=args.path, keep=args.keep, summary=summary
-    )
+    )  # fmt: skip
+    document = coreset.document(dataset_path=args.path)
     if args.out:
-        write_coreset_list(
-            plan, selection, args.out, dataset_path=args.path, keep=args.keep, summary=summary
-        )
+        coreset.write_list(args.out, dataset_path=args.path)
     if args.export_dataset:
-        export_filtered_dataset(args.path, batch, selection, args.export_dataset, force=args.force)
+        coreset.export_dataset(args.path, batch, args.export_dataset, force=args.force)
     if args.json:
         sys.stdout.write(json.dumps(document, indent=2, allow_nan=False) + "\n")
     else:
         command = document["lerobot_delete_command"] if batch.source.format == "lerobot" else None
-        _print_summary(args, plan, summary, command)
+        _print_summary(args, coreset, command)
     return 0

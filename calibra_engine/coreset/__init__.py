@@ -1,7 +1,9 @@
-"""Coreset selection: episode features, quality filter, greedy farthest-point permutation.
+"""Coreset selection: episode features, quality filter, strategies, the ``keep`` rule.
 
-The kernels are imported lazily (PEP 562), so that ``calibra_engine.coreset.strategies``
-can be read by the CLI at start-up without importing SciPy.
+The use-case call is :func:`select_coreset` (:mod:`calibra_engine.coreset.api`); the strategy
+registry is :mod:`calibra_engine.coreset.strategies`. Names are imported lazily (PEP 562), so
+that ``calibra_engine.coreset.strategies`` can be read by the CLI at start-up without
+importing SciPy.
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = [
+_KERNELS = (
     "GreedyPermutation",
     "approximate_greedy_permutation",
     "coverage_mean_distance",
@@ -20,10 +22,25 @@ __all__ = [
     "quality_order",
     "random_order",
     "select_order",
-]
+)
+_HOMES = {
+    **dict.fromkeys(_KERNELS, "select"),
+    "Coreset": "api",
+    "select_coreset": "api",
+    "Marks": "marks",
+    "load_marks": "marks",
+    "parse_episode_list": "marks",
+    "n_for_keep": "keep",
+    "parse_keep": "keep",
+    "STRATEGIES": "strategies",
+    "Strategy": "strategies",
+    "register": "strategies",
+}
+
+__all__ = sorted(_HOMES)
 
 
 def __getattr__(name: str) -> Any:
-    if name in __all__:
-        return getattr(importlib.import_module("calibra_engine.coreset.select"), name)
+    if name in _HOMES:
+        return getattr(importlib.import_module(f"calibra_engine.coreset.{_HOMES[name]}"), name)
     raise AttributeError(f"module 'calibra_engine.coreset' has no attribute '{name}'")

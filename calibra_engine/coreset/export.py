@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from calibra_engine.atomic import write_text_atomic
 from calibra_engine.batch import EpisodeBatch
+from calibra_engine.coreset.marks import MANUAL_REASON
 from calibra_engine.coreset.plan import CoresetPlan, Selection
 from calibra_engine.coreset.summary import CoresetSummary, coreset_summary
 from calibra_engine.errors import CalibraError, DatasetError, OptionError
@@ -45,7 +46,11 @@ def _rejected(plan: CoresetPlan, selection: Selection) -> list[dict[str, Any]]:
     """One entry per rejected episode, in episode-position order."""
     index = _episode_index(plan)
     rows = {
-        p: {"episode_index": int(index[p]), "reason": "filtered", "detail": reason}
+        p: {
+            "episode_index": int(index[p]),
+            "reason": "manual" if reason == MANUAL_REASON else "filtered",
+            "detail": reason,
+        }
         for p, reason in selection.filtered.items()
     }
     for position, distance, nearest in zip(
@@ -139,8 +144,8 @@ def coreset_csv(plan: CoresetPlan, selection: Selection) -> str:
     }
     for entry in _rejected(plan, selection):
         position = int(np.flatnonzero(index == entry["episode_index"])[0])
-        if entry["reason"] == "filtered":
-            rows[position] = [entry["episode_index"], "filtered", "", entry["detail"], "", ""]
+        if entry["reason"] in ("filtered", "manual"):
+            rows[position] = [entry["episode_index"], entry["reason"], "", entry["detail"], "", ""]
         else:
             distance = entry["nearest_selected_distance"]
             rows[position] = [

@@ -4,13 +4,15 @@ A :class:`CoresetPlan` holds the rank order over the episodes that survive rejec
 (non-finite features always; the stage-1 quality filter for the filtering strategies), the
 k-center radius after each pick for the diversity strategies, and the features used. A
 :class:`Selection` is the first K of the order plus, for every eligible episode left out,
-its distance to the nearest selected one. Strategies and the ``auto`` rule are documented
-in ``docs/prune.md``.
+its distance to the nearest selected one; manual marks (:mod:`calibra_engine.coreset.marks`)
+force episodes in (first, within the budget) or out (reason ``manual``). Strategies live in
+the registry of :mod:`calibra_engine.coreset.strategies`; they and the ``auto`` rule are
+documented in ``docs/prune.md``. The ``keep`` rule is :mod:`calibra_engine.coreset.keep`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,50 +20,36 @@ from scipy.spatial import cKDTree
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.coreset.features import EpisodeFeatures, episode_features
-from calibra_engine.coreset.quality import quality_filter, quality_scores
-from calibra_engine.coreset.strategies import FILTERING_STRATEGIES, STRATEGIES
+from calibra_engine.coreset.keep import DEFAULT_KEEP, Keep, n_for_keep
+from calibra_engine.coreset.marks import MANUAL_REASON, MarkedOrder, Marks
+from calibra_engine.coreset.quality import quality_filter
+from calibra_engine.coreset.strategies import (
+    AUTO,
+    DIVERSITY_STRATEGIES,
+    FILTERING_STRATEGIES,
+    REGISTRY,
+    STRATEGIES,
+    RankInput,
+    auto_strategy,
+)
 from calibra_engine.errors import OptionError
 from calibra_engine.report import DiagnosticReport
 
 __all__ = [
+    "DEFAULT_KEEP",
     "DIVERSITY_STRATEGIES",
     "FILTERING_STRATEGIES",
     "STRATEGIES",
     "CoresetPlan",
+    "MarkedOrder",
     "Selection",
     "n_for_keep",
     "plan_coreset",
 ]
 
-DIVERSITY_STRATEGIES = frozenset({"calibra", "diversity", "kcenter"})
-DEFAULT_KEEP = 0.3
 
-
-def n_for_keep(keep: float | int, n_episodes: int) -> int:
-    """Episode count for ``keep``: a fraction in (0, 1] of ``n_episodes`` or an int count.
-
-    A fraction rounds half up with a minimum of 1 (0.3 of 55 → 17; 0.3 of 4 → 1).
-
-    Raises
-    ------
-    OptionError
-        A fraction outside (0, 1], a count outside [1, n_episodes], or a bool.
-    """
-    if isinstance(keep, bool | np.bool_):
-        raise OptionError(f"keep must be a fraction in (0, 1] or a count; found {keep!r}")
-    if isinstance(keep, int | np.integer):
-        if not 1 <= keep <= n_episodes:
-            raise OptionError(
-                f"keep must be a count in [1, {n_episodes}] (the dataset's episodes) or a "
-                f"fraction in (0, 1]; found {keep}"
-            )
-        return int(keep)
-    keep = float(keep)
-    if not 0.0 < keep <= 1.0:
-        raise OptionError(
-            f"keep must be a fraction in (0, 1] or a count in [1, {n_episodes}]; found {keep:g}"
-        )
-    return max(1, min(n_episodes, int(np.floor(keep * n_episodes + 0.5))))
+def _no_episodes() -> NDArray[np.int64]:
+    return np.zeros(0, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -75,13 +63,20 @@ class Selection:
     not_selected : ndarray of int64
         Eligible positions outside the selection, ascending.
     filtered : dict of int to str
-        Rejected positions (stage-1 filter or non-finite features) and their reasons.
+        Rejected positions (stage-1 filter, non-finite features, or a manual drop with
+        reason :data:`~calibra_engine.coreset.marks.MANUAL_REASON`) and their reasons.
     nearest_selected_distance : ndarray of float64, shape like ``not_selected``
-        Feature-space distance from each not-selected episode to the nearest selected one.
+        Feature-space distance from each not-selected episode to the nearest selected one
+        (inf when no selected episode has finite features).
     nearest_selected : ndarray of int64, shape like ``not_selected``
         Position of that nearest selected episode.
     n_requested : int
-        Episodes asked for; above ``len(selected)`` when fewer episodes were eligible.
+        Episodes asked for; above ``len(selected)`` when fewer episodes were eligible, below
+        it when more episodes were kept by hand than the budget holds.
+    manual_keep : ndarray of int64
+        Positions kept by hand (the first entries of ``selected``), ascending.
+    manual_drop : ndarray of int64
+        Positions dropped by hand (also in ``filtered``), ascending.
     """
 
     selected: NDArray[np.int64]
@@ -90,6 +85,8 @@ class Selection:
     nearest_selected_distance: NDArray[np.float64]
     nearest_selected: NDArray[np.int64]
     n_requested: int
+    manual_keep: NDArray[np.int64] = field(default_factory=_no_episodes)
+    manual_drop: NDArray[np.int64] = field(default_factory=_no_episodes)
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,44 +124,112 @@ class CoresetPlan:
     seed: int | None = None
     episode_index: NDArray[np.int64] | None = None
 
-    def n_for_keep(self, keep: float | int) -> int:
+    def n_for_keep(self, keep: Keep) -> int:
         """Episodes requested by ``keep`` (fraction of ALL episodes, or a count)."""
         return n_for_keep(keep, self.n_episodes)
 
-    def selection(self, keep: float | int) -> Selection:
-        """The first ``n_for_keep(keep)`` of the order (capped at the eligible episodes).
+    def positions_of(self, episode_indexes: frozenset[int]) -> NDArray[np.int64]:
+        """Positions of source episode numbers, ascending.
 
         Raises
         ------
         OptionError
-            ``keep`` out of range, or more ranks than the plan computed (``max_rank``).
+            A number that is not an episode of the dataset (the first few are named).
+        """
+        index = _episode_numbers(self)
+        wanted = np.array(sorted(episode_indexes), dtype=np.int64)
+        found = np.isin(wanted, index)
+        if not found.all():
+            missing = ", ".join(str(e) for e in wanted[~found][:5])
+            raise OptionError(
+                f"marked episodes not in the dataset: {missing} (episode numbers run "
+                f"{int(index.min())}..{int(index.max())})"
+            )
+        return np.sort(np.flatnonzero(np.isin(index, wanted))).astype(np.int64)
+
+    def marked_order(self, marks: Marks | None = None) -> MarkedOrder:
+        """The order and rejections once ``marks`` apply (what every selection is a prefix of).
+
+        Forced keeps come first (ascending position), then the plan's order without the
+        marked episodes; forced drops join the rejections with reason ``manual`` and a
+        forced keep leaves them.
+
+        Raises
+        ------
+        OptionError
+            A marked episode is not in the dataset.
+        """
+        marks = marks or Marks()
+        forced, dropped = self.positions_of(marks.keep), self.positions_of(marks.drop)
+        forced_set = set(forced.tolist())
+        filtered = {p: r for p, r in self.filtered.items() if p not in forced_set}
+        filtered.update(dict.fromkeys(dropped.tolist(), MANUAL_REASON))
+        eligible = np.ones(self.n_episodes, dtype=bool)
+        eligible[list(filtered)] = False
+        eligible[forced] = False
+        rest = self.order[eligible[self.order]]
+        return MarkedOrder(
+            order=np.concatenate([forced, rest]).astype(np.int64),
+            filtered=dict(sorted(filtered.items())),
+            manual_keep=forced,
+            manual_drop=dropped,
+            n_available=int(forced.size + eligible.sum()),
+        )
+
+    def selection(self, keep: Keep, marks: Marks | None = None) -> Selection:
+        """The first ``n_for_keep(keep)`` of the order (capped at the eligible episodes).
+
+        With ``marks`` (:meth:`marked_order`): the forced keeps come first and count against
+        the budget (all of them are kept, even beyond it); forced drops are rejections with
+        reason ``manual``.
+
+        Raises
+        ------
+        OptionError
+            ``keep`` out of range, a marked episode not in the dataset, or more ranks than
+            the plan computed (``max_rank``).
         """
         n_requested = self.n_for_keep(keep)
-        k = min(n_requested, self.n_eligible)
-        if k > self.order.size:
+        marked = self.marked_order(marks)
+        k = marked.n_selected(n_requested)
+        if k > marked.order.size:
             raise OptionError(
                 f"this plan ranks only the first {self.order.size} episodes; {k} requested "
                 "(plan again with a larger max_rank)"
             )
-        selected = self.order[:k]
+        selected = marked.order[:k]
         eligible = np.ones(self.n_episodes, dtype=bool)
-        eligible[list(self.filtered)] = False
+        eligible[list(marked.filtered)] = False
         eligible[selected] = False
         not_selected = np.flatnonzero(eligible).astype(np.int64)
         distance, nearest = nearest_selected(self.features.matrix, selected, not_selected)
         return Selection(
-            selected, not_selected, dict(self.filtered), distance, nearest, n_requested
-        )
+            selected, not_selected, marked.filtered, distance, nearest, n_requested,
+            manual_keep=marked.manual_keep, manual_drop=marked.manual_drop,
+        )  # fmt: skip
+
+
+def _episode_numbers(plan: CoresetPlan) -> NDArray[np.int64]:
+    if plan.episode_index is not None:
+        return plan.episode_index
+    return np.arange(plan.n_episodes, dtype=np.int64)
 
 
 def nearest_selected(
     matrix: NDArray[np.float64], selected: NDArray[np.int64], queries: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Distance from each query row to its nearest selected row, and that row (KD-tree)."""
+    """Distance from each query row to its nearest selected row, and that row (KD-tree).
+
+    Selected rows without finite features (kept by hand) never enter a distance; with none
+    left every distance is inf and the nearest is the first selected episode.
+    """
     if queries.size == 0:
         return np.zeros(0), np.zeros(0, dtype=np.int64)
-    distance, index = cKDTree(matrix[selected]).query(matrix[queries], k=1, workers=-1)
-    return np.asarray(distance, dtype=np.float64), selected[np.asarray(index, dtype=np.int64)]
+    usable = selected[np.isfinite(matrix[selected]).all(axis=1)]
+    if usable.size == 0:
+        return np.full(queries.size, np.inf), np.full(queries.size, selected[0], dtype=np.int64)
+    distance, index = cKDTree(matrix[usable]).query(matrix[queries], k=1, workers=-1)
+    return np.asarray(distance, dtype=np.float64), usable[np.asarray(index, dtype=np.int64)]
 
 
 def _rejections(
@@ -189,29 +254,6 @@ def _no_eligible_message(n_episodes: int, strategy: str, filtering: bool) -> str
     return f"no episode has finite features: all {n_episodes} hold NaN or inf values"
 
 
-def _auto(n_clean: int, n_requested: int) -> tuple[str, str]:
-    """The ``auto`` rule: strategy and reason from the budget and the clean episodes."""
-    if n_clean == 0:
-        return "diversity", (
-            "auto: every episode fails the stage-1 quality filter, so it cannot be used; "
-            "selected on diversity alone (review the audit before training)"
-        )
-    if n_requested <= n_clean:
-        return "calibra", (
-            f"auto: the budget ({n_requested}) fits in the {n_clean} episodes that pass the "
-            "quality filter, so calibra (filter + diversity) is used"
-        )
-    return "calibra", (
-        f"auto: the budget ({n_requested}) exceeds the {n_clean} episodes that pass the "
-        f"quality filter; calibra is used and the coreset is capped at {n_clean} (use "
-        "--strategy diversity to fill it with flagged episodes)"
-    )
-
-
-def _start(n: int, seed: int | None) -> int | None:
-    return None if seed is None else int(np.random.default_rng(seed).integers(n))
-
-
 def _rank(
     strategy: str,
     batch: EpisodeBatch,
@@ -224,41 +266,8 @@ def _rank(
     method: str,
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Local order over ``eligible`` rows (indices into ``eligible``) and radius per pick."""
-    from calibra_engine.coreset import select
-
-    rows = matrix[eligible]
-    no_radius = np.full(n_select, np.nan)
-    if strategy in DIVERSITY_STRATEGIES:
-        permutation = select.select_order(
-            rows, n_select=n_select, method=method, start=_start(rows.shape[0], seed)
-        )
-        return permutation.order, permutation.radius
-    if strategy == "quality":
-        return select.quality_order(quality_scores(report)[eligible], n_select=n_select), no_radius
-    if strategy == "random":
-        rng = 0 if seed is None else seed
-        return select.random_order(rows.shape[0], n_select=n_select, rng=rng), no_radius
-    if strategy == "herding":
-        return select.herding_order(rows, n_select=n_select), no_radius
-    if strategy == "facility-location":
-        return select.facility_location_order(rows, n_select=n_select), no_radius
-    from calibra_engine.coreset.influence import influence_weights, weighted_farthest_point_order
-
-    weights = influence_weights(batch, report)[eligible]
-    start = _start(rows.shape[0], seed)
-    return weighted_farthest_point_order(rows, weights, n_select=n_select, start=start), no_radius
-
-
-_DESCRIPTIONS = {
-    "calibra": "stage-1 quality filter, then greedy farthest-point diversity",
-    "diversity": "greedy farthest-point diversity, no quality filter",
-    "quality": "stage-1 quality filter, then best quality score first",
-    "random": "uniformly random order (seeded), no quality filter",
-    "kcenter": "plain greedy k-center on trajectory features (no quality block, no filter)",
-    "herding": "kernel herding (mean matching), no quality filter",
-    "facility-location": "lazy-greedy facility location on a sparse kNN graph, no filter",
-    "influence": "stage-1 filter, then farthest-point weighted by novelty, contact, entropy",
-}
+    data = RankInput(batch, report, matrix[eligible], eligible, n_select, seed, method)
+    return REGISTRY[strategy].rank(data)
 
 
 def plan_coreset(
@@ -269,7 +278,7 @@ def plan_coreset(
     embeddings: NDArray | None = None,
     seed: int | None = None,
     method: str = "auto",
-    keep: float | int | None = None,
+    keep: Keep | None = None,
     max_rank: int | None = None,
     pca_components: int | None = 16,
 ) -> CoresetPlan:
@@ -307,8 +316,9 @@ def plan_coreset(
         Unknown strategy or method, bad ``keep``/``max_rank``/embeddings, or no eligible
         episode (the message suggests ``--strategy diversity``).
     """
-    if strategy not in STRATEGIES:
-        raise OptionError(f"unknown strategy {strategy!r}; expected one of {', '.join(STRATEGIES)}")
+    if strategy not in REGISTRY and strategy != AUTO:
+        names = ", ".join((*REGISTRY, AUTO))
+        raise OptionError(f"unknown strategy {strategy!r}; expected one of {names}")
     if method not in ("auto", "exact", "approx"):
         raise OptionError(f"expected method 'auto', 'exact' or 'approx'; found {method!r}")
     if report is None:
@@ -318,20 +328,21 @@ def plan_coreset(
     n_requested = n_for_keep(DEFAULT_KEEP if keep is None else keep, batch.n_episodes)
     features = episode_features(
         batch,
-        None if strategy == "kcenter" else report,
+        report if strategy == AUTO or REGISTRY[strategy].features_use_report else None,
         pca_components=pca_components,
         embeddings=embeddings,
     )
-    reason = _DESCRIPTIONS.get(strategy, "")
-    if strategy == "auto":
+    reason = REGISTRY[strategy].description if strategy in REGISTRY else ""
+    if strategy == AUTO:
         clean = _rejections(batch, report, features, filtering=True)
-        strategy, reason = _auto(batch.n_episodes - len(clean), n_requested)
-    filtered = _rejections(batch, report, features, filtering=strategy in FILTERING_STRATEGIES)
-    eligible = np.array([p for p in range(batch.n_episodes) if p not in filtered], dtype=np.int64)
+        strategy, reason = auto_strategy(batch.n_episodes - len(clean), n_requested)
+    filtering = REGISTRY[strategy].filtering
+    filtered = _rejections(batch, report, features, filtering=filtering)
+    keep_mask = np.ones(batch.n_episodes, dtype=bool)
+    keep_mask[list(filtered)] = False
+    eligible = np.flatnonzero(keep_mask).astype(np.int64)
     if eligible.size == 0:
-        raise OptionError(
-            _no_eligible_message(batch.n_episodes, strategy, strategy in FILTERING_STRATEGIES)
-        )
+        raise OptionError(_no_eligible_message(batch.n_episodes, strategy, filtering))
     if max_rank is not None and max_rank < 1:
         raise OptionError(f"max_rank must be at least 1; found {max_rank}")
     n_select = eligible.size if max_rank is None else min(max_rank, eligible.size)

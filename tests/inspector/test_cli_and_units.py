@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 
 from calibra_engine.cli import main
+from calibra_engine.coreset.keep import parse_keep
 from calibra_engine.errors import OptionError
 from inspector.classes import FILTERED, NOT_SELECTED, SELECTED, SelectionIndex, metric_colors
 from inspector.ports import PortInUseError, check_port_free, choose_port, free_port, port_is_free
 from inspector.scene import nearest_to_ray
-from inspector.session import parse_keep
+from inspector.session import DatasetSession
 from tests.inspector import chunks_of, read_rrd
 
 
@@ -73,17 +74,34 @@ def test_selection_index_is_a_prefix_of_the_order():
     assert int((index.class_ids(100) == SELECTED).sum()) == 5
 
 
-@pytest.mark.parametrize(
-    ("text", "expected"), [("0.3", 18), ("18", 18), ("1", 1), ("1.0", 60), ("500", 60)]
-)
-def test_parse_keep(text, expected):
-    assert parse_keep(text, 60) == expected
+def _session(n_episodes: int) -> DatasetSession:
+    from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
+
+    batch = EpisodeBatch(
+        action=np.zeros((n_episodes * 3, 1), np.float32), state=None,
+        timestamp_s=np.tile(np.arange(3) / 10.0, n_episodes),
+        offsets=offsets_from_lengths([3] * n_episodes), episode_index=np.arange(n_episodes),
+        fps_hz=10.0,
+    )  # fmt: skip
+    return DatasetSession("x", batch, report=None, planner=None)
 
 
-@pytest.mark.parametrize("text", ["0", "1.5", "-0.2", "x"])
-def test_parse_keep_rejects(text):
+@pytest.mark.parametrize(("text", "expected"), [("0.3", 18), ("18", 18), ("1", 1), ("1.0", 60)])
+def test_keep_field_uses_the_engine_rule(text, expected):
+    session = _session(60)
+    assert session.set_keep(text) == expected
+    assert session.keep_value == parse_keep(text)
+
+
+def test_keep_field_rounds_as_the_cli_half_of_nine_is_five():
+    session = _session(9)
+    assert session.set_keep("0.5") == 5 and session.keep == 0.5
+
+
+@pytest.mark.parametrize("text", ["0", "1.5", "-0.2", "x", "500"])
+def test_keep_field_rejects(text):
     with pytest.raises(OptionError):
-        parse_keep(text, 60)
+        _session(60).set_keep(text)
 
 
 def test_nearest_to_ray_ignores_points_behind_and_far():

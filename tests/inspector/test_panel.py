@@ -106,7 +106,7 @@ def test_keep_field_accepts_fraction_and_count_and_rejects_text(demo_inspector):
     assert panel.gui_retention.value == 75
     assert panel.gui_selection.content.startswith("**Selected 45 of 60**")
     panel.gui_keep.value = "lots"
-    assert "keep must be a fraction in (0, 1] or an episode count; got 'lots'" in (
+    assert "keep must be a fraction in (0, 1] or an episode count; found 'lots'" in (
         panel.gui_status.content
     )
     assert demo_inspector.session.n_keep == 45
@@ -192,3 +192,23 @@ def test_dataset_without_state_and_one_episode_still_opens(inspector, tmp_path):
     chunks = inspector.recordings.chunks(tmp_path / "one.rrd")
     texts = {p: chunks_of(chunks, p, "TextDocument:text") for p in ("/notes/state",)}
     assert texts["/notes/state"][0][0].startswith("This dataset has no state channel")
+
+
+def test_exports_select_exactly_what_calibra_prune_selects(demo_inspector, tmp_path, capsys):
+    import json
+
+    from calibra_engine.cli import main
+
+    panel = demo_inspector.panel
+    panel.gui_keep.value = "0.25"  # 0.25 × 60 = 15
+    demo_inspector.export_coreset(str(tmp_path / "c.json")).result(timeout=60)
+    exported = json.loads((tmp_path / "c.json").read_text())
+    assert exported["keep"] == 0.25 and exported["n_requested"] == 15
+    capsys.readouterr()
+    assert main(["prune", str(DEMO), "--keep", "0.25", "--json"]) == 0
+    pruned = json.loads(capsys.readouterr().out)
+    assert exported["selected"] == pruned["selected"]
+    assert exported["rejected"] == pruned["rejected"]
+    demo_inspector.export_dataset(str(tmp_path / "out")).result(timeout=120)
+    note = json.loads((tmp_path / "out" / "calibra_export.json").read_text())
+    assert note["source_episode_index"] == sorted(pruned["selected"])
