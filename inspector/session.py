@@ -22,7 +22,7 @@ from calibra_engine.coreset.keep import DEFAULT_KEEP, Keep, n_for_keep, parse_ke
 from calibra_engine.coreset.marks import Marks
 from calibra_engine.coreset.strategies import STRATEGIES
 from calibra_engine.errors import CalibraError, MissingDependencyError, OptionError
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 from inspector.classes import SelectionIndex
 
 __all__ = [

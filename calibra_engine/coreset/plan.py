@@ -33,7 +33,7 @@ from calibra_engine.coreset.strategies import (
     auto_strategy,
 )
 from calibra_engine.errors import OptionError
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = [
     "DEFAULT_KEEP",
