@@ -111,7 +111,9 @@ def summary_markdown(report: Any, *, n_top_flags: int = 5) -> str:
         f"WARN {counts['WARN']} · FAIL {counts['FAIL']}",
     ]
     flags = list(report.flag_counts().items())[:n_top_flags]
-    lines += [f"- {kind}: {n} episodes" for kind, n in flags] or ["- no flags"]
+    lines += [f"- {kind}: {n} episode{'' if n == 1 else 's'}" for kind, n in flags] or [
+        "- no flags"
+    ]
     lines += [f"- ⚠ {w}" for w in report.dataset.get("warnings", [])[:3]]
     return "\n".join(lines)
 

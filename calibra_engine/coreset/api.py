@@ -25,7 +25,7 @@ from calibra_engine.coreset.marks import Marks
 from calibra_engine.coreset.plan import CoresetPlan, Selection, plan_coreset
 from calibra_engine.coreset.summary import CoresetSummary, coreset_summary
 from calibra_engine.errors import OptionError
-from calibra_engine.report import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport
 
 __all__ = ["Coreset", "select_coreset"]
 

@@ -229,3 +229,20 @@ def test_the_rerun_child_dies_when_the_inspector_is_sigkilled(tmp_path):
             if _alive(child):
                 os.kill(child, signal.SIGKILL)
         process.stdout.close()
+
+
+def test_summary_counts_one_episode_in_the_singular():
+    from types import SimpleNamespace
+
+    from inspector.panel import summary_markdown
+
+    report = SimpleNamespace(
+        episodes=[0, 1, 2],
+        verdict_counts=lambda: {"PASS": 1, "WARN": 1, "FAIL": 1},
+        flag_counts=lambda: {"dropped_frames": 1, "idle": 2},
+        dataset={},
+    )
+    assert summary_markdown(report).splitlines()[1:] == [
+        "- dropped_frames: 1 episode",
+        "- idle: 2 episodes",
+    ]
