@@ -13,7 +13,6 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,13 +20,16 @@ import rerun as rr
 import viser
 
 from calibra_engine.errors import CalibraError
-from inspector import draw, streams
+from inspector import draw, exports, streams
 from inspector.jobs import JobRunner
+from inspector.marks_state import MarksStore
 from inspector.panel import COLOUR_BY_FIXED, build_panel, selection_text, summary_markdown
 from inspector.prediction import prediction_markdown
 from inspector.recent import RecentDatasets
 from inspector.scene import EmbeddingCloud, scene_points
 from inspector.session import DatasetSession, Planner, open_session
+from inspector.table import EpisodeTable
+from inspector.table_panel import TablePanel
 
 __all__ = ["Inspector"]
 
@@ -77,6 +79,13 @@ class Inspector:
             export_dir=export_dir,
         )
         self.cloud = EmbeddingCloud(server)
+        self.table: EpisodeTable | None = None
+        self.table_panel = TablePanel(
+            server, on_choose=lambda position: self._guard(self.show_episode, position),
+            on_mark=lambda mark: self._guard(self.mark_shown, mark),
+            order=self.panel.gui_episode_folder.order + 0.5,
+        )  # fmt: skip
+        self.marks_store: MarksStore | None = None
         self.session: DatasetSession | None = None
         self.rec: rr.RecordingStream | None = None
         self.episode_position = 0
@@ -170,7 +179,11 @@ class Inspector:
                 progress=progress, **self.load_options,
             )  # fmt: skip
             self.panel.gui_progress.value = 85.0
+            store = MarksStore(path)
+            marks, marks_note = store.load(session.batch.episode_index)
+            session.set_marks(marks)
             with self._lock:
+                self.marks_store = store
                 self._show_session(session)
             previous, self._syncing = self._syncing, True
             try:  # new options may move the dropdown's value: that is not the user picking
@@ -181,7 +194,7 @@ class Inspector:
             self.panel.gui_status.content = (
                 f"Opened `{path}`: {session.n_episodes} episodes in "
                 f"{time.perf_counter() - started:.1f} s"
-            )
+            ) + (f" ({marks_note})" if marks_note else "")
 
         return self._submit(f"opening {path}", job)
 
@@ -206,6 +219,9 @@ class Inspector:
         indexes = session.batch.episode_index
         p.gui_episode.min, p.gui_episode.max = int(indexes.min()), int(indexes.max())
         self._set_quietly(p.gui_keep, str(session.n_keep))
+        self.table = EpisodeTable(session.report)
+        self.table.set_marks(session.mark_codes())
+        self.table_panel.show(self.table)
         self._send_selection()
         self.show_episode(draw.first_flagged(session))
         p.gui_prediction.content = prediction_markdown(session.report, p.gui_policy.value)
@@ -242,6 +258,8 @@ class Inspector:
             pca_2d, pca_3d = session.embedding()
             self.cloud.show(scene_points(pca_2d, pca_3d), self._colours()[0])
             self.apply_colours()
+            self.table = EpisodeTable(session.report).keep_view_of(self.table)
+            self.table_panel.show(self.table)
             self._send_selection()
             self.show_episode(position)
 
@@ -268,8 +286,10 @@ class Inspector:
             self.rec, self.cloud, session, self.panel.gui_colour_by.value,
             has_embedding="embedding" not in self._embedding_notes,
         )  # fmt: skip
-        self.panel.gui_selection.content = selection_text(
-            session.counts(), session.n_episodes, session.planner_error
+        marks = session.marks
+        by_hand = f" · by hand: keep {len(marks.keep)}, drop {len(marks.drop)}" if marks else ""
+        self.panel.gui_selection.content = (
+            selection_text(session.counts(), session.n_episodes, session.planner_error) + by_hand
         )
 
     def set_strategy(self, strategy: str) -> Future | None:
@@ -315,7 +335,25 @@ class Inspector:
         )
         self._set_quietly(self.panel.gui_episode, result.episode_index)
         self.panel.gui_episode_info.content = draw.episode_markdown(result)
+        mark = session.marks.of(result.episode_index)
+        self.table_panel.gui_mark_info.content = f"Mark: **{mark or 'none'}**"
+        self.table_panel.refresh(position)
         self.cloud.highlight(position)
+
+    def mark_shown(self, mark: str | None) -> None:
+        """Mark the episode on view keep / drop (None: unmark); selection and store follow."""
+        session = self.session
+        if session.planner is None:
+            raise CalibraError("marks need a coreset plan (not in live mode)")
+        episode = int(session.report.episodes[self.episode_position].episode_index)
+        marks = session.marks.mark(episode, mark)
+        session.set_marks(marks)
+        if self.marks_store is not None:
+            self.marks_store.save(marks)
+        self.table.set_marks(session.mark_codes())
+        self._send_selection()
+        self.show_episode(self.episode_position)
+        self.note(f"episode {episode}: {'mark cleared' if mark is None else 'marked ' + mark}")
 
     def _on_scene_click(self, event: viser.SceneClickEvent) -> None:
         with self._lock:
@@ -335,45 +373,19 @@ class Inspector:
 
         return self._submit(f"predicting for {policy}", job, quiet=True)
 
-    def _coreset(self, session: DatasetSession) -> Any:
-        """The current selection through the engine's one call (as ``calibra prune``)."""
-        select_coreset = _select_coreset()
-        return select_coreset(
-            session.batch, session.report, keep=session.keep_value, marks=session.marks,
-            plan=session.plan,
-        )  # fmt: skip
+    def _export(self, label: str, make_job: Callable[..., Any], target: str) -> Future | None:
+        if self.session is None or self.session.plan is None:
+            self._error("no coreset to export (open a dataset with a coreset plan first)")
+            return None
+        return self._submit(f"{label} {target}", make_job(self.session, target, self.panel))
 
     def export_coreset(self, path: str) -> Future | None:
         """Write the current selection as a coreset list (JSON or CSV by suffix)."""
-        if self.session is None or self.session.plan is None:
-            self._error("no coreset to export (open a dataset with a coreset plan first)")
-            return None
-        session = self.session
-
-        def job() -> None:
-            coreset = self._coreset(session)
-            written = coreset.write_list(path, dataset_path=session.path)
-            self.panel.gui_status.content = (
-                f"Wrote coreset of {len(coreset.selection.selected)} to `{written}`"
-            )
-
-        return self._submit(f"exporting the coreset to {path}", job)
+        return self._export("exporting the coreset to", exports.coreset_list_job, path)
 
     def export_dataset(self, out_dir: str) -> Future | None:
         """Copy the selected episodes into a new dataset in the source format."""
-        if self.session is None or self.session.plan is None:
-            self._error("no coreset to export (open a dataset with a coreset plan first)")
-            return None
-        session = self.session
-
-        def job() -> None:
-            coreset = self._coreset(session)
-            coreset.export_dataset(session.path, session.batch, Path(out_dir))
-            self.panel.gui_status.content = (
-                f"Exported {len(coreset.selection.selected)} episodes to `{out_dir}`"
-            )
-
-        return self._submit(f"exporting the filtered dataset to {out_dir}", job)
+        return self._export("exporting the filtered dataset to", exports.dataset_copy_job, out_dir)
 
     def close(self) -> None:
         """Finish background work and flush the recording."""
@@ -384,12 +396,3 @@ class Inspector:
             self.rec.flush()
         except RuntimeError as err:  # Ctrl-C reaches the viewer's process group too: it went first
             sys.stderr.write(f"calibra inspect: the Rerun viewer closed first ({err})\n")
-
-
-def _select_coreset() -> Callable[..., Any]:
-    """``calibra_engine.coreset.api.select_coreset``, or a CalibraError saying it is missing."""
-    try:
-        from calibra_engine.coreset.api import select_coreset
-    except ImportError as err:
-        raise CalibraError(f"coreset export is not available in this installation ({err})") from err
-    return select_coreset

@@ -32,6 +32,7 @@ class PanelHandles:
     gui_colour_by: Any
     gui_episode: Any
     gui_episode_info: Any
+    gui_episode_folder: Any
     gui_policy: Any
     gui_prediction: Any
     gui_rerun_audit: Any
@@ -85,7 +86,7 @@ def build_panel(
         gui_colour_by = gui.add_dropdown(
             "Colour by", options=COLOUR_BY_FIXED, initial_value=COLOUR_BY_FIXED[0]
         )
-    with gui.add_folder("Episode"):
+    with gui.add_folder("Episode") as gui_episode_folder:
         gui_episode = gui.add_number("Episode index", initial_value=0, step=1)
         gui_episode_info = gui.add_markdown("")
     with gui.add_folder("Predicted score"):

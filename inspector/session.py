@@ -149,6 +149,14 @@ class DatasetSession:
         marked = plan.marked_order(marks)
         return SelectionIndex.from_order(marked.order, marked.filtered, self.n_episodes)
 
+    def mark_codes(self) -> NDArray[np.int8]:
+        """Manual mark per episode position: 0 none, 1 keep, 2 drop, shape (n_episodes,)."""
+        index = np.asarray(self.batch.episode_index)
+        codes = np.zeros(index.size, dtype=np.int8)
+        codes[np.isin(index, list(self.marks.keep))] = 1
+        codes[np.isin(index, list(self.marks.drop))] = 2
+        return codes
+
     @property
     def n_selected_budget(self) -> int:
         """The prefix the selection index keeps: the budget, or every forced keep if more."""

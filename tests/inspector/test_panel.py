@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import uuid
 from pathlib import Path
 
@@ -11,9 +12,10 @@ import rerun as rr
 import viser
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
+from calibra_engine.coreset.marks import Marks
 from calibra_engine.coreset.plan import plan_coreset
 from calibra_engine.formats.lerobot.write import write_lerobot_v3
-from inspector.classes import SELECTED
+from inspector.classes import FILTERED, SELECTED
 from inspector.controller import Inspector
 from inspector.ports import free_port
 from inspector.recent import RecentDatasets
@@ -212,3 +214,48 @@ def test_exports_select_exactly_what_calibra_prune_selects(demo_inspector, tmp_p
     demo_inspector.export_dataset(str(tmp_path / "out")).result(timeout=120)
     note = json.loads((tmp_path / "out" / "calibra_export.json").read_text())
     assert note["source_episode_index"] == sorted(pruned["selected"])
+
+
+def test_table_choice_shows_that_episode(demo_inspector):
+    panel = demo_inspector.table_panel
+    panel.gui_sort.value = "jerk_spike_rate"
+    panel.gui_descending.value = True
+    labels = panel.gui_row.options
+    assert labels[0] == "(choose a row)" and labels[1] == "37 · FAIL"  # most spikes first
+    panel.gui_row.value = labels[1]
+    assert demo_inspector.episode_position == 37
+    assert demo_inspector.panel.gui_episode.value == 37
+    assert "data-episode='37' style='outline" in panel.gui_table.content
+    panel.gui_filter.value = "PASS"
+    assert all(label.endswith("PASS") for label in panel.gui_row.options[1:])
+    assert "49 of 60 episodes · page 1 of 4" in panel.gui_table.content
+
+
+def test_marks_change_the_selection_persist_and_reload(demo_inspector, tmp_path):
+    app = demo_inspector
+    app.show_episode(7)  # FAIL, rejected by the filter
+    app.mark_shown("keep")
+    assert app.session.marks == Marks(keep=frozenset({7}))
+    assert app.session.class_ids()[7] == SELECTED
+    assert "by hand: keep 1, drop 0" in app.panel.gui_selection.content
+    assert "**Selected 18 of 60**" in app.panel.gui_selection.content  # keep counts in budget
+    kept_first = int(app.session.plan.order[0])
+    app.show_episode(kept_first)
+    app.mark_shown("drop")
+    assert app.session.class_ids()[kept_first] == FILTERED
+    saved = json.loads(app.marks_store.path.read_text())
+    assert (saved["keep"], saved["drop"]) == ([7], [kept_first])
+    assert str(tmp_path) in str(app.marks_store.path) and DEMO.name in app.marks_store.path.name
+    chunks = app.recordings.chunks(tmp_path / "marks.rrd")
+    class_ids = rows_of(chunks, "/embedding/pca_2d", "Points2D:class_ids")[-1]
+    assert class_ids[7] == SELECTED and class_ids[kept_first] == FILTERED
+    # the exported list honours them: forced keep first, forced drop rejected as manual
+    app.export_coreset(str(tmp_path / "c.json")).result(timeout=60)
+    document = json.loads((tmp_path / "c.json").read_text())
+    assert document["selected"][0] == 7 and len(document["selected"]) == 18
+    manual = [r for r in document["rejected"] if r["reason"] == "manual"]
+    assert [r["episode_index"] for r in manual] == [kept_first]
+    # reopening the dataset reloads the marks
+    app.open(str(DEMO)).result(timeout=60)
+    assert app.session.marks == Marks(frozenset({7}), frozenset({kept_first}))
+    assert "<td>keep</td>" in app.table.html() or app.table.marks[7] == 1
