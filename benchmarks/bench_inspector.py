@@ -1,9 +1,10 @@
-"""Inspector responsiveness: slider change → Rerun update sent, and opening a dataset.
+"""Inspector responsiveness: slider change → Rerun update sent, table sort, opening a dataset.
 
 Run: ``python -m benchmarks.bench_inspector`` (or ``python benchmarks/bench_inspector.py``).
-Targets (issue #5): slider → update sent ≤ 250 ms at 50,000 episodes; opening a 100-episode
-dataset ≤ 3 s to the first view. The Rerun stream goes to an in-memory sink (what is sent is
-the same as to a served viewer; the network hop is not timed).
+Targets (issues #5, #15): slider → update sent ≤ 250 ms at 50,000 episodes; episode table
+sort → new page in the panel ≤ 250 ms at 50,000 episodes; opening a 100-episode dataset ≤ 3 s
+to the first view. The Rerun stream goes to an in-memory sink (what is sent is the same as to
+a served viewer; the network hop is not timed).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from inspector.controller import Inspector
 from inspector.ports import free_port
 from inspector.recent import RecentDatasets
 from inspector.session import DatasetSession
+from inspector.table import EpisodeTable
 
 DEMO = Path(__file__).resolve().parents[1] / "assets" / "demo"
 
@@ -93,6 +95,40 @@ def bench_slider(n_episodes: int, tmp: Path, *, n_moves: int = 30) -> None:
         f"slider @ {n_episodes:>6} episodes: median {1e3 * statistics.median(times):.1f} ms, "
         f"max {1e3 * max(times):.1f} ms over {n_moves} moves "
         f"({sent / n_moves / 1e3:.0f} kB sent per move; setup {prepared:.1f} s)  target ≤ 250 ms"
+    )
+    bench_table_sort(session, tmp)
+
+
+def bench_table_sort(session: DatasetSession, tmp: Path) -> None:
+    """Sort the episode table by every column (first sort of a column includes its argsort)."""
+    inspector, server, _ = make_inspector(tmp)
+    try:
+        t0 = time.perf_counter()
+        table = EpisodeTable(session.report)
+        built = time.perf_counter() - t0
+        with inspector._lock:
+            inspector._show_session(session)
+        panel = inspector.table_panel
+        first, again = [], []
+        for descending in (False, True):
+            panel.gui_descending.value = descending
+            for column in inspector.table.columns:
+                t0 = time.perf_counter()
+                panel.gui_sort.value = column  # callback: sort, page HTML, row options sent
+                (first if not descending else again).append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        panel.gui_filter.value = "flagged"
+        filtered = time.perf_counter() - t0
+    finally:
+        inspector.close()
+        server.stop()
+    n = session.n_episodes
+    print(
+        f"table sort @ {n:>6} episodes: median {1e3 * statistics.median(first):.1f} ms, max "
+        f"{1e3 * max(first):.1f} ms over {len(first)} columns (ascending, argsort included); "
+        f"descending median {1e3 * statistics.median(again):.1f} ms; filter 'flagged' "
+        f"{1e3 * filtered:.1f} ms  target ≤ 250 ms; table built in {1e3 * built:.0f} ms "
+        f"({table.n_pages} pages) when the dataset opens"
     )
 
 

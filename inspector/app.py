@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import signal
 import sys
 import threading
@@ -80,9 +82,8 @@ class InspectorApp:
         PortInUseError
             ``port`` or the Rerun ports are taken (the message names the option).
         """
-        import viser
-
         from inspector.controller import Inspector
+        from inspector.page import embed_viewer, quiet_viser_server
 
         self._choose_ports()
         if self.connect is None:
@@ -90,7 +91,9 @@ class InspectorApp:
                 host=self.host, grpc_port=self.rerun_port + 1, web_port=self.rerun_port
             )
         try:
-            self.viser_server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+            self.viser_server = quiet_viser_server(host=self.host, port=self.port)
+            if self.rerun_server is not None:  # one window: the viewer docked in the panel page
+                embed_viewer(self.viser_server, self.rerun_server.viewer_url)
             self.inspector = Inspector(
                 self.viser_server,
                 make_recording=self._make_recording,
@@ -161,7 +164,8 @@ class InspectorApp:
                 self.inspector.rec.disconnect()
             self.inspector = None
         if self.viser_server is not None:
-            self.viser_server.stop()
+            with contextlib.redirect_stdout(io.StringIO()):  # viser's "(viser) Server stopped"
+                self.viser_server.stop()
             self.viser_server = None
         if self.rerun_server is not None:
             self.rerun_server.close()
@@ -221,12 +225,9 @@ def serve_inspector(app: InspectorApp, *, open_browser: bool = True) -> int:
     url = app.start()
     for note in app.notes:
         sys.stdout.write(f"calibra inspect: {note}\n")
-    sys.stdout.write(f"calibra inspect: open {url}\n")
-    if app.rerun_server is not None:
-        sys.stdout.write(f"  (Rerun view: {app.rerun_server.viewer_url})\n")
     if app.watcher is not None:
-        sys.stdout.write(f"  live mode: watching {app.watcher.root} (episodes appear as saved)\n")
-    sys.stdout.write("  press Ctrl-C to stop\n")
+        sys.stdout.write(f"calibra inspect: live mode, watching {app.watcher.root}\n")
+    sys.stdout.write(f"calibra inspect: open {url}  (panel and Rerun view; Ctrl-C stops)\n")
     sys.stdout.flush()
     if open_browser:
         threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()

@@ -23,6 +23,12 @@ __all__ = ["FILTERS", "KEY_METRICS", "EpisodeTable"]
 KEY_METRICS = ("length", "jerk_spike_rate", "dropout_rate", "idle_rate", "novelty")
 FILTERS = ("all", "FAIL", "WARN", "PASS", "flagged", "marked")
 FIXED_COLUMNS = ("episode", "verdict", "mark", "flags")
+# short headers so a page fits the panel (the full name is the header's tooltip)
+SHORT_HEADERS = {
+    "episode": "ep", "verdict": "verdict", "mark": "mark", "flags": "flags", "length": "steps",
+    "jerk_spike_rate": "spikes", "dropout_rate": "dropout", "idle_rate": "idle",
+    "novelty": "novelty",
+}  # fmt: skip
 _VERDICT_RANK = {"PASS": 0, "WARN": 1, "FAIL": 2}
 _CELL = {1: "background:#fde9c4", 2: "background:#f8c9c4"}  # WARN amber, FAIL red
 _VERDICT_STYLE = {"PASS": "color:#2b6cb0", "WARN": "color:#b7791f", "FAIL": "color:#c53030"}
@@ -205,7 +211,8 @@ class EpisodeTable:
         """The current page as an HTML table (``current``: the shown episode, highlighted)."""
         metrics = self.shown_metrics
         head = "".join(
-            f"<th style='padding:1px 4px'>{html.escape(c)}"
+            f"<th style='padding:1px 3px' title='{html.escape(c)}'>"
+            f"{html.escape(SHORT_HEADERS.get(c, _shorten(c, 10)))}"
             f"{(' ▼' if self.descending else ' ▲') if c == self.sort_column else ''}</th>"
             for c in FIXED_COLUMNS + metrics
         )
@@ -215,7 +222,7 @@ class EpisodeTable:
             f"{self.n_pages}"
         )
         return (
-            "<div id='calibra-episode-table' style='overflow-x:auto;font-size:0.78em'>"
+            "<div id='calibra-episode-table' style='overflow-x:auto;font-size:0.72em'>"
             f"<div class='calibra-table-caption'>{caption}</div>"
             "<table style='border-collapse:collapse;white-space:nowrap'>"
             f"<thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table></div>"
@@ -231,7 +238,7 @@ class EpisodeTable:
             f"<td style='{_VERDICT_STYLE.get(result.verdict, '')};font-weight:600'>"
             f"{result.verdict}</td>",
             f"<td>{mark}</td>",
-            f"<td title='{html.escape(kinds)}'>{html.escape(_shorten(kinds, 28))}</td>",
+            f"<td title='{html.escape(kinds)}'>{html.escape(_shorten(kinds, 16))}</td>",
         ]
         for m in metrics:
             colour = _CELL.get(int(self.severity(m)[p]), "")

@@ -29,6 +29,7 @@ CHROMIUM_ARGS = [
     "--no-first-run",
 ]
 SELECTED = re.compile(r"Selected (\d+) of 60")
+WAIT_MS = 90_000  # generous: the machine may be shared; every wait is on a condition
 
 
 @pytest.fixture
@@ -46,7 +47,7 @@ def served_demo(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=tmp_path,
     )  # fmt: skip
     try:
-        assert wait_for_port("127.0.0.1", port, timeout_s=30), "panel did not start"
+        assert wait_for_port("127.0.0.1", port, timeout_s=90), "panel did not start"
         yield port, rerun_port, process
     finally:
         if process.poll() is None:
@@ -68,6 +69,14 @@ def _shots() -> Path | None:
     return path
 
 
+def _open_panel(browser, port: int):
+    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    page.goto(f"http://127.0.0.1:{port}/", timeout=60_000)
+    # the demo opens at 30 % retention: 0.3 × 60 = 18 episodes kept
+    page.get_by_text(SELECTED).first.wait_for(timeout=WAIT_MS)
+    return page
+
+
 def test_slider_changes_selection_and_viewer_renders(served_demo, tmp_path):
     from playwright.sync_api import sync_playwright
 
@@ -76,32 +85,61 @@ def test_slider_changes_selection_and_viewer_renders(served_demo, tmp_path):
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1400, "height": 900})
-            page.goto(f"http://127.0.0.1:{port}/", timeout=20_000)
-            # the demo opens at 30 % retention: 0.3 × 60 = 18 episodes kept
-            page.get_by_text(SELECTED).first.wait_for(timeout=20_000)
+            page = _open_panel(browser, port)
             before = page.get_by_text(SELECTED).first.inner_text()
             assert SELECTED.search(before).group(1) == "18"
             slider = page.get_by_role("slider").first
             slider.focus()
-            for _ in range(20):  # +20 percentage points → 50 % of 60 = 30 requested
-                slider.press("ArrowRight")
+            page.keyboard.press("End")  # one key: 100 % → every eligible episode (50 of 60)
             page.wait_for_function(
-                "() => !document.body.innerText.includes('Selected 18 of 60')", timeout=10_000
+                "() => document.body.innerText.includes('Selected 50 of 60')", timeout=WAIT_MS
             )
-            after = SELECTED.search(page.get_by_text(SELECTED).first.inner_text()).group(1)
-            assert int(after) > 18
-            page.screenshot(path=str(shots / "inspector_panel.png"))
-            link = page.locator("#calibra-rerun-link").get_attribute("href")
-            assert link.startswith(f"http://127.0.0.1:{rerun_port}/?url=rerun%2Bhttp")
-            assert link.endswith("&renderer=webgl")
-            viewer = browser.new_page(viewport={"width": 1600, "height": 1000})
-            viewer.goto(link, timeout=20_000)
-            viewer.locator("canvas").first.wait_for(timeout=20_000)
-            viewer.wait_for_timeout(5_000)  # let the viewer fetch the recording and draw
-            shot = shots / "inspector_rerun.png"
-            viewer.screenshot(path=str(shot))
+            # one window: the Rerun viewer is docked in the panel's page
+            frame = page.locator("#calibra-rerun-frame")
+            src = frame.get_attribute("src")
+            assert src.startswith(f"http://127.0.0.1:{rerun_port}/?url=rerun%2Bhttp")
+            assert src.endswith("&renderer=webgl")
+            page.frame_locator("#calibra-rerun-frame").locator("canvas").first.wait_for(
+                timeout=WAIT_MS
+            )
+            page.wait_for_timeout(3_000)  # let the viewer fetch the recording and draw
+            shot = shots / "inspector_page.png"
+            page.screenshot(path=str(shot))
             assert shot.stat().st_size > 10_000
+        finally:
+            browser.close()
+    assert process.poll() is None, "the inspector died while the browser used it"
+
+
+def test_episode_table_choice_changes_the_shown_episode(served_demo, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    port, _, process = served_demo
+    shots = _shots() or tmp_path
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        try:
+            page = _open_panel(browser, port)
+            table = page.locator("#calibra-episode-table")
+            table.wait_for(timeout=WAIT_MS)
+            assert "60 of 60 episodes · page 1 of 4" in table.inner_text()
+            assert table.locator("tr[data-episode]").count() == 15
+            # the demo opens on its first FAIL episode, 7; choose episode 13 in the table
+            page.get_by_text("Episode 7: FAIL").first.wait_for(timeout=WAIT_MS)
+            # the Rerun viewer takes the focus once when it loads (closing an open list)
+            frame_canvas = page.frame_locator("#calibra-rerun-frame").locator("canvas").first
+            frame_canvas.wait_for(timeout=WAIT_MS)
+            page.get_by_role("combobox", name="Show row").click(timeout=WAIT_MS)
+            page.get_by_role("option", name=re.compile(r"^13 · ")).click(timeout=WAIT_MS)
+            page.get_by_text(re.compile(r"Episode 13: (PASS|WARN|FAIL)")).first.wait_for(
+                timeout=WAIT_MS
+            )
+            page.wait_for_function(
+                "() => document.querySelector(\"#calibra-episode-table tr[data-episode='13']\")"
+                ".getAttribute('style')?.includes('outline')",
+                timeout=WAIT_MS,
+            )
+            table.screenshot(path=str(shots / "inspector_table.png"))
         finally:
             browser.close()
     assert process.poll() is None, "the inspector died while the browser used it"

@@ -241,13 +241,14 @@ def test_marks_change_the_selection_persist_and_reload(demo_inspector, tmp_path)
     assert "**Selected 18 of 60**" in app.panel.gui_selection.content  # keep counts in budget
     kept_first = int(app.session.plan.order[0])
     app.show_episode(kept_first)
+    app.recordings.chunks(tmp_path / "before.rrd")  # drop what was logged so far
     app.mark_shown("drop")
     assert app.session.class_ids()[kept_first] == FILTERED
     saved = json.loads(app.marks_store.path.read_text())
     assert (saved["keep"], saved["drop"]) == ([7], [kept_first])
     assert str(tmp_path) in str(app.marks_store.path) and DEMO.name in app.marks_store.path.name
     chunks = app.recordings.chunks(tmp_path / "marks.rrd")
-    class_ids = rows_of(chunks, "/embedding/pca_2d", "Points2D:class_ids")[-1]
+    (class_ids,) = rows_of(chunks, "/embedding/pca_2d", "Points2D:class_ids")
     assert class_ids[7] == SELECTED and class_ids[kept_first] == FILTERED
     # the exported list honours them: forced keep first, forced drop rejected as manual
     app.export_coreset(str(tmp_path / "c.json")).result(timeout=60)
