@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from pathlib import Path
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import DatasetError
-from calibra_engine.formats._paths import require_exists
+from calibra_engine.formats.declared_schema import with_declared_schema_warnings
 from calibra_engine.formats.lerobot.arrow_columns import concat_parts, schema_names
 from calibra_engine.formats.lerobot.layout import (
     ACTION_KEYS,
@@ -23,13 +22,9 @@ from calibra_engine.formats.lerobot.layout import (
     read_part,
     resolve_keys,
 )
+from calibra_engine.formats.paths import require_exists
 
-__all__ = ["ACTION_KEYS", "STATE_KEYS", "is_lerobot", "load_lerobot"]
-
-
-def is_lerobot(path: str | os.PathLike[str]) -> bool:
-    """True when ``path`` is a directory holding ``meta/info.json`` (no file is opened)."""
-    return (Path(path) / "meta" / "info.json").is_file()
+__all__ = ["ACTION_KEYS", "STATE_KEYS", "load_lerobot"]
 
 
 def load_lerobot(
@@ -83,4 +78,5 @@ def load_lerobot(
     columns = concat_parts([p for p in parts if p.n_rows], keys)
     if columns.n_rows == 0:
         raise DatasetError(f"no steps: every data file under {root / 'data'} has 0 rows", path=root)
-    return assemble(root, info, layout, keys, columns, warnings)
+    batch = assemble(root, info, layout, keys, columns, warnings)
+    return with_declared_schema_warnings(batch, info, keys, files[0])
