@@ -136,10 +136,15 @@ def run(args: argparse.Namespace) -> int:
         pca_components=args.pca_components,
     )  # fmt: skip
     document = coreset.document(dataset_path=args.path)
+    n_kept = len(coreset.selection.selected)
     if args.out:
-        coreset.write_list(args.out, dataset_path=args.path)
+        written = coreset.write_list(args.out, dataset_path=args.path)
+        sys.stderr.write(f"wrote the {n_kept} kept episode indices to {written}\n")
     if args.export_dataset:
-        coreset.export_dataset(args.path, batch, args.export_dataset, force=args.force)
+        out_dir = coreset.export_dataset(args.path, batch, args.export_dataset, force=args.force)
+        sys.stderr.write(
+            f"wrote a copy of the dataset with the {n_kept} kept episodes to {out_dir}\n"
+        )
     if args.json:
         sys.stdout.write(json.dumps(document, indent=2, allow_nan=False) + "\n")
     else:

@@ -21,7 +21,7 @@ at most ``max_reference_episodes`` episodes, which bounds the refresh cost at ~0
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -69,6 +69,11 @@ class WatchSummary:
         }
 
 
+def _ordinal(n: int) -> str:
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def _number(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
@@ -113,6 +118,7 @@ class IncrementalScorer:
         self._root: list[int] = []  # index position -> earliest bit-identical episode
         self._episode_index: list[int] = []
         self._spike_rates: list[float] = []
+        self._sources: list[str] = []  # index position -> its file ("" when unknown)
         self._verdicts: dict[str, int] = {"PASS": 0, "WARN": 0, "FAIL": 0}
 
     @property
@@ -157,8 +163,12 @@ class IncrementalScorer:
             )
             self._index.rebuild(fingerprints, content_hash(so_far))
 
-    def score(self, batch: EpisodeBatch) -> list[EpisodeScore]:
+    def score(self, batch: EpisodeBatch, *, sources: list[str] | None = None) -> list[EpisodeScore]:
         """Score every episode of ``batch`` (new episodes, in order) and add them.
+
+        ``sources`` names where each episode came from (a file, relative to the watched
+        directory); a duplicate message names the earlier twin's file whenever its episode
+        number alone is ambiguous (a copied file keeps its internal episode number).
 
         Raises
         ------
@@ -181,6 +191,8 @@ class IncrementalScorer:
         )
         hashes = content_hash(batch)
         self._parts.append(batch)  # before the search: copies within the batch count too
+        first = len(self._sources)
+        self._sources += list(sources) if sources is not None else [""] * batch.n_episodes
         nearest, assignment = self._assign_duplicates(batch, fingerprints, hashes)
         metrics.values["novelty"] = novelty(nearest, typical=self._index.typical_distance)
         scored = score_episodes(
@@ -192,6 +204,7 @@ class IncrementalScorer:
         )
         scores = []
         for position, result in enumerate(scored.episodes):
+            result = self._name_ambiguous_twin(result, first + position)
             values = {name: float(v[position]) for name, v in scored.values.items()}
             scores.append(EpisodeScore(result, values, f"{int(hashes[position]):016x}"))
             self.record(result, values)
@@ -208,6 +221,38 @@ class IncrementalScorer:
                 return part.action[part.episode_rows(index_position)]
             index_position -= part.n_episodes
         raise IndexError(index_position)
+
+    def twin_name(self, index_position: int, episode_index: int) -> str:
+        """How a duplicate message names the earlier episode at ``index_position``.
+
+        Its episode number, plus its file when the number alone is ambiguous: the new
+        episode (``episode_index``) has the same number, or several earlier episodes do.
+        """
+        number = self._episode_index[index_position]
+        ambiguous = number == episode_index or self._episode_index.count(number) > 1
+        if not ambiguous:
+            return str(number)
+        source = self._sources[index_position]
+        where = source or f"the {_ordinal(index_position + 1)} episode scored"
+        return f"{number} ({where})"
+
+    def _name_ambiguous_twin(self, result: EpisodeResult, index_position: int) -> EpisodeResult:
+        """Duplicate messages of the episode at ``index_position`` name its kept twin's file
+        when the twin's episode number alone is ambiguous (``ep 3 ... copy of episode 3``)."""
+        kept = self._kept[index_position]
+        if kept == index_position:
+            return result
+        number = self._episode_index[kept]
+        name = self.twin_name(kept, self._episode_index[index_position])
+        if name == str(number):
+            return result
+        flags = tuple(
+            replace(f, message=f.message.replace(f"episode {number}", f"episode {name}", 1))
+            if f.kind in ("near_duplicate", "exact_duplicate")
+            else f
+            for f in result.flags
+        )
+        return replace(result, flags=flags)
 
     def _exact_twin(self, action: NDArray[np.float32], content_hash: int) -> int | None:
         """Index position of the earliest bit-identical earlier episode, or None."""
