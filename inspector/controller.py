@@ -30,6 +30,7 @@ from inspector.scene import EmbeddingCloud, scene_points
 from inspector.session import DatasetSession, Planner, open_session
 from inspector.table import EpisodeTable
 from inspector.table_panel import TablePanel
+from inspector.views_panel import ViewsPanel
 
 __all__ = ["Inspector"]
 
@@ -72,12 +73,9 @@ class Inspector:
         self.recent = recent or RecentDatasets()
         self.load_options = dict(load_options or {})
         self.panel = build_panel(
-            server,
-            path=initial_path,
-            recent=self.recent.load(),
-            viewer_url=viewer_url,
+            server, path=initial_path, recent=self.recent.load(), viewer_url=viewer_url,
             export_dir=export_dir,
-        )
+        )  # fmt: skip
         self.cloud = EmbeddingCloud(server)
         self.table: EpisodeTable | None = None
         self.table_panel = TablePanel(
@@ -86,6 +84,10 @@ class Inspector:
             order=self.panel.gui_episode_folder.order + 0.5,
         )  # fmt: skip
         self.marks_store: MarksStore | None = None
+        self.views_panel = ViewsPanel(
+            server, on_groups=lambda: self._guard(self.show_episode, self.episode_position),
+            order=self.panel.gui_episode_folder.order + 0.25,
+        )  # fmt: skip
         self.session: DatasetSession | None = None
         self.rec: rr.RecordingStream | None = None
         self.episode_position = 0
@@ -97,7 +99,6 @@ class Inspector:
         self.jobs = JobRunner(self.panel, on_error=self._error)
         self._wire()
 
-    # -- wiring -------------------------------------------------------------------------------
     def _wire(self) -> None:
         p = self.panel
         p.gui_open.on_click(lambda _: self.open(p.gui_path.value))
@@ -154,7 +155,6 @@ class Inspector:
         """Run ``job`` on the job runner (progress bar, errors to the panel)."""
         return self.jobs.submit(label, job, quiet=quiet)
 
-    # -- opening ------------------------------------------------------------------------------
     def _on_recent(self) -> None:
         value = self.panel.gui_recent.value
         if self._syncing:
@@ -224,6 +224,7 @@ class Inspector:
         self.table = EpisodeTable(session.report)
         self.table.set_marks(session.mark_codes())
         self.table_panel.show(self.table)
+        self.views_panel.show(session)
         self._send_selection()
         self.show_episode(draw.first_flagged(session))
         p.gui_prediction.content = prediction_markdown(session.report, p.gui_policy.value)
@@ -232,7 +233,6 @@ class Inspector:
         mode = self.panel.gui_colour_by.value
         self._embedding_notes = draw.draw_embedding(self.rec, self.cloud, self.session, mode)
 
-    # -- live mode (inspector.live) ------------------------------------------------------------
     def begin_live(self, root: str) -> rr.RecordingStream:
         """Start a recording for the directory being recorded into; offline controls go off."""
         with self._lock:
@@ -262,10 +262,10 @@ class Inspector:
             self.apply_colours()
             self.table = EpisodeTable(session.report).keep_view_of(self.table)
             self.table_panel.show(self.table)
+            self.views_panel.show(session)
             self._send_selection()
             self.show_episode(position)
 
-    # -- selection ----------------------------------------------------------------------------
     def set_retention_percent(self, percent: float) -> None:
         """Keep ``percent`` % of all episodes (slider)."""
         session = self.session
@@ -293,6 +293,7 @@ class Inspector:
         self.panel.gui_selection.content = (
             selection_text(session.counts(), session.n_episodes, session.planner_error) + by_hand
         )
+        self.views_panel.legend(session, self.panel.gui_colour_by.value)
 
     def set_strategy(self, strategy: str) -> Future | None:
         """Plan ``strategy`` in the background (cached per strategy) and re-log the embedding."""
@@ -307,7 +308,6 @@ class Inspector:
 
         return self._submit(f"planning the {strategy} coreset", job)
 
-    # -- colours ------------------------------------------------------------------------------
     def _colours(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(viser colours, explicit Rerun colours or None for class colours) for colour-by."""
         return draw.colours(self.session, self.panel.gui_colour_by.value)
@@ -317,8 +317,8 @@ class Inspector:
         if "embedding" in self._embedding_notes:
             return
         draw.draw_colours(self.rec, self.cloud, self.session, self.panel.gui_colour_by.value)
+        self.views_panel.legend(self.session, self.panel.gui_colour_by.value)
 
-    # -- episodes -----------------------------------------------------------------------------
     def show_episode_index(self, episode_index: float) -> None:
         """Show the episode with source index ``episode_index`` (episode picker)."""
         self.show_episode(self.session.batch.position_of(int(episode_index)))
@@ -332,7 +332,7 @@ class Inspector:
         self.episode_position = position
         draw.draw_episode(
             self.rec, session, position, {**self._notes[position], **self._embedding_notes},
-            videos=self.videos,
+            videos=self.videos, shown_groups=self.views_panel.shown_groups(),
         )  # fmt: skip
         self._set_quietly(self.panel.gui_episode, result.episode_index)
         self.panel.gui_episode_info.content = draw.episode_markdown(result)
@@ -362,7 +362,6 @@ class Inspector:
             if position is not None and self.session is not None:
                 self.show_episode(position)
 
-    # -- prediction and exports ---------------------------------------------------------------
     def update_prediction(self) -> Future | None:
         """Predicted score for the chosen policy, computed in the background."""
         if self.session is None:

@@ -261,3 +261,25 @@ def test_marks_change_the_selection_persist_and_reload(demo_inspector, tmp_path)
     app.open(str(DEMO)).result(timeout=60)
     assert app.session.marks == Marks(frozenset({7}), frozenset({kept_first}))
     assert "<td>keep</td>" in app.table.html() or app.table.marks[7] == 1
+
+
+def test_views_folder_legend_groups_and_unplaced(demo_inspector, monkeypatch):
+    from inspector import draw
+
+    views = demo_inspector.views_panel
+    entries = draw.legend_entries(demo_inspector.session, "selected / rejected")
+    assert entries[0] == ("colour = selection", None)
+    legend = views.gui_legend.content
+    assert all(str(label) in legend for label, _ in entries)
+    demo_inspector.panel.gui_colour_by.value = "verdict"
+    assert "colour = verdict" in views.gui_legend.content
+    slugs = list(views._boxes)
+    assert views.shown_groups() is None and slugs
+    shown = []
+    real = draw.draw_episode
+    monkeypatch.setattr(
+        draw, "draw_episode", lambda *a, **k: shown.append(k["shown_groups"]) or real(*a, **k)
+    )
+    views._boxes[slugs[0]].value = False  # untick the first group: the blueprint follows
+    assert shown[-1] == slugs[1:]
+    assert "episode 50 · FAIL · flags: non_finite" in views.gui_unplaced.content  # NaN action
