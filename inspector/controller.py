@@ -13,7 +13,6 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,13 +20,17 @@ import rerun as rr
 import viser
 
 from calibra_engine.errors import CalibraError
-from inspector import draw
+from inspector import draw, exports
 from inspector.jobs import JobRunner
+from inspector.marks_state import MarksStore
 from inspector.panel import COLOUR_BY_FIXED, build_panel, selection_text, summary_markdown
 from inspector.prediction import prediction_markdown
 from inspector.recent import RecentDatasets
 from inspector.scene import EmbeddingCloud, scene_points
-from inspector.session import DatasetSession, Planner, open_session, parse_keep
+from inspector.session import DatasetSession, Planner, open_session
+from inspector.table import EpisodeTable
+from inspector.table_panel import TablePanel
+from inspector.views_panel import ViewsPanel
 
 __all__ = ["Inspector"]
 
@@ -70,13 +73,21 @@ class Inspector:
         self.recent = recent or RecentDatasets()
         self.load_options = dict(load_options or {})
         self.panel = build_panel(
-            server,
-            path=initial_path,
-            recent=self.recent.load(),
-            viewer_url=viewer_url,
+            server, path=initial_path, recent=self.recent.load(), viewer_url=viewer_url,
             export_dir=export_dir,
-        )
+        )  # fmt: skip
         self.cloud = EmbeddingCloud(server)
+        self.table: EpisodeTable | None = None
+        self.table_panel = TablePanel(
+            server, on_choose=lambda position: self._guard(self.show_episode, position),
+            on_mark=lambda mark: self._guard(self.mark_shown, mark),
+            order=self.panel.gui_episode_folder.order + 0.5,
+        )  # fmt: skip
+        self.marks_store: MarksStore | None = None
+        self.views_panel = ViewsPanel(
+            server, on_groups=lambda: self._guard(self.show_episode, self.episode_position),
+            order=self.panel.gui_episode_folder.order + 0.25,
+        )  # fmt: skip
         self.session: DatasetSession | None = None
         self.rec: rr.RecordingStream | None = None
         self.episode_position = 0
@@ -88,7 +99,6 @@ class Inspector:
         self.jobs = JobRunner(self.panel, on_error=self._error)
         self._wire()
 
-    # -- wiring -------------------------------------------------------------------------------
     def _wire(self) -> None:
         p = self.panel
         p.gui_open.on_click(lambda _: self.open(p.gui_path.value))
@@ -145,7 +155,6 @@ class Inspector:
         """Run ``job`` on the job runner (progress bar, errors to the panel)."""
         return self.jobs.submit(label, job, quiet=quiet)
 
-    # -- opening ------------------------------------------------------------------------------
     def _on_recent(self) -> None:
         value = self.panel.gui_recent.value
         if self._syncing:
@@ -171,7 +180,11 @@ class Inspector:
                 progress=progress, **self.load_options,
             )  # fmt: skip
             self.panel.gui_progress.value = 85.0
+            store = MarksStore(path)
+            marks, marks_note = store.load(session.batch.episode_index)
+            session.set_marks(marks)
             with self._lock:
+                self.marks_store = store
                 self._show_session(session)
             previous, self._syncing = self._syncing, True
             try:  # new options may move the dropdown's value: that is not the user picking
@@ -182,7 +195,7 @@ class Inspector:
             self.panel.gui_status.content = (
                 f"Opened `{path}`: {session.n_episodes} episodes in "
                 f"{time.perf_counter() - started:.1f} s"
-            )
+            ) + (f" ({marks_note})" if marks_note else "")
 
         return self._submit(f"opening {path}", job)
 
@@ -208,6 +221,10 @@ class Inspector:
         indexes = session.batch.episode_index
         p.gui_episode.min, p.gui_episode.max = int(indexes.min()), int(indexes.max())
         self._set_quietly(p.gui_keep, str(session.n_keep))
+        self.table = EpisodeTable(session.report)
+        self.table.set_marks(session.mark_codes())
+        self.table_panel.show(self.table)
+        self.views_panel.show(session)
         self._send_selection()
         self.show_episode(draw.first_flagged(session))
         p.gui_prediction.content = prediction_markdown(session.report, p.gui_policy.value)
@@ -216,7 +233,6 @@ class Inspector:
         mode = self.panel.gui_colour_by.value
         self._embedding_notes = draw.draw_embedding(self.rec, self.cloud, self.session, mode)
 
-    # -- live mode (inspector.live) ------------------------------------------------------------
     def begin_live(self, root: str) -> rr.RecordingStream:
         """Start a recording for the directory being recorded into; offline controls go off."""
         with self._lock:
@@ -244,21 +260,23 @@ class Inspector:
             pca_2d, pca_3d = session.embedding()
             self.cloud.show(scene_points(pca_2d, pca_3d), self._colours()[0])
             self.apply_colours()
+            self.table = EpisodeTable(session.report).keep_view_of(self.table)
+            self.table_panel.show(self.table)
+            self.views_panel.show(session)
             self._send_selection()
             self.show_episode(position)
 
-    # -- selection ----------------------------------------------------------------------------
     def set_retention_percent(self, percent: float) -> None:
         """Keep ``percent`` % of all episodes (slider)."""
         session = self.session
-        session.n_keep = max(1, round(float(percent) / 100.0 * session.n_episodes))
+        session.set_keep(min(1.0, max(0.01, float(percent) / 100.0)))
         self._set_quietly(self.panel.gui_keep, str(session.n_keep))
         self._send_selection()
 
     def set_keep_text(self, text: str) -> None:
         """Keep a ``--keep``-style fraction or count (number field)."""
         session = self.session
-        session.n_keep = parse_keep(text, session.n_episodes)
+        session.set_keep(text)
         percent = min(100, max(1, round(100 * session.n_keep / session.n_episodes)))
         self._set_quietly(self.panel.gui_retention, percent)
         self._send_selection()
@@ -270,9 +288,12 @@ class Inspector:
             self.rec, self.cloud, session, self.panel.gui_colour_by.value,
             has_embedding="embedding" not in self._embedding_notes,
         )  # fmt: skip
-        self.panel.gui_selection.content = selection_text(
-            session.counts(), session.n_episodes, session.planner_error
+        marks = session.marks
+        by_hand = f" · by hand: keep {len(marks.keep)}, drop {len(marks.drop)}" if marks else ""
+        self.panel.gui_selection.content = (
+            selection_text(session.counts(), session.n_episodes, session.planner_error) + by_hand
         )
+        self.views_panel.legend(session, self.panel.gui_colour_by.value)
 
     def set_strategy(self, strategy: str) -> Future | None:
         """Plan ``strategy`` in the background (cached per strategy) and re-log the embedding."""
@@ -287,7 +308,6 @@ class Inspector:
 
         return self._submit(f"planning the {strategy} coreset", job)
 
-    # -- colours ------------------------------------------------------------------------------
     def _colours(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(viser colours, explicit Rerun colours or None for class colours) for colour-by."""
         return draw.colours(self.session, self.panel.gui_colour_by.value)
@@ -297,8 +317,8 @@ class Inspector:
         if "embedding" in self._embedding_notes:
             return
         draw.draw_colours(self.rec, self.cloud, self.session, self.panel.gui_colour_by.value)
+        self.views_panel.legend(self.session, self.panel.gui_colour_by.value)
 
-    # -- episodes -----------------------------------------------------------------------------
     def show_episode_index(self, episode_index: float) -> None:
         """Show the episode with source index ``episode_index`` (episode picker)."""
         self.show_episode(self.session.batch.position_of(int(episode_index)))
@@ -312,11 +332,29 @@ class Inspector:
         self.episode_position = position
         draw.draw_episode(
             self.rec, session, position, {**self._notes[position], **self._embedding_notes},
-            videos=self.videos,
+            videos=self.videos, shown_groups=self.views_panel.shown_groups(),
         )  # fmt: skip
         self._set_quietly(self.panel.gui_episode, result.episode_index)
         self.panel.gui_episode_info.content = draw.episode_markdown(result)
+        mark = session.marks.of(result.episode_index)
+        self.table_panel.gui_mark_info.content = f"Mark: **{mark or 'none'}**"
+        self.table_panel.refresh(position)
         self.cloud.highlight(position)
+
+    def mark_shown(self, mark: str | None) -> None:
+        """Mark the episode on view keep / drop (None: unmark); selection and store follow."""
+        session = self.session
+        if session.planner is None:
+            raise CalibraError("marks need a coreset plan (not in live mode)")
+        episode = int(session.report.episodes[self.episode_position].episode_index)
+        marks = session.marks.mark(episode, mark)
+        session.set_marks(marks)
+        if self.marks_store is not None:
+            self.marks_store.save(marks)
+        self.table.set_marks(session.mark_codes())
+        self._send_selection()
+        self.show_episode(self.episode_position)
+        self.note(f"episode {episode}: {'mark cleared' if mark is None else 'marked ' + mark}")
 
     def _on_scene_click(self, event: viser.SceneClickEvent) -> None:
         with self._lock:
@@ -324,7 +362,6 @@ class Inspector:
             if position is not None and self.session is not None:
                 self.show_episode(position)
 
-    # -- prediction and exports ---------------------------------------------------------------
     def update_prediction(self) -> Future | None:
         """Predicted score for the chosen policy, computed in the background."""
         if self.session is None:
@@ -336,41 +373,19 @@ class Inspector:
 
         return self._submit(f"predicting for {policy}", job, quiet=True)
 
-    def export_coreset(self, path: str) -> Future | None:
-        """Write the current selection as a coreset list (JSON or CSV by suffix)."""
+    def _export(self, label: str, make_job: Callable[..., Any], target: str) -> Future | None:
         if self.session is None or self.session.plan is None:
             self._error("no coreset to export (open a dataset with a coreset plan first)")
             return None
-        session = self.session
+        return self._submit(f"{label} {target}", make_job(self.session, target, self.panel))
 
-        def job() -> None:
-            write_coreset_list = _export_function("write_coreset_list")
-
-            selection = session.plan.selection(int(min(session.n_keep, session.n_episodes)))
-            written = write_coreset_list(session.plan, selection, path, dataset_path=session.path)
-            self.panel.gui_status.content = (
-                f"Wrote coreset of {len(selection.selected)} to `{written or path}`"
-            )
-
-        return self._submit(f"exporting the coreset to {path}", job)
+    def export_coreset(self, path: str) -> Future | None:
+        """Write the current selection as a coreset list (JSON or CSV by suffix)."""
+        return self._export("exporting the coreset to", exports.coreset_list_job, path)
 
     def export_dataset(self, out_dir: str) -> Future | None:
         """Copy the selected episodes into a new dataset in the source format."""
-        if self.session is None or self.session.plan is None:
-            self._error("no coreset to export (open a dataset with a coreset plan first)")
-            return None
-        session = self.session
-
-        def job() -> None:
-            export_filtered_dataset = _export_function("export_filtered_dataset")
-
-            selection = session.plan.selection(int(min(session.n_keep, session.n_episodes)))
-            export_filtered_dataset(session.path, session.batch, selection, Path(out_dir))
-            self.panel.gui_status.content = (
-                f"Exported {len(selection.selected)} episodes to `{out_dir}`"
-            )
-
-        return self._submit(f"exporting the filtered dataset to {out_dir}", job)
+        return self._export("exporting the filtered dataset to", exports.dataset_copy_job, out_dir)
 
     def close(self) -> None:
         """Finish background work and flush the recording."""
@@ -381,12 +396,3 @@ class Inspector:
             self.rec.flush()
         except RuntimeError as err:  # Ctrl-C reaches the viewer's process group too: it went first
             sys.stderr.write(f"calibra inspect: the Rerun viewer closed first ({err})\n")
-
-
-def _export_function(name: str) -> Callable[..., Any]:
-    """``calibra_engine.coreset.export.<name>``, or a CalibraError saying it is missing."""
-    try:
-        from calibra_engine.coreset import export
-    except ImportError as err:
-        raise CalibraError(f"coreset export is not available in this installation ({err})") from err
-    return getattr(export, name)
