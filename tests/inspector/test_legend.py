@@ -76,9 +76,10 @@ def test_legend_names_the_active_colouring_with_counts(demo):
     counts = demo.counts()
     assert selection[1][0] == f"selected ({counts['selected']})"
     verdict = draw.legend_entries(demo, COLOUR_BY_FIXED[1])
-    assert [label for label, _ in verdict] == [
-        "colour = verdict", "PASS (49)", "WARN (4)", "FAIL (7)",
-    ]  # fmt: skip
+    counts = {v: int((demo.report.verdicts == v).sum()) for v in ("PASS", "WARN", "FAIL")}
+    assert [label for label, _ in verdict] == ["colour = verdict"] + [
+        f"{v} ({n})" for v, n in counts.items()
+    ]
     metric = metric_legend("novelty", np.array([0.0, 0.5, 1.0, np.nan]))
     assert metric[0][0] == "novelty 0 (min)" and metric[4][0] == "novelty 1 (max)"
     assert metric[-1][0] == "no novelty (1)"
