@@ -36,6 +36,7 @@ from inspector import streams
 from inspector.classes import SELECTION_CLASSES, VERDICT_CLASS_IDS, VERDICT_CLASSES
 from inspector.live_state import LiveDataset, LiveSnapshot
 from inspector.session import DatasetSession
+from inspector.traces import trace_groups
 from layouts.inspector import inspector_blueprint
 
 __all__ = ["LiveFeed", "LiveView", "live_session", "live_summary_markdown", "start_live"]
@@ -94,7 +95,14 @@ class LiveView:
         streams.log_notes(rec, notes)
         episode_index = report.episodes[newest].episode_index
         rec.send_blueprint(
-            inspector_blueprint(episode_index=episode_index, has_3d=True, notes=notes)
+            inspector_blueprint(
+                episode_index=episode_index,
+                has_3d=True,
+                notes=notes,
+                groups=trace_groups(snapshot.batch),
+                n_steps=int(snapshot.batch.lengths[newest]),
+                fps_hz=snapshot.batch.fps_hz,
+            )
         )
         return notes
 
