@@ -89,7 +89,9 @@ class LiveView:
             class_ids = VERDICT_CLASS_IDS[
                 np.searchsorted(["FAIL", "PASS", "WARN"], report.verdicts)
             ]
-            streams.log_embedding(rec, report, snapshot.pca_2d, snapshot.pca_3d, class_ids)
+            notes.update(
+                streams.log_embedding(rec, report, snapshot.pca_2d, snapshot.pca_3d, class_ids)
+            )
         else:
             notes["embedding"] = "No PCA embedding yet: no episode has finite features."
         streams.log_notes(rec, notes)
