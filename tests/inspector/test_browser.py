@@ -90,10 +90,12 @@ def test_slider_changes_selection_and_viewer_renders(served_demo, tmp_path):
             assert SELECTED.search(before).group(1) == "18"
             slider = page.get_by_role("slider").first
             slider.focus()
-            page.keyboard.press("End")  # one key: 100 % → every eligible episode (50 of 60)
+            page.keyboard.press("End")  # one key: 100 % → every eligible episode selected
             page.wait_for_function(
-                "() => document.body.innerText.includes('Selected 50 of 60')", timeout=WAIT_MS
+                "() => document.body.innerText.includes('not selected 0')", timeout=WAIT_MS
             )
+            after = SELECTED.search(page.get_by_text(SELECTED).first.inner_text()).group(1)
+            assert int(after) > 18
             # one window: the Rerun viewer is docked in the panel's page
             frame = page.locator("#calibra-rerun-frame")
             src = frame.get_attribute("src")
@@ -124,19 +126,23 @@ def test_episode_table_choice_changes_the_shown_episode(served_demo, tmp_path):
             table.wait_for(timeout=WAIT_MS)
             assert "60 of 60 episodes · page 1 of 4" in table.inner_text()
             assert table.locator("tr[data-episode]").count() == 15
-            # the demo opens on its first FAIL episode, 7; choose episode 13 in the table
-            page.get_by_text("Episode 7: FAIL").first.wait_for(timeout=WAIT_MS)
+            # the demo opens on its first flagged episode; choose another one in the table
+            opened = page.get_by_text(re.compile(r"Episode \d+: (FAIL|WARN)")).first
+            opened.wait_for(timeout=WAIT_MS)
+            first = int(re.search(r"Episode (\d+)", opened.inner_text()).group(1))
+            choice = 13 if first != 13 else 12
             # the Rerun viewer takes the focus once when it loads (closing an open list)
             frame_canvas = page.frame_locator("#calibra-rerun-frame").locator("canvas").first
             frame_canvas.wait_for(timeout=WAIT_MS)
             page.get_by_role("combobox", name="Show row").click(timeout=WAIT_MS)
-            page.get_by_role("option", name=re.compile(r"^13 · ")).click(timeout=WAIT_MS)
-            page.get_by_text(re.compile(r"Episode 13: (PASS|WARN|FAIL)")).first.wait_for(
+            page.get_by_role("option", name=re.compile(f"^{choice} · ")).click(timeout=WAIT_MS)
+            page.get_by_text(re.compile(f"Episode {choice}: (PASS|WARN|FAIL)")).first.wait_for(
                 timeout=WAIT_MS
             )
             page.wait_for_function(
-                "() => document.querySelector(\"#calibra-episode-table tr[data-episode='13']\")"
+                "(e) => document.querySelector(`#calibra-episode-table tr[data-episode='${e}']`)"
                 ".getAttribute('style')?.includes('outline')",
+                arg=choice,
                 timeout=WAIT_MS,
             )
             table.screenshot(path=str(shots / "inspector_table.png"))

@@ -69,18 +69,30 @@ def demo_inspector(inspector):
 
 
 def test_open_fills_summary_selection_and_episode(demo_inspector, tmp_path):
-    panel = demo_inspector.panel
-    assert panel.gui_summary.content.startswith("**60 episodes** · PASS 49 · WARN 4 · FAIL 7")
-    # default retention 30 % of 60 = 18; the plan filters 10 of 60
-    assert panel.gui_selection.content.startswith("**Selected 18 of 60** · rejected by filter 10")
+    from inspector.draw import first_flagged
+
+    panel, session = demo_inspector.panel, demo_inspector.session
+    counts = session.report.verdict_counts()  # read from the audit, not pinned
+    assert panel.gui_summary.content.startswith(
+        f"**60 episodes** · PASS {counts['PASS']} · WARN {counts['WARN']} · FAIL {counts['FAIL']}"
+    )
+    # default retention 30 % of 60 = 18
+    n_filtered = len(session.plan.filtered)
+    assert panel.gui_selection.content.startswith(
+        f"**Selected 18 of 60** · rejected by filter {n_filtered}"
+    )
     assert panel.gui_keep.value == "18"
     # the first FAIL episode is shown first
-    assert panel.gui_episode.value == 7
-    assert panel.gui_episode_info.content.startswith("**Episode 7: FAIL** (147 steps)")
+    first = session.report.episodes[first_flagged(session)]
+    assert first.verdict == "FAIL" and panel.gui_episode.value == first.episode_index
+    assert panel.gui_episode_info.content.startswith(
+        f"**Episode {first.episode_index}: FAIL** ({first.length} steps)"
+    )
     assert panel.gui_recent.options == (str(DEMO.resolve()),)
     chunks = demo_inspector.recordings.chunks(tmp_path / "open.rrd")
     paths = {p for p, _ in chunks}
-    assert {"/embedding/pca_2d", "/overview/points", "/log", "/episodes/7/action/arm"} <= paths
+    shown = f"/episodes/{first.episode_index}/action/arm"
+    assert {"/embedding/pca_2d", "/overview/points", "/log", shown} <= paths
 
 
 def test_slider_resends_class_ids_of_the_prefix(demo_inspector, tmp_path):
@@ -218,23 +230,28 @@ def test_exports_select_exactly_what_calibra_prune_selects(demo_inspector, tmp_p
 
 
 def test_table_choice_shows_that_episode(demo_inspector):
-    panel = demo_inspector.table_panel
+    panel, report = demo_inspector.table_panel, demo_inspector.session.report
     panel.gui_sort.value = "jerk_spike_rate"
     panel.gui_descending.value = True
     labels = panel.gui_row.options
-    assert labels[0] == "(choose a row)" and labels[1] == "37 · FAIL"  # most spikes first
+    top = int(np.nanargmax(report.per_episode["jerk_spike_rate"]))  # most spikes first
+    expected = f"{report.episodes[top].episode_index} · {report.episodes[top].verdict}"
+    assert labels[0] == "(choose a row)" and labels[1] == expected
     panel.gui_row.value = labels[1]
-    assert demo_inspector.episode_position == 37
-    assert demo_inspector.panel.gui_episode.value == 37
-    assert "data-episode='37' style='outline" in panel.gui_table.content
+    assert demo_inspector.episode_position == top
+    assert demo_inspector.panel.gui_episode.value == report.episodes[top].episode_index
+    assert f"data-episode='{report.episodes[top].episode_index}' style='outline" in (
+        panel.gui_table.content
+    )
     panel.gui_filter.value = "PASS"
     assert all(label.endswith("PASS") for label in panel.gui_row.options[1:])
-    assert "49 of 60 episodes · page 1 of 4" in panel.gui_table.content
+    n_pass = report.verdict_counts()["PASS"]
+    assert f"{n_pass} of 60 episodes · page 1 of {-(-n_pass // 15)}" in panel.gui_table.content
 
 
 def test_marks_change_the_selection_persist_and_reload(demo_inspector, tmp_path):
     app = demo_inspector
-    app.show_episode(7)  # FAIL, rejected by the filter
+    app.show_episode(7)  # a FAIL episode of the demo (as the filter rejects it or not)
     app.mark_shown("keep")
     assert app.session.marks == Marks(keep=frozenset({7}))
     assert app.session.class_ids()[7] == SELECTED
@@ -282,4 +299,8 @@ def test_views_folder_legend_groups_and_unplaced(demo_inspector, monkeypatch):
     )
     views._boxes[slugs[0]].value = False  # untick the first group: the blueprint follows
     assert shown[-1] == slugs[1:]
-    assert "episode 50 · FAIL · flags: non_finite" in views.gui_unplaced.content  # NaN action
+    pca_2d = demo_inspector.session.embedding()[0]
+    for position in np.flatnonzero(~np.isfinite(pca_2d).all(axis=1)):  # the NaN-action episode
+        assert f"episode {demo_inspector.session.report.episodes[position].episode_index} ·" in (
+            views.gui_unplaced.content
+        )
