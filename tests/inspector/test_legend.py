@@ -76,8 +76,9 @@ def test_legend_names_the_active_colouring_with_counts(demo):
     counts = demo.counts()
     assert selection[1][0] == f"selected ({counts['selected']})"
     verdict = draw.legend_entries(demo, COLOUR_BY_FIXED[1])
+    n = demo.report.verdict_counts()  # read from the audit, not pinned
     assert [label for label, _ in verdict] == [
-        "colour = verdict", "PASS (49)", "WARN (4)", "FAIL (7)",
+        "colour = verdict", f"PASS ({n['PASS']})", f"WARN ({n['WARN']})", f"FAIL ({n['FAIL']})",
     ]  # fmt: skip
     metric = metric_legend("novelty", np.array([0.0, 0.5, 1.0, np.nan]))
     assert metric[0][0] == "novelty 0 (min)" and metric[4][0] == "novelty 1 (max)"

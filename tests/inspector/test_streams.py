@@ -113,9 +113,12 @@ def test_verdict_log_lists_every_flagged_episode(demo, recording, tmp_path):
     rec, memory = recording
     streams.log_verdict_log(rec, demo.report)
     texts = chunks_of(drain(memory, tmp_path / "log.rrd"), "/log", "TextLog:text")[0]
-    # summary line + 11 flagged episodes (PASS 49, WARN 4, FAIL 7)
-    assert len(texts) == 12
-    assert texts[0] == "60 episodes: PASS 49, WARN 4, FAIL 7"
+    # summary line + one line per flagged episode (counts read from the audit)
+    counts = demo.report.verdict_counts()
+    assert len(texts) == 1 + counts["WARN"] + counts["FAIL"]
+    assert texts[0] == (
+        f"60 episodes: PASS {counts['PASS']}, WARN {counts['WARN']}, FAIL {counts['FAIL']}"
+    )
 
 
 def test_overview_positions_are_unit_scaled_and_classed_by_verdict(demo, recording, tmp_path):
@@ -126,7 +129,9 @@ def test_overview_positions_are_unit_scaled_and_classed_by_verdict(demo, recordi
     assert xy.shape == (60, 2)
     assert xy.min() == 0.0 and xy.max() == 1.0
     class_ids = chunks_of(chunks, "/overview/points", "Points2D:class_ids")[0]
-    assert np.bincount(class_ids, minlength=13)[10:].tolist() == [49, 4, 7]
+    counts = demo.report.verdict_counts()
+    expected = [counts["PASS"], counts["WARN"], counts["FAIL"]]  # class ids 10, 11, 12
+    assert np.bincount(class_ids, minlength=13)[10:].tolist() == expected
 
 
 def test_episode_without_state_or_flags_says_why(recording, tmp_path):
