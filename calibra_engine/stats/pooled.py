@@ -1,0 +1,116 @@
+"""Bootstrap intervals of statistics of pooled per-episode sums (ratios, entropies, moments).
+
+A statistic of sums (histogram counts, numerator/denominator pairs, moments) is evaluated
+on each resample's pooled rows, ``resample_counts @ per_episode_rows``; above 2,000
+episodes the rows are first summed into random blocks (:func:`block_sums`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibra_engine.errors import OptionError
+from calibra_engine.stats.intervals import (
+    BootstrapCI,
+    _check,
+    _generator,
+    _result,
+    resample_counts,
+)
+
+__all__ = ["MAX_BOOTSTRAP_UNITS", "block_sums", "bootstrap_statistic_ci"]
+
+MAX_BOOTSTRAP_UNITS = 2000
+
+
+def block_sums(
+    table: NDArray, *, rng: np.random.Generator, max_blocks: int = MAX_BOOTSTRAP_UNITS
+) -> NDArray:
+    """Sum the rows of ``table`` into at most ``max_blocks`` random, equal-sized blocks.
+
+    For a statistic of pooled per-episode sums (a mean, a ratio, histogram counts,
+    moments), resampling iid random blocks of b episodes has the same variance as
+    resampling the episodes themselves (block sums are iid with b times the episode
+    variance, and there are n / b of them), so the bootstrap interval is unchanged in
+    expectation while each resample costs O(max_blocks) instead of O(n_episodes).
+    Tables with at most ``max_blocks`` rows are returned as they are.
+
+    Parameters
+    ----------
+    table : ndarray of shape (n_episodes, m)
+        Additive per-episode quantities.
+    rng : numpy.random.Generator
+    max_blocks : int, default=2000
+
+    Returns
+    -------
+    ndarray of shape (min(n_episodes, max_blocks), m)
+    """
+    n_rows = table.shape[0]
+    if n_rows <= max_blocks:
+        return table
+    order = rng.permutation(n_rows)
+    starts = np.linspace(0, n_rows, max_blocks + 1).astype(np.int64)[:-1]
+    return np.add.reduceat(table[order], starts, axis=0)
+
+
+def bootstrap_statistic_ci(
+    per_episode_counts: NDArray,
+    statistic_fn: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    *,
+    n_resamples: int = 1000,
+    confidence: float = 0.95,
+    rng: np.random.Generator | int = 0,
+    chunk_size: int | None = None,
+) -> BootstrapCI:
+    """Percentile bootstrap CI of a statistic of pooled per-episode sums (ratios, entropy).
+
+    Above 2,000 episodes the rows are first summed into random blocks (:func:`block_sums`).
+    Each resample pools the episodes' rows with their resample counts
+    (``counts_matrix @ per_episode_counts``) and applies ``statistic_fn`` to the pooled
+    rows; the estimate applies it to the plain sum over all episodes.
+
+    Parameters
+    ----------
+    per_episode_counts : ndarray of shape (n_episodes, m)
+        Additive per-episode quantities (histogram counts, numerator/denominator pairs).
+        float32 input keeps the product in single precision (exact for integer counts
+        below 2**24).
+    statistic_fn : callable
+        Maps pooled rows of shape (n_rows, m) to shape (n_rows,) or (n_rows, k); must be
+        vectorized over rows and must not warn.
+    n_resamples, confidence, rng, chunk_size
+        As in :func:`bootstrap_mean_ci`.
+
+    Returns
+    -------
+    BootstrapCI
+        Scalars when ``statistic_fn`` returns (n_rows,), arrays of shape (k,) otherwise.
+    """
+    _check(n_resamples, confidence)
+    counts = np.asarray(per_episode_counts)
+    if counts.ndim != 2:
+        raise OptionError(f"per_episode_counts must be (n_episodes, m); found {counts.shape}")
+    if counts.dtype != np.float32:
+        counts = counts.astype(np.float64)
+    generator, seed = _generator(rng)
+    total = counts.sum(axis=0, dtype=np.float64)[None, :]
+    estimate = np.asarray(statistic_fn(total), dtype=np.float64)
+    n_episodes = counts.shape[0]
+    counts = block_sums(counts, rng=generator)
+    squeeze = estimate.ndim == 1
+    estimate = estimate.reshape(1, -1)[0]
+    samples = np.empty((n_resamples, estimate.size))
+    done = 0
+    for weights in resample_counts(
+        counts.shape[0], n_resamples=n_resamples, rng=generator, chunk_size=chunk_size
+    ):
+        pooled = weights.astype(counts.dtype, copy=False) @ counts
+        samples[done : done + weights.shape[0]] = np.asarray(statistic_fn(pooled)).reshape(
+            weights.shape[0], -1
+        )
+        done += weights.shape[0]
+    return _result(estimate, samples, n_episodes, squeeze=squeeze, confidence=confidence, seed=seed)
