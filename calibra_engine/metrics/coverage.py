@@ -2,7 +2,7 @@
 
 Entropies come from fixed-range histograms of each dimension's marginal, kept per episode
 so the bootstrap can resample episodes (pooled counts = resample counts @ per-episode
-counts). PCA runs on the d×d covariance of range-normalized steps; novelty is the distance
+counts). PCA takes the top components of range-normalized steps at cost linear in d; novelty is the distance
 to the nearest other episode in fingerprint space.
 """
 
@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import OptionError
 from calibra_engine.metrics.fingerprint import column_range, column_values, fingerprint_neighbors
+from calibra_engine.metrics.principal import top_components
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 from calibra_engine.stats import BootstrapCI, bootstrap_statistic_ci
 
@@ -296,9 +297,11 @@ def pca_explained_variance(
     """Fraction of the per-step variance explained by the top principal components.
 
     Steps are divided by the dataset range scale per dimension (so servo ticks and radians
-    weigh alike) and the eigenvalues of their d×d covariance, computed in float64 over
-    finite steps, are sorted and normalized to sum to 1. Collinear points give
-    ``[1.0, 0.0, ...]``.
+    weigh alike) and the top eigenvalues of their covariance, computed in float64 over
+    finite steps, are divided by its trace. Collinear points give ``[1.0, 0.0, ...]``.
+    Cost is linear in d: the d×d covariance is formed only up to 512 dimensions, past
+    that the Gram matrix of the steps or a randomized SVD gives the top components
+    (:func:`calibra_engine.metrics.principal.top_components`).
 
     Parameters
     ----------
@@ -321,18 +324,15 @@ def pca_explained_variance(
         raise OptionError(f"n_components must be at least 1; found {n_components}")
     values = column_values(batch, column)
     scales = dataset_scales(batch) if scales is None else scales
-    rows = values[np.isfinite(values).all(axis=1)].astype(np.float64)
-    rows /= column_range(scales, column, values.shape[1])
     n_keep = min(n_components, values.shape[1])
-    if rows.shape[0] < 2:
+    found = top_components(
+        values, column_range(scales, column, values.shape[1]), n_components=n_keep
+    )
+    if found is None or not found.total_variance > 0:
         return np.full(n_keep, np.nan)
-    centred = rows - rows.mean(axis=0)
-    covariance = centred.T @ centred / (rows.shape[0] - 1)
-    variances = np.linalg.svd(covariance, compute_uv=False)  # PSD: singular = eigen values
-    total = variances.sum()
-    if not total > 0:
-        return np.full(n_keep, np.nan)
-    return variances[:n_keep] / total
+    shares = np.zeros(n_keep)  # fewer finite steps than components: the rest explain 0
+    shares[: found.variances.size] = found.variances / found.total_variance
+    return shares
 
 
 def episode_novelty(fingerprints: NDArray[np.float64]) -> NDArray[np.float64]:
