@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics import coverage
 from calibra_engine.metrics.fingerprint import column_values
+from calibra_engine.metrics.principal import top_components
 from calibra_engine.metrics.scales import DatasetScales
 from calibra_engine.reports import MetricSummary
 from calibra_engine.stats import bootstrap_statistic_ci
@@ -16,6 +19,7 @@ __all__ = ["coverage_summaries", "entropy_summary", "first_component_summary"]
 
 _MAX_MOMENT_ENTRIES = 15_000_000  # per-episode moments for the PCA bootstrap (float64, 120 MB)
 _MAX_SAMPLED_STEPS = 200_000
+_RESAMPLE_CHUNK_BYTES = 50 * 2**20  # pooled moments of one chunk of resamples
 _PCA_TEXT = "variance share of the first principal component of range-normalized actions"
 
 
@@ -55,46 +59,113 @@ def entropy_summary(
     )
 
 
-def _moments(batch: EpisodeBatch, scales: DatasetScales) -> tuple[NDArray[np.float64], int] | None:
-    """Per-episode [count, Σx, Σxxᵀ] of range-normalized finite actions, or None if too big.
+BOOTSTRAP_COMPONENTS = 16  # past this many dimensions the interval uses the top-16 subspace
+_MAX_SAMPLED_ENTRIES = _MAX_SAMPLED_STEPS * BOOTSTRAP_COMPONENTS
 
-    Above ``_MAX_SAMPLED_STEPS`` steps, every k-th step is used: the interval only needs
-    each episode's moments, not every step of it.
+
+@dataclass(frozen=True)
+class MomentLayout:
+    """Columns of a per-episode moment table.
+
+    ``n_dims`` columns are moments of the data itself (``directions`` None: the table is
+    [count, Σx, Σxxᵀ]) or of its projection on ``n_dims`` top principal directions, in
+    which case [Σ‖x‖², Σx] over all ``n_total_dims`` follow so the trace stays exact.
     """
+
+    n_dims: int
+    n_total_dims: int
+    directions: NDArray[np.float64] | None = None
+
+    @property
+    def n_columns(self) -> int:
+        extra = 0 if self.directions is None else 1 + self.n_total_dims
+        return 1 + self.n_dims + self.n_dims * self.n_dims + extra
+
+
+def _sampled_rows(batch: EpisodeBatch, scales: DatasetScales):
+    """Every k-th finite range-normalized action row (≤ 200,000 rows and ≤ 3.2M values)."""
     n_dims = batch.action.shape[1]
-    n_columns = 1 + n_dims + n_dims * n_dims
-    if batch.n_episodes * n_columns > _MAX_MOMENT_ENTRIES:
-        return None
-    stride = max(1, -(-batch.n_steps // _MAX_SAMPLED_STEPS))
+    max_rows = min(_MAX_SAMPLED_STEPS, max(1, _MAX_SAMPLED_ENTRIES // n_dims))
+    stride = max(1, -(-batch.n_steps // max_rows))
     rows = np.arange(0, batch.n_steps, stride)
     values = column_values(batch, "action")[rows].astype(np.float64) / scales.action_range
     episode = batch.step_episode_position[rows]
     finite = np.isfinite(values).all(axis=1)
-    values, episode = values[finite], episode[finite]
+    return values[finite], episode[finite]
+
+
+def _moments(
+    batch: EpisodeBatch, scales: DatasetScales, directions: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.float64], MomentLayout] | None:
+    """Per-episode moments of range-normalized finite actions, or None if too big.
+
+    Without ``directions`` (d ≤ 16) the table is [count, Σx, Σxxᵀ]; with ``directions``
+    (d, k) it holds the moments of the projection z = x·directions, [count, Σz, Σzzᵀ],
+    then Σ‖x‖² and Σx, so its size is linear in d. Above 200,000 steps (or 3.2M values),
+    every k-th step is used: the interval only needs each episode's moments.
+    """
+    n_total = batch.action.shape[1]
+    layout = MomentLayout(
+        n_total if directions is None else directions.shape[1], n_total, directions
+    )
+    if batch.n_episodes * layout.n_columns > _MAX_MOMENT_ENTRIES:
+        return None
+    values, episode = _sampled_rows(batch, scales)
     if values.shape[0] == 0:
         return None
     values -= values.mean(axis=0)  # translation-invariant; keeps the sums well conditioned
-    table = np.empty((batch.n_episodes, n_columns))
-    table[:, 0] = np.bincount(episode, minlength=batch.n_episodes)
-    for j in range(n_dims):
-        table[:, 1 + j] = np.bincount(episode, values[:, j], minlength=batch.n_episodes)
-        for k in range(n_dims):
+    table = np.empty((batch.n_episodes, layout.n_columns))
+    if directions is not None:
+        head = 1 + layout.n_dims + layout.n_dims**2
+        table[:, head] = np.bincount(
+            episode, np.einsum("ij,ij->i", values, values), minlength=batch.n_episodes
+        )
+        table[:, head + 1 :] = _episode_sums(values, episode, batch.n_episodes)
+        values = values @ directions
+    _fill_second_moments(table, values, episode, batch.n_episodes)
+    return table, layout
+
+
+def _episode_sums(values: NDArray[np.float64], episode: NDArray[np.int64], n_episodes: int):
+    """Per-episode column sums of rows sorted by episode, shape (n_episodes, d)."""
+    out = np.zeros((n_episodes, values.shape[1]))
+    counts = np.bincount(episode, minlength=n_episodes)
+    starts = np.cumsum(counts) - counts
+    present = counts > 0
+    if present.any():
+        out[present] = np.add.reduceat(values, starts[present], axis=0)
+    return out
+
+
+def _fill_second_moments(table, values, episode, n_episodes) -> None:
+    n_dims = values.shape[1]
+    table[:, 0] = np.bincount(episode, minlength=n_episodes)
+    for j in range(n_dims):  # loop over dimension pairs only (at most 16 dimensions)
+        table[:, 1 + j] = np.bincount(episode, values[:, j], minlength=n_episodes)
+        for k in range(j, n_dims):
             products = values[:, j] * values[:, k]
-            table[:, 1 + n_dims + j * n_dims + k] = np.bincount(
-                episode, products, minlength=batch.n_episodes
-            )
-    return table, n_dims
+            sums = np.bincount(episode, products, minlength=n_episodes)
+            table[:, 1 + n_dims + j * n_dims + k] = sums
+            table[:, 1 + n_dims + k * n_dims + j] = sums
 
 
-def _first_component_share(pooled: NDArray, n_dims: int) -> NDArray[np.float64]:
-    n = pooled[:, :1]
-    mean = pooled[:, 1 : 1 + n_dims] / np.maximum(n, 1)
-    second = pooled[:, 1 + n_dims :].reshape(-1, n_dims, n_dims) / np.maximum(n, 1)[:, :, None]
+def _first_component_share(pooled: NDArray, layout: MomentLayout | int) -> NDArray[np.float64]:
+    if not isinstance(layout, MomentLayout):
+        layout = MomentLayout(int(layout), int(layout))
+    n_dims = layout.n_dims
+    n = np.maximum(pooled[:, :1], 1)
+    mean = pooled[:, 1 : 1 + n_dims] / n
+    head = 1 + n_dims + n_dims * n_dims
+    second = pooled[:, 1 + n_dims : head].reshape(-1, n_dims, n_dims) / n[:, :, None]
     covariance = second - mean[:, :, None] * mean[:, None, :]
     eigen = np.linalg.eigvalsh(covariance)
-    total = eigen.sum(axis=1)
+    largest = eigen[:, -1]
+    if layout.directions is None:
+        total = eigen.sum(axis=1)
+    else:
+        total = pooled[:, head] / n[:, 0] - np.square(pooled[:, head + 1 :] / n).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(total > 0, eigen[:, -1] / total, np.nan)
+        return np.where(total > 0, largest / total, np.nan)
 
 
 def first_component_summary(
@@ -103,23 +174,31 @@ def first_component_summary(
     n_resamples: int,
     rng: int,
     estimate: float | None = None,
+    layout: MomentLayout | None = None,
 ) -> MetricSummary:
-    """``pca_explained_variance_1`` from per-episode moments (n_episodes, 1 + d + d²).
+    """``pca_explained_variance_1`` from per-episode moments (see :func:`_moments`).
 
-    ``estimate`` defaults to the share computed from the pooled moments; the interval
-    resamples episodes' moments and is NaN past ~120 MB of them.
+    ``layout`` defaults to the plain [count, Σx, Σxxᵀ] table (n_episodes, 1 + d + d²) that
+    the streaming audit gathers; ``estimate`` defaults to the share computed from the
+    pooled moments; the interval resamples episodes' moments and is NaN past ~120 MB of
+    them. With a projected layout, each resample's first variance is the largest in the
+    top-k subspace of the whole data (a lower bound that is tight while the first
+    direction is stable) over the resample's exact total variance.
     """
-    n_dims = round((-1 + float(np.sqrt(1 + 4 * (moments.shape[1] - 1)))) / 2)
+    if layout is None:
+        n_dims = round((-1 + float(np.sqrt(1 + 4 * (moments.shape[1] - 1)))) / 2)
+        layout = MomentLayout(n_dims, n_dims)
     total = moments.sum(axis=0, dtype=np.float64)[None, :]
     if estimate is None:
-        estimate = float(_first_component_share(total, n_dims)[0]) if total[0, 0] >= 2 else np.nan
+        estimate = float(_first_component_share(total, layout)[0]) if total[0, 0] >= 2 else np.nan
     low = high = np.nan
     if moments.size <= _MAX_MOMENT_ENTRIES and total[0, 0] >= 2:
         ci = bootstrap_statistic_ci(
             moments,
-            lambda pooled: _first_component_share(pooled, n_dims),
+            lambda pooled: _first_component_share(pooled, layout),
             n_resamples=n_resamples,
             rng=rng,
+            chunk_size=max(1, _RESAMPLE_CHUNK_BYTES // (8 * layout.n_columns)),
         )
         low, high = float(ci.low), float(ci.high)
     return MetricSummary(
@@ -133,13 +212,27 @@ def first_component_summary(
 
 
 def _pca(batch: EpisodeBatch, scales: DatasetScales, n_resamples: int, rng: int) -> MetricSummary:
-    share = float(coverage.pca_explained_variance(batch, n_components=1, scales=scales)[0])
-    moments = _moments(batch, scales)
+    n_dims = batch.action.shape[1]
+    found = top_components(
+        column_values(batch, "action"),
+        scales.action_range,
+        n_components=min(n_dims, BOOTSTRAP_COMPONENTS),
+    )
+    share = np.nan
+    if found is not None and found.total_variance > 0:
+        share = float(found.variances[0] / found.total_variance)
+    directions = None
+    if n_dims > BOOTSTRAP_COMPONENTS and found is not None:
+        directions = found.directions
+    moments = None if np.isnan(share) else _moments(batch, scales, directions)
     if moments is None:  # too many episodes for the moment table: estimate without a CI
         return MetricSummary(
             "pca_explained_variance_1", share, (np.nan, np.nan), "ratio", "coverage", _PCA_TEXT
         )
-    return first_component_summary(moments[0], n_resamples=n_resamples, rng=rng, estimate=share)
+    table, layout = moments
+    return first_component_summary(
+        table, n_resamples=n_resamples, rng=rng, estimate=share, layout=layout
+    )
 
 
 def coverage_summaries(
@@ -148,7 +241,9 @@ def coverage_summaries(
     """Action/state entropy and first-PCA-component share, each with a 95% bootstrap CI.
 
     The PCA interval resamples per-episode sufficient statistics (count, sum, second
-    moments); it is skipped (NaN bounds) when those would exceed ~120 MB.
+    moments; past 16 dimensions those of the projection on the top 16 components plus the
+    per-dimension sums for the trace, so memory is linear in d); it is skipped (NaN
+    bounds) when those would exceed ~120 MB.
     """
     out = {}
     for column in ("action", "state") if batch.state is not None else ("action",):
