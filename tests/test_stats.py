@@ -204,3 +204,23 @@ def test_block_sums_keep_totals_and_bootstrap_width():
     # standard error of the mean of Exp(1) over 10k episodes is 0.01: 95% width ~ 0.039
     assert ci.high - ci.low == pytest.approx(3.92 * values.std() / 100, rel=0.15)
     assert ci.low <= ci.estimate <= ci.high
+
+
+def test_statistic_evaluated_once_per_distinct_resample_matches_every_resample():
+    """Few episodes repeat resamples; the interval equals a plain loop over all of them."""
+    from calibra_engine.stats import bootstrap_statistic_ci, resample_counts
+
+    table = np.array([[3.0, 1.0], [5.0, 2.0], [1.0, 4.0], [7.0, 1.0]])
+    calls = []
+
+    def ratio(pooled):
+        calls.append(pooled.shape[0])
+        return pooled[:, 0] / pooled[:, 1]
+
+    ci = bootstrap_statistic_ci(table, ratio, n_resamples=500, rng=9)
+    weights = next(resample_counts(4, n_resamples=500, rng=np.random.default_rng(9)))
+    samples = np.sort((weights @ table)[:, 0] / (weights @ table)[:, 1])
+    assert (ci.low, ci.high) == pytest.approx(tuple(np.percentile(samples, [2.5, 97.5])))
+    assert sum(calls) - 1 <= 35  # the estimate, then at most C(7, 4) distinct resamples
+    chunked = bootstrap_statistic_ci(table, ratio, n_resamples=500, rng=9, chunk_size=3)
+    assert (chunked.low, chunked.high) == (ci.low, ci.high)

@@ -23,6 +23,8 @@ from calibra_engine.stats.intervals import (
 
 __all__ = ["MAX_BOOTSTRAP_UNITS", "block_sums", "bootstrap_statistic_ci"]
 
+_POOLED_BYTES = 16 * 2**20  # pooled rows handed to the statistic per call (temporaries ~5x)
+
 MAX_BOOTSTRAP_UNITS = 2000
 
 
@@ -71,7 +73,10 @@ def bootstrap_statistic_ci(
     Above 2,000 episodes the rows are first summed into random blocks (:func:`block_sums`).
     Each resample pools the episodes' rows with their resample counts
     (``counts_matrix @ per_episode_counts``) and applies ``statistic_fn`` to the pooled
-    rows; the estimate applies it to the plain sum over all episodes.
+    rows; the estimate applies it to the plain sum over all episodes. A statistic is
+    evaluated once per distinct resample (few episodes give few distinct resamples: 35 for
+    4 episodes), on chunks of about 16 MB of pooled rows, so memory does not grow with
+    ``n_resamples × m``.
 
     Parameters
     ----------
@@ -82,8 +87,11 @@ def bootstrap_statistic_ci(
     statistic_fn : callable
         Maps pooled rows of shape (n_rows, m) to shape (n_rows,) or (n_rows, k); must be
         vectorized over rows and must not warn.
-    n_resamples, confidence, rng, chunk_size
+    n_resamples, confidence, rng
         As in :func:`bootstrap_mean_ci`.
+    chunk_size : int or None, default=None
+        Resamples pooled per call of ``statistic_fn`` (None: ~16 MB of pooled rows); the
+        draws and the result do not depend on it.
 
     Returns
     -------
@@ -103,14 +111,14 @@ def bootstrap_statistic_ci(
     counts = block_sums(counts, rng=generator)
     squeeze = estimate.ndim == 1
     estimate = estimate.reshape(1, -1)[0]
-    samples = np.empty((n_resamples, estimate.size))
-    done = 0
-    for weights in resample_counts(
-        counts.shape[0], n_resamples=n_resamples, rng=generator, chunk_size=chunk_size
-    ):
-        pooled = weights.astype(counts.dtype, copy=False) @ counts
-        samples[done : done + weights.shape[0]] = np.asarray(statistic_fn(pooled)).reshape(
-            weights.shape[0], -1
-        )
-        done += weights.shape[0]
+    weights = np.concatenate(
+        list(resample_counts(counts.shape[0], n_resamples=n_resamples, rng=generator))
+    )  # (n_resamples, <= 2000 rows): at most 16 MB
+    distinct, inverse = np.unique(weights, axis=0, return_inverse=True)
+    rows_per_chunk = chunk_size or max(1, _POOLED_BYTES // (8 * max(counts.shape[1], 1)))
+    values = []
+    for start in range(0, distinct.shape[0], rows_per_chunk):  # chunks of resamples
+        pooled = distinct[start : start + rows_per_chunk].astype(counts.dtype, copy=False) @ counts
+        values.append(np.asarray(statistic_fn(pooled)).reshape(pooled.shape[0], -1))
+    samples = np.concatenate(values)[inverse.reshape(-1)]
     return _result(estimate, samples, n_episodes, squeeze=squeeze, confidence=confidence, seed=seed)
