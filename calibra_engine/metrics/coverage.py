@@ -35,6 +35,8 @@ __all__ = [
 ]
 
 _PERCENTILES = (0.5, 99.5)
+_BLOCK_ENTRIES = 1 << 21  # steps × dimensions binned per pass (~16 MB per float64 temporary)
+_FEW_STEPS = 4096  # below this, per-dimension call overhead beats the per-step work
 
 
 @dataclass(frozen=True)
@@ -117,18 +119,28 @@ def histogram_counts(
     -------
     ndarray of shape (n_episodes, d, n_bins), int32
     """
-    n_episodes = offsets.size - 1
-    episode_bin = np.repeat(np.arange(n_episodes, dtype=np.int64) * n_bins, np.diff(offsets))
-    width = high - low
-    counts = np.empty((n_episodes, values.shape[1], n_bins), dtype=np.int32)
-    for dim in range(values.shape[1]):  # loop over dimensions only; steps are vectorized
-        x = values[:, dim].astype(np.float64)
+    n_episodes, n_dims = offsets.size - 1, values.shape[1]
+    episode = np.repeat(np.arange(n_episodes, dtype=np.int64), np.diff(offsets))
+    counts = np.empty((n_episodes, n_dims, n_bins), dtype=np.int32)
+    # many steps: one dimension per pass is fastest; few steps: a block of dimensions per pass
+    n_steps = max(values.shape[0], 1)
+    block = 1 if n_steps >= _FEW_STEPS else max(1, _BLOCK_ENTRIES // n_steps)
+    for first in range(0, n_dims, block):  # loop over blocks of dimensions; steps vectorized
+        dims = slice(first, min(first + block, n_dims))
+        x = values[:, dims].astype(np.float64)
+        width = high[dims] - low[dims]
         finite = np.isfinite(x)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            scaled = np.where(width[dim] > 0, (x - low[dim]) / width[dim] * n_bins, 0.0)
+            scaled = np.where(width > 0, (x - low[dims]) / width * n_bins, 0.0)
         bins = np.clip(np.where(finite, scaled, 0.0), 0, n_bins - 1).astype(np.int64)
-        flat = np.bincount((episode_bin + bins)[finite], minlength=n_episodes * n_bins)
-        counts[:, dim, :] = flat.reshape(n_episodes, n_bins)
+        n_block = x.shape[1]
+        if n_block == 1:
+            bins = bins[:, 0] + episode * n_bins
+            finite = finite[:, 0]
+        else:
+            bins += (episode[:, None] * n_block + np.arange(n_block)) * n_bins
+        flat = np.bincount(bins[finite], minlength=n_episodes * n_block * n_bins)
+        counts[:, dims, :] = flat.reshape(n_episodes, n_block, n_bins)
     return counts
 
 
