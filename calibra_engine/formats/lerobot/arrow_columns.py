@@ -63,6 +63,41 @@ def schema_names(file: Path, root: Path) -> list[str]:
         ) from err
 
 
+_NUMPY_DTYPES = {
+    name: np.dtype(dtype)
+    for name, dtype in (
+        ("halffloat", np.float16),
+        ("float", np.float32),
+        ("double", np.float64),
+        *(
+            (f"{sign}int{bits}", f"{sign}int{bits}")
+            for sign in ("", "u")
+            for bits in (8, 16, 32, 64)
+        ),
+    )
+}
+
+
+def _arrow_to_numpy(values: Any) -> NDArray:
+    """Zero-copy, read-only ndarray view of a null-free numeric Arrow array.
+
+    ``pyarrow.Array.to_numpy`` imports pandas (~0.3 s) even for a zero-copy view, so
+    fixed-width numbers are viewed through their data buffer; anything else (booleans,
+    nulls) goes through ``to_numpy``.
+    """
+    dtype = _NUMPY_DTYPES.get(str(values.type))
+    if dtype is None or values.null_count:
+        return values.to_numpy(zero_copy_only=False)
+    data = values.buffers()[1]
+    if data is None:
+        return np.empty(0, dtype=dtype)
+    view = np.frombuffer(
+        data, dtype=dtype, count=len(values), offset=values.offset * dtype.itemsize
+    )
+    view.flags.writeable = False
+    return view
+
+
 def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None = None) -> NDArray:
     """(n_rows, width) ndarray from a list, fixed-size-list or scalar Arrow column."""
     import pyarrow as pa
@@ -76,7 +111,7 @@ def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None
     if pa.types.is_fixed_size_list(kind):
         width, values = kind.list_size, array.flatten()
     elif pa.types.is_list(kind) or pa.types.is_large_list(kind):
-        lengths = array.value_lengths().to_numpy(zero_copy_only=False)
+        lengths = _arrow_to_numpy(array.value_lengths())
         width = int(lengths[0]) if n_rows else 0
         bad = np.flatnonzero(lengths != width)
         if bad.size:
@@ -98,7 +133,7 @@ def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None
         raise SchemaError(
             f"column '{key}' in {where} has type {kind}; expected numbers or lists of numbers"
         )
-    return values.to_numpy(zero_copy_only=False).reshape(n_rows, width)
+    return _arrow_to_numpy(values).reshape(n_rows, width)
 
 
 def column_vector(column: Any, *, key: str, where: str) -> NDArray:
