@@ -416,8 +416,12 @@ def _episodes_parquet(directory: Path, root: Path) -> tuple[NDArray, NDArray] | 
     for file in (
         f for f in walk_files(directory, root=root, max_depth=4) if f.suffix == ".parquet"
     ):
-        try:
-            table = pq.read_table(file, columns=["episode_index", "length"])
+        try:  # ParquetFile, not read_table: pyarrow.dataset would import pandas (~0.3 s)
+            with pq.ParquetFile(file) as parquet:
+                missing = {"episode_index", "length"} - set(parquet.schema_arrow.names)
+                if missing:
+                    raise KeyError(f"no column {', '.join(sorted(missing))}")
+                table = parquet.read(columns=["episode_index", "length"])
         except (pa.ArrowException, OSError, KeyError) as err:
             return f"cannot read {relative_name(file, root)} ({err}); episode lengths not cross-checked"
         episodes.append(
