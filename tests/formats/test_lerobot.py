@@ -202,7 +202,9 @@ def test_only_needed_columns_are_read(tmp_path, monkeypatch):
 
     monkeypatch.setattr(pq.ParquetFile, "read", spy)
     load_lerobot(root)
-    assert read_columns == [("action", "timestamp", "frame_index", "episode_index", "task_index")]
+    data = ("action", "timestamp", "frame_index", "episode_index", "task_index")
+    episode_meta = ("episode_index", "length")  # meta/episodes/*.parquet, for the cross-check
+    assert sorted(read_columns) == sorted([data, episode_meta])
 
 
 # -- metadata that disagrees with the files --------------------------------------------------------
