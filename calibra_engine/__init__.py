@@ -1,6 +1,7 @@
 """calibra: audit robot demonstration datasets and select the subset worth training on."""
 
-from calibra_engine.batch import DatasetSource, EpisodeBatch, concat_batches, offsets_from_lengths
+from typing import TYPE_CHECKING, Any
+
 from calibra_engine.errors import (
     CalibraError,
     ClaimError,
@@ -29,3 +30,22 @@ __all__ = [
     "concat_batches",
     "offsets_from_lengths",
 ]
+
+_LAZY = {"DatasetSource", "EpisodeBatch", "concat_batches", "offsets_from_lengths"}
+
+if TYPE_CHECKING:
+    from calibra_engine.batch import (
+        DatasetSource,
+        EpisodeBatch,
+        concat_batches,
+        offsets_from_lengths,
+    )
+
+
+def __getattr__(name: str) -> Any:
+    """Import ``calibra_engine.batch`` (and numpy) on first use, not at ``calibra --help``."""
+    if name in _LAZY:
+        from calibra_engine import batch
+
+        return getattr(batch, name)
+    raise AttributeError(f"module 'calibra_engine' has no attribute {name!r}")

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-NOT_FOR_HELP = {"scipy", "sklearn", "pandas", "rich", "pyarrow", "h5py", "mcap", "torch"}
+NOT_FOR_HELP = {"numpy", "scipy", "sklearn", "pandas", "rich", "pyarrow", "h5py", "mcap", "torch"}
 NOT_FOR_AUDIT = {"sklearn", "pandas", "rich", "h5py", "mcap", "torch", "matplotlib"}
 
 

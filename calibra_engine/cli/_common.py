@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from calibra_engine.atomic import write_text_atomic
-from calibra_engine.batch import EpisodeBatch
+
+if TYPE_CHECKING:  # numpy stays unimported until a command loads data
+    from calibra_engine.batch import EpisodeBatch
 
 __all__ = ["add_command", "add_dataset_arguments", "load_with_progress", "write_text_atomic"]
 
