@@ -108,10 +108,13 @@ def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None
     if array.null_count:
         row = int(np.flatnonzero(array.is_null().to_numpy(zero_copy_only=False))[0])
         raise SchemaError(f"column '{key}' is null at row {row} of {where}; expected a value")
+    # child values sliced by hand: Array.flatten / value_lengths import pyarrow.compute
     if pa.types.is_fixed_size_list(kind):
-        width, values = kind.list_size, array.flatten()
+        width = kind.list_size
+        values = array.values.slice(array.offset * width, n_rows * width)
     elif pa.types.is_list(kind) or pa.types.is_large_list(kind):
-        lengths = _arrow_to_numpy(array.value_lengths())
+        offsets = _arrow_to_numpy(array.offsets)
+        lengths = np.diff(offsets)
         width = int(lengths[0]) if n_rows else 0
         bad = np.flatnonzero(lengths != width)
         if bad.size:
@@ -121,7 +124,7 @@ def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None
                 f"column '{key}' must have the same width on every row; row 0 of {where} has "
                 f"{width} values, row {row}{episode} has {int(lengths[row])}"
             )
-        values = array.flatten()
+        values = array.values.slice(int(offsets[0]), int(offsets[-1] - offsets[0]))
     else:
         width, values = 1, array
     value_type = values.type
@@ -174,6 +177,9 @@ def concat_parts(parts: list[Part], keys: Keys) -> Columns:
     if not parts:
         return Columns(0, np.zeros((0, 0), np.float32), None, {})
     _check_width(parts, keys.action, "action")
+    if len(parts) == 1:  # one data file: its arrays as they are, no copy
+        only = parts[0]
+        return Columns(only.n_rows, only.action, only.state if keys.state else None, only.vectors)
     state = None
     if keys.state:
         _check_width(parts, keys.state, "state")
