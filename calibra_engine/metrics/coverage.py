@@ -130,16 +130,24 @@ def histogram_counts(
         x = values[:, dims].astype(np.float64)
         width = high[dims] - low[dims]
         finite = np.isfinite(x)
+        all_finite = bool(finite.all())
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            scaled = np.where(width > 0, (x - low[dims]) / width * n_bins, 0.0)
-        bins = np.clip(np.where(finite, scaled, 0.0), 0, n_bins - 1).astype(np.int64)
+            x -= low[dims]  # in place, same operations as (x - low) / width * n_bins
+            x /= width
+            x *= n_bins
+        if not (width > 0).all():
+            x[:, ~(width > 0)] = 0.0
+        if not all_finite:
+            x[~finite] = 0.0
+        bins = np.clip(x, 0, n_bins - 1, out=x).astype(np.int64)
         n_block = x.shape[1]
         if n_block == 1:
             bins = bins[:, 0] + episode * n_bins
             finite = finite[:, 0]
         else:
             bins += (episode[:, None] * n_block + np.arange(n_block)) * n_bins
-        flat = np.bincount(bins[finite], minlength=n_episodes * n_block * n_bins)
+        kept = bins if all_finite else bins[finite]
+        flat = np.bincount(kept.reshape(-1), minlength=n_episodes * n_block * n_bins)
         counts[:, dims, :] = flat.reshape(n_episodes, n_block, n_bins)
     return counts
 

@@ -13,6 +13,7 @@ from calibra_engine.metrics.coverage import (
     entropy_bits_from_counts,
     entropy_bootstrap,
     episode_novelty,
+    histogram_counts,
     marginal_histograms,
     pca_explained_variance,
     state_entropy_bits,
@@ -177,3 +178,24 @@ def test_novelty_golden():
 def test_novelty_undefined_when_most_episodes_are_duplicates():
     points = np.array([[0.0, 0.0]] * 3 + [[5.0, 5.0]])
     assert np.isnan(episode_novelty(points)).all()
+
+
+@pytest.mark.parametrize(("n_steps", "n_dims"), [(5_000, 3), (30, 700)])  # per-dim, blocks
+def test_histogram_counts_match_a_reference_loop(n_steps, n_dims):
+    rng = np.random.default_rng(n_dims)
+    values = (rng.normal(size=(n_steps, n_dims)) * 2).astype(np.float32)
+    values[3, 1], values[4, 0], values[5, 2] = np.nan, np.inf, -np.inf
+    offsets = np.array([0, n_steps // 3, n_steps // 3, n_steps])  # one empty episode
+    low, high = np.full(n_dims, -1.5), np.full(n_dims, 1.5)
+    high[2] = low[2]  # a constant dimension: everything in bin 0
+    counts = histogram_counts(values, offsets, low, high, n_bins=8)
+    expected = np.zeros((3, n_dims, 8), dtype=np.int64)
+    for episode in range(3):  # reference loop over episodes and dimensions
+        rows = values[offsets[episode] : offsets[episode + 1]].astype(np.float64)
+        for dim in range(n_dims):
+            x = rows[:, dim][np.isfinite(rows[:, dim])]
+            width = high[dim] - low[dim]
+            bins = np.zeros(x.size, int) if width == 0 else (x - low[dim]) / width * 8
+            bins = np.clip(bins, 0, 7).astype(int)
+            expected[episode, dim] = np.bincount(bins, minlength=8)
+    np.testing.assert_array_equal(counts, expected)
