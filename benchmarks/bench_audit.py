@@ -39,6 +39,9 @@ from calibra_engine.faultinject import FAULT_KINDS, inject  # noqa: E402
 from calibra_engine.formats.lerobot.write import write_lerobot_v3  # noqa: E402
 
 N_DIMS = 7
+# calibra-robotics 0.13.1 aborts on NaN actions ("autodetected range of [nan, nan] is not
+# finite", exit 1), so the benchmark files carry every other fault kind
+BENCH_FAULT_KINDS = tuple(k for k in FAULT_KINDS if k != "nan_values")
 REFERENCE = "calibra-robotics[lerobot]==0.13.1"  # the extra brings pyarrow for LeRobot
 RAW_READ = """
 import glob, sys
@@ -66,8 +69,7 @@ def make_dataset(
     """Smooth random-walk episodes (each starts at 0), written as LeRobot v3.0.
 
     ``fault_rate`` of the episodes (never the first) get one injected fault, the kinds of
-    :data:`calibra_engine.faultinject.FAULT_KINDS` in turn (a kind that needs longer
-    episodes is skipped).
+    :data:`BENCH_FAULT_KINDS` in turn (a kind that needs longer episodes is skipped).
     """
     rng = np.random.default_rng(seed)
     total = n_episodes * n_steps
@@ -95,7 +97,7 @@ def _inject_faults(action, timestamp_s, offsets, n_faulty, rng):
     scale = np.ptp(action[:100_000], axis=0).astype(np.float64) / 4
     chosen = rng.choice(np.arange(1, len(actions)), size=n_faulty, replace=False)
     for k, episode in enumerate(chosen):  # benchmark set-up: a loop over faulty episodes
-        kind = FAULT_KINDS[k % len(FAULT_KINDS)]
+        kind = BENCH_FAULT_KINDS[k % len(BENCH_FAULT_KINDS)]
         twin = actions[episode - 1] if kind.endswith("duplicate") else None
         try:
             hit = inject(
@@ -137,7 +139,7 @@ def measure(
         text=True,
     )
     seconds, max_rss_kb, code = out.stdout.split()
-    if int(code) not in ok_codes:
+    if int(code) not in ok_codes or (stdout is not None and not stdout.stat().st_size):
         raise RuntimeError(f"{' '.join(command[:4])} exited {code}: {out.stderr[-800:]}")
     return float(seconds), int(max_rss_kb) / 1024
 
@@ -282,7 +284,10 @@ def _reference(big: dict) -> float:
     report = big["path"].parent / "reference.json"
     command = [str(reference_calibra()), "audit", str(big["path"]), "--json"]
     seconds, peak_mb = measure(command, ok_codes=(0, 1), stdout=report)
-    n_read = json.loads(report.read_text()).get("n_episodes")
+    try:  # exit 1 means "issues found" or an error: only a report tells them apart
+        n_read = json.loads(report.read_text()).get("n_episodes")
+    except json.JSONDecodeError:
+        raise RuntimeError("calibra-robotics exited without a JSON report") from None
     if n_read != big["episodes"]:
         raise RuntimeError(f"calibra-robotics read {n_read} episodes of {big['episodes']}")
     print(
