@@ -23,6 +23,7 @@ from calibra_engine.stats.intervals import (
 
 __all__ = ["MAX_BOOTSTRAP_UNITS", "block_sums", "bootstrap_statistic_ci"]
 
+_FEW_ROWS = 12  # up to this many rows, distinct resamples are found and evaluated once
 _POOLED_BYTES = 16 * 2**20  # pooled rows handed to the statistic per call (temporaries ~5x)
 
 MAX_BOOTSTRAP_UNITS = 2000
@@ -73,9 +74,9 @@ def bootstrap_statistic_ci(
     Above 2,000 episodes the rows are first summed into random blocks (:func:`block_sums`).
     Each resample pools the episodes' rows with their resample counts
     (``counts_matrix @ per_episode_counts``) and applies ``statistic_fn`` to the pooled
-    rows; the estimate applies it to the plain sum over all episodes. A statistic is
-    evaluated once per distinct resample (few episodes give few distinct resamples: 35 for
-    4 episodes), on chunks of about 16 MB of pooled rows, so memory does not grow with
+    rows; the estimate applies it to the plain sum over all episodes. With at most 12
+    episodes the statistic is evaluated once per distinct resample (35 for 4 episodes),
+    always on chunks of about 16 MB of pooled rows, so memory does not grow with
     ``n_resamples × m``.
 
     Parameters
@@ -114,7 +115,10 @@ def bootstrap_statistic_ci(
     weights = np.concatenate(
         list(resample_counts(counts.shape[0], n_resamples=n_resamples, rng=generator))
     )  # (n_resamples, <= 2000 rows): at most 16 MB
-    distinct, inverse = np.unique(weights, axis=0, return_inverse=True)
+    if counts.shape[0] <= _FEW_ROWS:  # few episodes: many resamples repeat
+        distinct, inverse = np.unique(weights, axis=0, return_inverse=True)
+    else:  # repeats are rare (C(2n-1, n) > 10^6 distinct resamples): skip the sort
+        distinct, inverse = weights, np.arange(weights.shape[0])
     rows_per_chunk = chunk_size or max(1, _POOLED_BYTES // (8 * max(counts.shape[1], 1)))
     values = []
     for start in range(0, distinct.shape[0], rows_per_chunk):  # chunks of resamples
