@@ -2,10 +2,11 @@
 
     python -m benchmarks.bench_audit [--quick] [--no-reference] [--repeat N]
 
-Every number is a whole process (start-up, imports, load, audit, JSON out), timed from the
-parent with its own peak RSS (``os.wait4``), on synthetic LeRobot v3.0 datasets written
-first (smooth random walks, action and state of the same width, 30 Hz, 5% of the
-episodes with one injected fault of each kind in turn):
+Every number is a whole process (start-up, imports, load, audit, JSON out): wall time,
+CPU time (user + system, steadier on a busy machine) and peak RSS (``os.wait4``), on
+synthetic LeRobot v3.0 datasets written first (smooth random walks, action and state of
+the same width, 30 Hz, 5% of the episodes with one injected fault, the kinds in turn
+except NaN, on which the reference aborts):
 - raw: a ``python -c`` that imports pyarrow and reads the action/state/timestamp/episode
   columns into numpy (what any tool must at least do), measured beside each audit;
 - audit: ``python -m calibra_engine.cli audit PATH --json`` from this checkout;
@@ -116,7 +117,8 @@ sink = open(sys.argv[1], "wb") if sys.argv[1] != "-" else subprocess.DEVNULL
 start = time.perf_counter()
 child = subprocess.Popen(sys.argv[2:], stdout=sink)
 _, status, usage = os.wait4(child.pid, 0)
-print(time.perf_counter() - start, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
+cpu = usage.ru_utime + usage.ru_stime
+print(time.perf_counter() - start, usage.ru_maxrss, os.waitstatus_to_exitcode(status), cpu)
 """
 
 
@@ -138,15 +140,16 @@ def measure(
         capture_output=True,
         text=True,
     )
-    seconds, max_rss_kb, code = out.stdout.split()
+    seconds, max_rss_kb, code, cpu_s = out.stdout.split()
     if int(code) not in ok_codes or (stdout is not None and not stdout.stat().st_size):
         raise RuntimeError(f"{' '.join(command[:4])} exited {code}: {out.stderr[-800:]}")
-    return float(seconds), int(max_rss_kb) / 1024
+    return float(seconds), int(max_rss_kb) / 1024, float(cpu_s)
 
 
-def best(command: list[str], repeat: int, **kwargs) -> tuple[float, float]:
+def best(command: list[str], repeat: int, **kwargs) -> tuple[float, float, float]:
+    """Fastest wall time, largest peak RSS and least CPU time of ``repeat`` runs."""
     runs = [measure(command, **kwargs) for _ in range(repeat)]
-    return min(r[0] for r in runs), max(r[1] for r in runs)
+    return min(r[0] for r in runs), max(r[1] for r in runs), min(r[2] for r in runs)
 
 
 def audit_command(path: Path) -> list[str]:
@@ -196,8 +199,8 @@ def _size_cases(root: Path, quick: bool, repeat: int) -> list[dict]:
             n_dims=n_dims,
             fault_rate=0.05,
         )
-        raw_s, raw_mb = best(raw_command(path), repeat)
-        audit_s, audit_mb = best(audit_command(path), repeat)
+        raw_s, raw_mb, raw_cpu = best(raw_command(path), repeat)
+        audit_s, audit_mb, audit_cpu = best(audit_command(path), repeat)
         rows.append(
             dict(
                 name=name,
@@ -206,6 +209,8 @@ def _size_cases(root: Path, quick: bool, repeat: int) -> list[dict]:
                 steps=n_steps,
                 dims=n_dims,
                 raw_s=raw_s,
+                raw_cpu=raw_cpu,
+                audit_cpu=audit_cpu,
                 raw_mb=raw_mb,
                 audit_s=audit_s,
                 audit_mb=audit_mb,
@@ -214,7 +219,7 @@ def _size_cases(root: Path, quick: bool, repeat: int) -> list[dict]:
         print(
             f"{name:>22} {n_episodes:>8} x {n_steps:<5} {n_dims:>4}-D  raw {raw_s:6.2f} s "
             f"{raw_mb:6.0f} MB  audit {audit_s:6.2f} s {audit_mb:6.0f} MB  "
-            f"ratio {audit_s / raw_s:5.2f}x",
+            f"ratio {audit_s / raw_s:5.2f}x (CPU {audit_cpu / raw_cpu:5.2f}x)",
             flush=True,
         )
     return rows
@@ -224,7 +229,7 @@ def _width_sweep(root: Path, dims: tuple[int, ...], repeat: int) -> list[tuple[i
     out = []
     for n_dims in dims:
         path = make_dataset(root / f"wide_{n_dims}", 4, 60, n_dims=n_dims)
-        seconds, peak_mb = best(audit_command(path), repeat)
+        seconds, peak_mb, _ = best(audit_command(path), repeat)
         out.append((n_dims, seconds, peak_mb))
         print(
             f"{'wide 4 x 60':>22} {n_dims:>7}-D  audit {seconds:6.2f} s {peak_mb:7.0f} MB",
@@ -283,7 +288,7 @@ def _reference(big: dict) -> float:
     """Time calibra-robotics 0.13.1 on the 1M-step files; check it read every episode."""
     report = big["path"].parent / "reference.json"
     command = [str(reference_calibra()), "audit", str(big["path"]), "--json"]
-    seconds, peak_mb = measure(command, ok_codes=(0, 1), stdout=report)
+    seconds, peak_mb, cpu_s = measure(command, ok_codes=(0, 1), stdout=report)
     try:  # exit 1 means "issues found" or an error: only a report tells them apart
         n_read = json.loads(report.read_text()).get("n_episodes")
     except json.JSONDecodeError:
@@ -292,7 +297,8 @@ def _reference(big: dict) -> float:
         raise RuntimeError(f"calibra-robotics read {n_read} episodes of {big['episodes']}")
     print(
         f"{'calibra-robotics 0.13.1':>22} on the 1M-step files: {seconds:6.2f} s "
-        f"{peak_mb:6.0f} MB ({seconds / big['audit_s']:.1f}x our audit time)",
+        f"{peak_mb:6.0f} MB ({seconds / big['audit_s']:.1f}x our audit time, "
+        f"CPU {cpu_s / big['audit_cpu']:.1f}x)",
         flush=True,
     )
     return seconds
