@@ -44,15 +44,14 @@ class FingerprintIndex:
         Dimensions of the tree's space (k-d trees slow down sharply past ~8).
     n_candidates : int, default=8
         Tree candidates re-ranked by their exact full-space distance.
-    near_radius : float, default=0.03
+    near_radius : float
         RMS distance within which the search is exact (a projection never lengthens a
         distance, so a radius query in the reduced space finds every row that can be within
-        it); matches ``faults.duplicate_episodes``' ``near_threshold``.
+        it): the audit's near-duplicate radius,
+        :func:`calibra_engine.audit.duplicates.near_radius`.
     """
 
-    def __init__(
-        self, *, n_components: int = 8, n_candidates: int = 8, near_radius: float = 0.03
-    ) -> None:
+    def __init__(self, *, near_radius: float, n_components: int = 8, n_candidates: int = 8) -> None:
         self.n_components = n_components
         self.n_candidates = n_candidates
         self.near_radius = near_radius
@@ -86,8 +85,7 @@ class FingerprintIndex:
         self._directions = None
         if finite.shape[1] > self.n_components:
             sample = centred[:: max(1, finite.shape[0] // 4096)]
-            _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
-            self._directions = vectors[:, ::-1][:, : self.n_components]
+            self._directions = _top_directions(sample, self.n_components)
         self._finite_positions = np.flatnonzero(np.isfinite(rows).all(axis=1))
         reduced = self._project(finite)
         self._tree = cKDTree(reduced)
@@ -146,3 +144,25 @@ class FingerprintIndex:
         within = self._tree.query_ball_point(reduced, r=self.near_radius * np.sqrt(query.size))
         rows = np.unique(np.concatenate([found[found < self._tree.n], np.asarray(within, int)]))
         return self._finite_positions[rows.astype(np.int64)].tolist()
+
+
+def _top_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
+    """Top ``n_components`` principal directions (F, k) of centred rows ``sample`` (n, F).
+
+    With fewer rows than features, the eigenvectors of the n x n Gram matrix give the same
+    subspace (``directions = sample.T @ u / sqrt(eigenvalue)``) for O(n² F + n³) instead of
+    the O(F³) eigendecomposition of the F x F scatter matrix. Directions of (numerically)
+    zero variance are dropped, so fewer than ``n_components`` come back when the rows span
+    fewer; every row is then a candidate of :meth:`FingerprintIndex.nearest` anyway
+    (``n_candidates`` >= their number).
+    """
+    n_rows, n_features = sample.shape
+    if n_rows >= n_features:
+        _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
+        return vectors[:, ::-1][:, :n_components]
+    values, vectors = np.linalg.eigh(sample @ sample.T)
+    values, vectors = values[::-1][:n_components], vectors[:, ::-1][:, :n_components]
+    kept = values > max(values[0], 0.0) * n_features * np.finfo(np.float64).eps
+    if not kept.any():  # all rows equal: no direction has variance, any basis will do
+        return np.eye(n_features)[:, :n_components]
+    return (sample.T @ vectors[:, kept]) / np.sqrt(values[kept])
