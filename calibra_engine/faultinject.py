@@ -24,6 +24,7 @@ __all__ = [
 
 FAULT_KINDS = (
     "jerk_spikes",
+    "small_jerk_spikes",
     "dropped_frames",
     "timestamp_jitter",
     "frozen_block",
@@ -39,7 +40,11 @@ FAULT_KINDS = (
 # fault kind -> the audit flag kinds any of which detects it (the first is the specific one).
 # A truncated episode is always short; whether it is also "truncated" (ends far from the usual
 # end state, or mid-motion) depends on how much the dataset's endings vary.
-DETECTED_BY = {kind: detecting_flags(kind) for kind in FAULT_KINDS}  # audit/registry.py
+# small_jerk_spikes are jerk spikes of another size: the registry's jerk_spikes flags detect them
+_SAME_DETECTION = {"small_jerk_spikes": "jerk_spikes"}
+DETECTED_BY = {  # audit/registry.py
+    kind: detecting_flags(_SAME_DETECTION.get(kind, kind)) for kind in FAULT_KINDS
+}
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,13 @@ class Injected:
     kind: str
 
 
+def _rounding(a: NDArray) -> NDArray[np.float64]:
+    """Per-dim float32 rounding floor: changes this small are not motion (metrics.scales)."""
+    from calibra_engine.metrics.scales import noise_floor
+
+    return noise_floor(a)
+
+
 def _jerk_spikes(a, t, rng, scale, twin):
     n = a.shape[0]
     n_spikes = 3
@@ -60,6 +72,23 @@ def _jerk_spikes(a, t, rng, scale, twin):
     signs = rng.choice([-1.0, 1.0], size=n_spikes)
     a = a.copy()
     a[rows, dims] += (signs * 0.5 * scale[dims]).astype(a.dtype)
+    return a, t, (int(rows.min()), int(rows.max()) + 1)
+
+
+def _small_jerk_spikes(a, t, rng, scale, twin):
+    """Three impulses of 3x the episode's own largest step, on its least-moving moving dim."""
+    n = a.shape[0]
+    steps = np.abs(np.diff(a.astype(np.float64), axis=0))
+    largest = steps.max(axis=0)
+    moving = np.flatnonzero(largest > _rounding(a))
+    if moving.size == 0:
+        return _jerk_spikes(a, t, rng, scale, twin)
+    relative = np.ptp(a[:, moving].astype(np.float64), axis=0) / scale[moving]
+    dim = int(moving[np.argmin(relative)])
+    rows = rng.choice(np.arange(5, n - 5), size=3, replace=False)
+    signs = rng.choice([-1.0, 1.0], size=3)
+    a = a.copy()
+    a[rows, dim] += (signs * 3.0 * largest[dim]).astype(a.dtype)
     return a, t, (int(rows.min()), int(rows.max()) + 1)
 
 
@@ -120,7 +149,7 @@ def _nan_values(a, t, rng, scale, twin):
 
 
 def _dead_dimension(a, t, rng, scale, twin):
-    moving = np.flatnonzero(np.ptp(a, axis=0) > 0)
+    moving = np.flatnonzero(np.ptp(a.astype(np.float64), axis=0) > _rounding(a))
     dim = int(rng.choice(moving)) if moving.size else 0
     a = a.copy()
     a[:, dim] = a[0, dim]
@@ -129,6 +158,7 @@ def _dead_dimension(a, t, rng, scale, twin):
 
 _INJECTORS = {
     "jerk_spikes": _jerk_spikes,
+    "small_jerk_spikes": _small_jerk_spikes,
     "dropped_frames": _dropped_frames,
     "timestamp_jitter": _timestamp_jitter,
     "frozen_block": _frozen_block,
@@ -160,7 +190,8 @@ def inject(
     timestamp_s : ndarray of shape (n_steps,)
     scale : ndarray of shape (d,)
         Typical per-dimension range (e.g. the dataset's interquartile range); spikes are
-        0.5 of it, near-duplicate noise 0.2% of it.
+        0.5 of it, near-duplicate noise 0.2% of it. ``small_jerk_spikes`` are 3x the
+        episode's own largest step on the dim that moves least relative to ``scale``.
     rng : Generator or int, default=0
     twin : ndarray of shape (m, d), optional
         The episode to copy for ``near_duplicate`` / ``exact_duplicate``.

@@ -134,8 +134,10 @@ def claim_flags(
         fired = fail if severity == "FAIL" else warn
         twin = int(duplicate_of[position])
         context = _context(metrics, batch, position, twin)
+        parameters = dict(getattr(item, "parameters", {}))  # advice templates read {jump_speed}...
         message = fill_advice(
             item.advice,
+            **parameters,
             value=value,
             threshold=0.0 if fired is None else fired,
             limit=0.0 if fired is None else fired,
