@@ -5,9 +5,9 @@
 Each dataset (the cases of ``bench_audit``: 1M steps, 100,000 x 20, 200 x 1,000 x 100-D,
 wide 4 x 60 at 1,000-D and 10,000-D) is written once and profiled in a fresh process that
 runs the stages of ``audit_batch`` one after the other, each once: imports, load, reference
-scales (``measure_reference``), the per-episode kernels (temporal, smoothness, task,
-faults without and with the duplicate search), verdicts and flags, the bootstrap of the
-episode means, the coverage summaries (entropy, PCA) and the JSON report. Every row gives
+scales (``measure_reference``), the per-episode kernels (``compute_episode_metrics``), the
+duplicate search (``batch_links``), verdicts and flags, the bootstrap of the episode means,
+the coverage summaries (entropy, PCA) and the JSON report. Every row gives
 the stage's wall seconds and the process's peak RSS after it (``ru_maxrss``), so the
 growth from one row to the next is what that stage added.
 """
@@ -33,37 +33,37 @@ def mark(name):
     rows.append((name, now - start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
     start = now
 import numpy as np
-from calibra_engine.audit import coverage_summary, episode_metrics as em, run
+from calibra_engine.audit import coverage_summary, run
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
-from calibra_engine.audit.verdicts import episode_verdicts
+from calibra_engine.audit.duplicates import batch_links, group_duplicates, novelty
+from calibra_engine.audit.episode_metrics import compute_episode_metrics, measure_reference
+from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.claims import load_claims
 from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.formats import load_dataset
-from calibra_engine.metrics import faults
+from calibra_engine.metrics.coverage import marginal_histograms
 from calibra_engine.reports import DiagnosticReport
 mark("imports")
 batch = load_dataset(sys.argv[1]); mark("load")
 claims = load_claims(); mark("claims")
-ref = em.measure_reference(batch); mark("reference scales")
-out = em.EpisodeMetrics({}, {}, np.full(batch.n_episodes, -1, np.int64), np.zeros((0, 0), bool))
-em._temporal(batch, ref, out); mark("per-episode: temporal")
-em._smoothness(batch, ref, out, claims); mark("per-episode: smoothness")
-em._task(batch, ref, out); mark("per-episode: task")
-em._faults(batch, ref, out, duplicates=False); mark("per-episode: faults")
-faults.duplicate_episodes(batch, scales=ref.scales); mark("duplicates (+ scipy import)")
-metrics = em.compute_episode_metrics(batch, reference=ref, claims=claims)
-start = time.perf_counter()  # the whole table again, for the later stages: not counted
-episodes = episode_verdicts(batch, metrics, claims, confidences=claim_confidences(claims))
+ref = measure_reference(batch); mark("reference scales")
+metrics = compute_episode_metrics(batch, reference=ref, claims=claims)
+mark("per-episode kernels")
+links = batch_links(batch, ref.scales, claims)
+metrics.values["novelty"] = novelty(links.nearest_distance); mark("duplicates (+ scipy import)")
+index = np.asarray(batch.episode_index)
+scored = score_episodes(batch, metrics, claims, confidences=claim_confidences(claims),
+    assign=lambda rank: group_duplicates(links, rank, index))
 mark("verdicts + flags")
-values = run._derived_values(metrics, np.array([e.verdict for e in episodes]))
-summaries = summarize_episode_values(values); mark("bootstrap: episode means")
+summaries = summarize_episode_values(scored.values); mark("bootstrap: episode means")
 for column in ("action", "state"):
-    counts = coverage_summary.coverage.marginal_histograms(batch, column=column).counts
+    counts = marginal_histograms(batch, column=column).counts
     summaries[column] = coverage_summary.entropy_summary(counts, column, n_resamples=1000, rng=0)
 mark("coverage: entropy (+CI)")
 summaries["pca"] = coverage_summary._pca(batch, ref.scales, 1000, 0); mark("coverage: PCA (+CI)")
-report = DiagnosticReport(dataset=run.dataset_facts(batch), metrics={}, episodes=episodes,
-    per_episode=values, seed=0, claims_used=[], calibra_version="bench")
+report = DiagnosticReport(dataset=run.dataset_facts(batch), metrics=summaries,
+    episodes=scored.episodes, per_episode=scored.values, seed=0, claims_used=[],
+    calibra_version="bench", duplicate_groups=scored.groups)
 text = report.to_json(); mark("report JSON")
 for name, seconds, peak in rows:
     print(f"| {name} | {seconds:.3f} | {peak:.0f} |")
@@ -90,9 +90,11 @@ def _python(script: str, *args: object) -> str:
         cwd=REPO,
         capture_output=True,
         text=True,
-        check=True,
+        check=False,
         env={**os.environ, "PYTHONPATH": str(REPO)},
     )
+    if out.returncode:
+        raise RuntimeError(f"stage script failed:\n{out.stderr[-2000:]}")
     return out.stdout
 
 
