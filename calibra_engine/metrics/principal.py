@@ -10,11 +10,12 @@ memory. Rows are read in chunks, so no float64 copy of the whole data is made.
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+from calibra_engine.blas_threads import one_blas_thread
 
 __all__ = ["MAX_COVARIANCE_DIMS", "PrincipalComponents", "top_components"]
 
@@ -51,20 +52,6 @@ class PrincipalComponents:
     n_rows: int
 
 
-def _one_blas_thread() -> contextlib.AbstractContextManager:
-    """Single-threaded BLAS/LAPACK for a small dense decomposition.
-
-    A ≤ 512 × 512 ``eigh``/``svd`` gains nothing from threads, and on a busy machine
-    OpenBLAS's spinning threads made one 240 × 240 ``eigh`` take 0.1–2.4 s instead of
-    0.02 s. threadpoolctl comes with scikit-learn; without it nothing is limited.
-    """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - scikit-learn depends on it
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
-
-
 def _chunks(values: NDArray, scale: NDArray[np.float64]):
     """Yield finite rows of ``values / scale`` in float64 chunks of at most ~32 MB."""
     step = max(1, _CHUNK_ENTRIES // max(values.shape[1], 1))
@@ -90,16 +77,14 @@ def _covariance_components(values, scale, mean, n_rows, n_keep):
         chunk -= mean
         covariance += chunk.T @ chunk
     covariance /= n_rows - 1
-    with _one_blas_thread():
-        vectors, variances, _ = np.linalg.svd(covariance)  # PSD: singular = eigen, descending
+    vectors, variances, _ = np.linalg.svd(covariance)  # PSD: singular = eigen, descending
     return variances[:n_keep], vectors[:, :n_keep], float(variances.sum())
 
 
 def _gram_components(values, scale, mean, n_rows, n_keep):
     rows = np.concatenate(list(_chunks(values, scale))) - mean  # n < d: (n, d) is small
     gram = rows @ rows.T / (n_rows - 1)
-    with _one_blas_thread():
-        eigen, vectors = np.linalg.eigh(gram)
+    eigen, vectors = np.linalg.eigh(gram)
     eigen, vectors = np.maximum(eigen[::-1][:n_keep], 0.0), vectors[:, ::-1][:, :n_keep]
     with np.errstate(divide="ignore", invalid="ignore"):
         inverse = np.where(eigen > 1e-12 * max(eigen[0], 1e-300), 1 / np.sqrt(eigen), 0.0)
@@ -169,7 +154,11 @@ def top_components(
     ----------
     Halko, Martinsson & Tropp (2011), "Finding structure with randomness", SIAM Review 53(2).
     """
-    scale = np.asarray(scale, dtype=np.float64)
+    with one_blas_thread():
+        return _top_components(np.asarray(values), np.asarray(scale, np.float64), n_components, rng)
+
+
+def _top_components(values, scale, n_components, rng) -> PrincipalComponents | None:
     mean, n_rows = _mean(values, scale)
     if n_rows < 2:
         return None

@@ -12,6 +12,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.blas_threads import one_blas_thread
 from calibra_engine.errors import OptionError
 from calibra_engine.stats.intervals import (
     BootstrapCI,
@@ -121,8 +122,10 @@ def bootstrap_statistic_ci(
         distinct, inverse = weights, np.arange(weights.shape[0])
     rows_per_chunk = chunk_size or max(1, _POOLED_BYTES // (8 * max(counts.shape[1], 1)))
     values = []
-    for start in range(0, distinct.shape[0], rows_per_chunk):  # chunks of resamples
-        pooled = distinct[start : start + rows_per_chunk].astype(counts.dtype, copy=False) @ counts
-        values.append(np.asarray(statistic_fn(pooled)).reshape(pooled.shape[0], -1))
+    with one_blas_thread():  # thin products: threads only spin on a busy machine
+        for start in range(0, distinct.shape[0], rows_per_chunk):  # chunks of resamples
+            rows = distinct[start : start + rows_per_chunk].astype(counts.dtype, copy=False)
+            pooled = rows @ counts
+            values.append(np.asarray(statistic_fn(pooled)).reshape(pooled.shape[0], -1))
     samples = np.concatenate(values)[inverse.reshape(-1)]
     return _result(estimate, samples, n_episodes, squeeze=squeeze, confidence=confidence, seed=seed)
