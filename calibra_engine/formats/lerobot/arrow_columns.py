@@ -63,6 +63,41 @@ def schema_names(file: Path, root: Path) -> list[str]:
         ) from err
 
 
+_NUMPY_DTYPES = {
+    name: np.dtype(dtype)
+    for name, dtype in (
+        ("halffloat", np.float16),
+        ("float", np.float32),
+        ("double", np.float64),
+        *(
+            (f"{sign}int{bits}", f"{sign}int{bits}")
+            for sign in ("", "u")
+            for bits in (8, 16, 32, 64)
+        ),
+    )
+}
+
+
+def _arrow_to_numpy(values: Any) -> NDArray:
+    """Zero-copy, read-only ndarray view of a null-free numeric Arrow array.
+
+    ``pyarrow.Array.to_numpy`` imports pandas (~0.3 s) even for a zero-copy view, so
+    fixed-width numbers are viewed through their data buffer; anything else (booleans,
+    nulls) goes through ``to_numpy``.
+    """
+    dtype = _NUMPY_DTYPES.get(str(values.type))
+    if dtype is None or values.null_count:
+        return values.to_numpy(zero_copy_only=False)
+    data = values.buffers()[1]
+    if data is None:
+        return np.empty(0, dtype=dtype)
+    view = np.frombuffer(
+        data, dtype=dtype, count=len(values), offset=values.offset * dtype.itemsize
+    )
+    view.flags.writeable = False
+    return view
+
+
 def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None = None) -> NDArray:
     """(n_rows, width) ndarray from a list, fixed-size-list or scalar Arrow column."""
     import pyarrow as pa
@@ -73,10 +108,13 @@ def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None
     if array.null_count:
         row = int(np.flatnonzero(array.is_null().to_numpy(zero_copy_only=False))[0])
         raise SchemaError(f"column '{key}' is null at row {row} of {where}; expected a value")
+    # child values sliced by hand: Array.flatten / value_lengths import pyarrow.compute
     if pa.types.is_fixed_size_list(kind):
-        width, values = kind.list_size, array.flatten()
+        width = kind.list_size
+        values = array.values.slice(array.offset * width, n_rows * width)
     elif pa.types.is_list(kind) or pa.types.is_large_list(kind):
-        lengths = array.value_lengths().to_numpy(zero_copy_only=False)
+        offsets = _arrow_to_numpy(array.offsets)
+        lengths = np.diff(offsets)
         width = int(lengths[0]) if n_rows else 0
         bad = np.flatnonzero(lengths != width)
         if bad.size:
@@ -86,7 +124,7 @@ def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None
                 f"column '{key}' must have the same width on every row; row 0 of {where} has "
                 f"{width} values, row {row}{episode} has {int(lengths[row])}"
             )
-        values = array.flatten()
+        values = array.values.slice(int(offsets[0]), int(offsets[-1] - offsets[0]))
     else:
         width, values = 1, array
     value_type = values.type
@@ -98,7 +136,7 @@ def column_matrix(column: Any, *, key: str, where: str, episodes: NDArray | None
         raise SchemaError(
             f"column '{key}' in {where} has type {kind}; expected numbers or lists of numbers"
         )
-    return values.to_numpy(zero_copy_only=False).reshape(n_rows, width)
+    return _arrow_to_numpy(values).reshape(n_rows, width)
 
 
 def column_vector(column: Any, *, key: str, where: str) -> NDArray:
@@ -139,6 +177,9 @@ def concat_parts(parts: list[Part], keys: Keys) -> Columns:
     if not parts:
         return Columns(0, np.zeros((0, 0), np.float32), None, {})
     _check_width(parts, keys.action, "action")
+    if len(parts) == 1:  # one data file: its arrays as they are, no copy
+        only = parts[0]
+        return Columns(only.n_rows, only.action, only.state if keys.state else None, only.vectors)
     state = None
     if keys.state:
         _check_width(parts, keys.state, "state")
