@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.metrics import faults, smoothness, task, temporal
-from calibra_engine.metrics._segments import StepRanges, segment_max
+from calibra_engine.metrics._segments import StepRanges, segment_count, segment_max
 from calibra_engine.metrics.scales import (
     DEAD_MIN_RANGE_QUANTA,
     DatasetScales,
@@ -218,10 +218,12 @@ def _dead(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> NDArray
     """Dead dims per episode against the reference's other episodes (leave-one-out)."""
     rate_min = claims.parameter("n_dead_dims", "moving_rate_min")
     min_episodes = int(claims.parameter("n_dead_dims", "min_episodes"))
-    moves = _moves(batch, ref.scales)
-    constant = faults.dead_dimensions(
-        batch, moving_rate_min=rate_min, min_episodes=min_episodes, scales=ref.scales
-    ).is_constant
+    ranges = _episode_ranges(batch)  # one pass: constant and moving from the same ranges
+    noise = ref.scales.noise("action", ranges.shape[1])
+    eligible = segment_count(np.isfinite(batch.action), batch.offsets) >= 2
+    with np.errstate(invalid="ignore"):
+        moves = ranges > noise
+        constant = eligible & (ranges <= noise)
     n_moving = np.zeros(moves.shape[1]) if ref.n_moving is None else ref.n_moving
     n_eligible = np.zeros(moves.shape[1]) if ref.n_eligible is None else ref.n_eligible
     if ref.measured_on == id(batch.action):  # the episode is part of its own reference

@@ -121,36 +121,47 @@ def quantile_sample(values: NDArray) -> NDArray:
 
 
 def episode_quantile(
-    values: NDArray[np.float64], offsets: NDArray[np.int64], quantile: float
-) -> NDArray[np.float64]:
-    """Per-episode, per-dim quantile ignoring NaN (lower order statistic), shape (N, d).
+    values: NDArray[np.float64], offsets: NDArray[np.int64], quantile: float | tuple[float, ...]
+) -> NDArray[np.float64] | tuple[NDArray[np.float64], ...]:
+    """Per-episode, per-dim quantile(s) ignoring NaN (lower order statistic), shape (N, d).
 
-    One sort of all columns at once: each value is mapped into [e, e + 0.5] for its episode
-    e (NaN to e + 0.75, after every value), so a plain column sort orders by episode, then
-    value. The round trip costs ~1e-10 of a dimension's range.
+    One sort per dim over all episodes at once: each value is mapped into [e, e + 0.5] for
+    its episode e (NaN to e + 0.75, after every value), so a plain sort of the contiguous
+    (d, n_steps) keys orders by episode, then value. The round trip costs ~1e-10 of a
+    dimension's range. A tuple of quantiles returns one array per quantile from that sort.
 
     Parameters
     ----------
     values : ndarray of shape (n_steps, d)
     offsets : ndarray of shape (n_episodes + 1,)
-    quantile : float in [0, 1]
+    quantile : float in [0, 1], or a tuple of them
     """
     values = np.asarray(values, np.float64).reshape(values.shape[0], -1)
     n_episodes = offsets.size - 1
-    valid = np.isfinite(values)
+    keys = values.T.copy()  # (d, n_steps), C-contiguous: each dim's sort is one memory run
+    valid = np.isfinite(keys)
+    if not valid.all():
+        keys[~valid] = np.nan
     with np.errstate(all="ignore"):
-        low = np.where(valid, values, np.inf).min(axis=0, initial=np.inf)
-        span = np.where(valid, values, -np.inf).max(axis=0, initial=-np.inf) - low
+        low = np.fmin.reduce(keys, axis=1)  # NaN-ignoring; NaN only for an all-NaN dim
+        span = np.fmax.reduce(keys, axis=1) - low
     low = np.where(np.isfinite(low), low, 0.0)
     span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
-    episode = step_episode(offsets).astype(np.float64)[:, None]
-    key = np.where(valid, episode + 0.5 * (values - low) / span, episode + 0.75)
-    key.sort(axis=0)
-    counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=0)  # (N, d)
-    pick = offsets[:-1, None] + np.floor(quantile * (counts - 1)).astype(np.int64)
-    pick = np.clip(pick, 0, max(values.shape[0] - 1, 0))
-    chosen = np.take_along_axis(key, pick, axis=0) - np.arange(n_episodes)[:, None]
-    return np.where(counts > 0, low + 2.0 * chosen * span, np.nan)
+    episode = step_episode(offsets).astype(np.float64)
+    keys -= low[:, None]
+    keys *= (0.5 / span)[:, None]
+    keys += episode[None, :]
+    np.copyto(keys, episode[None, :] + 0.75, where=~valid)
+    keys.sort(axis=1)
+    counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=1).T  # (N, d)
+    quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
+    out = []
+    for q in quantiles:
+        pick = offsets[:-1, None] + np.floor(q * (counts - 1)).astype(np.int64)
+        pick = np.clip(pick, 0, max(values.shape[0] - 1, 0))
+        chosen = np.take_along_axis(keys, pick.T, axis=1).T - np.arange(n_episodes)[:, None]
+        out.append(np.where(counts > 0, low + 2.0 * chosen * span, np.nan))
+    return tuple(out) if isinstance(quantile, tuple) else out[0]
 
 
 def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -187,8 +198,8 @@ def _column_scales(values: NDArray, offsets: NDArray[np.int64]) -> dict[str, NDA
     with np.errstate(all="ignore"):
         # medians over per-episode statistics: one episode (a noisy copy in a quantized
         # dataset) moves neither the quantum nor the step by more than one rank
-        resolution = nan_median_rows(episode_quantile(moving, offsets, RESOLUTION_QUANTILE))
-        step = nan_median_rows(episode_quantile(moving, offsets, 0.5))
+        low_q, median_q = episode_quantile(moving, offsets, (RESOLUTION_QUANTILE, 0.5))
+        resolution, step = nan_median_rows(low_q), nan_median_rows(median_q)
     step = np.where(static, np.inf, np.fmax(step, resolution))
     return {
         "step": step,

@@ -371,13 +371,15 @@ def impulse_heights(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> 
     ``min(|x_t − x_{t−1}|, |x_t − x_{t+1}|)`` where x_t lies on the same side of both
     neighbours, else 0; NaN at episode edges. A level change (a gripper closing) is 0.
     """
-    back = step_diff(values, offsets)
-    forward = np.full_like(back, np.nan)
-    forward[:-1] = -back[1:]  # x_t - x_{t+1}
-    with np.errstate(invalid="ignore"):
-        same_side = back * forward > 0
-        height = np.where(same_side, np.fmin(np.abs(back), np.abs(forward)), 0.0)
-    height[np.isnan(back) | np.isnan(forward)] = np.nan
+    back = step_diff(values, offsets)  # row t: x_t - x_{t-1}; NaN on each episode's first row
+    height = np.full_like(back, np.nan)
+    if back.shape[0] > 1:
+        size = np.abs(back)
+        with np.errstate(invalid="ignore"):
+            # x_t lies beyond both neighbours when the step in and the step out reverse
+            reverses = back[:-1] * back[1:] < 0
+            height[:-1] = np.where(reverses, np.fmin(size[:-1], size[1:]), 0.0)
+        height[:-1][np.isnan(back[:-1]) | np.isnan(back[1:])] = np.nan
     return height
 
 
@@ -386,14 +388,13 @@ def _own_impulses(
     batch: EpisodeBatch,
     pooled: SmoothnessScales,
     own_steps: float,
+    own_step: NDArray[np.float64],
 ) -> NDArray[np.bool_]:
-    """Steps holding an out-and-back above ``own_steps`` x the episode's own motion."""
+    """Steps holding an out-and-back above ``own_steps`` x the episode's own p95 step."""
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
     resolution = np.zeros_like(pooled.step) if pooled.resolution is None else pooled.resolution
-    offsets = batch.offsets
-    height = impulse_heights(values, offsets)
-    steps = moving_steps(values, offsets, noise)
-    own = episode_quantile(steps, offsets, OWN_STEP_QUANTILE)
+    height = impulse_heights(values, batch.offsets)
+    own = own_step
     floor = np.fmax(DITHER_IMPULSE_QUANTA * resolution, noise)
     own = np.fmax(np.nan_to_num(own, nan=0.0), floor)  # (N, d)
     own = np.where(np.isfinite(pooled.step), own, np.inf)  # static dims never spike
@@ -488,7 +489,7 @@ def jerk_spikes(
         )
         third = third / jerk_scale
     magnitude = np.fmax.reduce(third, axis=1)  # NaN only when every dim is NaN
-    own = _own_impulses(values, batch, pooled, own_steps)
+    own = _own_impulses(values, batch, pooled, own_steps, own_step)
     with np.errstate(invalid="ignore"):
         mask = (magnitude > spike_magnitude) | _shifted_or(own, batch.step_in_episode, 3)
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
