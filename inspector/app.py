@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import signal
 import sys
 import threading
@@ -15,13 +17,12 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from calibra_engine.errors import CalibraError
+from calibra_engine.errors import CalibraError, OptionError
 from calibra_engine.package_data import demo_dir
-from inspector import streams
-from inspector.ports import check_port_free
+from inspector import draw, streams
+from inspector.ports import choose_port
 from inspector.session import Planner, open_session
 from inspector.viewer import RerunServer, new_recording, save_path_checked, start_rerun_server
-from layouts.inspector import inspector_blueprint
 
 __all__ = ["DEMO_PATH", "InspectorApp", "serve_inspector", "write_recording"]
 
@@ -41,6 +42,9 @@ class InspectorApp:
         viser panel port.
     rerun_port : int, default=9090
         Rerun web viewer port; its gRPC server listens on ``rerun_port + 1``.
+    explicit_port, explicit_rerun_port : bool, default=True
+        The user chose ``port`` / ``rerun_port``: taken is an error. False (the CLI's
+        defaults): a taken port falls back to the next free one, said in :attr:`notes`.
     connect : str or None
         Stream to this running viewer (``rerun+http://…/proxy``) instead of serving one.
     planner : Planner or None
@@ -53,6 +57,8 @@ class InspectorApp:
     host: str = "127.0.0.1"
     port: int = 8080
     rerun_port: int = 9090
+    explicit_port: bool = True
+    explicit_rerun_port: bool = True
     connect: str | None = None
     planner: Planner | None = None
     load_options: dict[str, Any] = field(default_factory=dict)
@@ -61,6 +67,7 @@ class InspectorApp:
     viser_server: Any = None
     watcher: Any = None
     live: Any = None
+    notes: list[str] = field(default_factory=list)
 
     @property
     def url(self) -> str:
@@ -75,17 +82,18 @@ class InspectorApp:
         PortInUseError
             ``port`` or the Rerun ports are taken (the message names the option).
         """
-        import viser
-
         from inspector.controller import Inspector
+        from inspector.page import embed_viewer, quiet_viser_server
 
-        check_port_free(self.host, self.port, option="--port")
+        self._choose_ports()
         if self.connect is None:
             self.rerun_server = start_rerun_server(
                 host=self.host, grpc_port=self.rerun_port + 1, web_port=self.rerun_port
             )
         try:
-            self.viser_server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+            self.viser_server = quiet_viser_server(host=self.host, port=self.port)
+            if self.rerun_server is not None:  # one window: the viewer docked in the panel page
+                embed_viewer(self.viser_server, self.rerun_server.viewer_url)
             self.inspector = Inspector(
                 self.viser_server,
                 make_recording=self._make_recording,
@@ -106,6 +114,37 @@ class InspectorApp:
             self.inspector.open(self.path)
         return self.url
 
+    def _choose_ports(self) -> None:
+        """Settle :attr:`port` and :attr:`rerun_port` (and its gRPC port) before binding.
+
+        Raises
+        ------
+        PortInUseError
+            An explicit port is taken, or no default one is free nearby.
+        OptionError
+            The explicit ports overlap (the panel's port is the viewer's or its gRPC one).
+        """
+        self.port, note = choose_port(
+            self.host, self.port, option="--port", explicit=self.explicit_port
+        )
+        self.notes += [note] if note else []
+        if self.connect is not None:
+            return
+        start = self.rerun_port
+        while True:  # the viewer's web + gRPC span must not hold the panel's port
+            self.rerun_port, note = choose_port(
+                self.host, start, option="--rerun-port", explicit=self.explicit_rerun_port, span=2
+            )
+            if self.port not in (self.rerun_port, self.rerun_port + 1):
+                break
+            if self.explicit_rerun_port:
+                raise OptionError(
+                    f"--rerun-port {self.rerun_port} uses ports {self.rerun_port} and "
+                    f"{self.rerun_port + 1}; the panel's --port {self.port} must be another one"
+                )
+            start = self.rerun_port + 2
+        self.notes += [note] if note else []
+
     def _make_recording(self) -> rr.RecordingStream:
         rec = new_recording()
         if self.rerun_server is not None:
@@ -125,7 +164,8 @@ class InspectorApp:
                 self.inspector.rec.disconnect()
             self.inspector = None
         if self.viser_server is not None:
-            self.viser_server.stop()
+            with contextlib.redirect_stdout(io.StringIO()):  # viser's "(viser) Server stopped"
+                self.viser_server.stop()
             self.viser_server = None
         if self.rerun_server is not None:
             self.rerun_server.close()
@@ -149,28 +189,24 @@ def write_recording(
     session = open_session(path, planner=planner, **(load_options or {}))
     rec = new_recording()
     rec.save(out_file)
-    streams.log_annotations(rec)
-    streams.log_overview(rec, session.report)
-    streams.log_verdict_log(rec, session.report)
+    draw.draw_session(rec, session)
     pca_2d, pca_3d = session.embedding()
     notes: dict[str, str] = {}
     if pca_2d is not None and np.isfinite(pca_2d).all(axis=1).any():
         streams.log_embedding(rec, session.report, pca_2d, pca_3d, session.class_ids())
+        notes.update(draw.legend_notes(rec, session))
     else:
         notes["embedding"] = f"No PCA embedding: {session.planner_error or 'no finite features'}."
     verdicts = session.report.verdicts
     order = np.concatenate([np.flatnonzero(verdicts == "FAIL"), np.flatnonzero(verdicts == "WARN")])
     positions = order[:max_episodes] if order.size else np.array([0])
+    videos = draw.episode_videos(session)
     first_notes = {}
     for rank, position in enumerate(positions):
-        episode_notes = streams.log_episode(rec, session.batch, session.report, int(position))
+        episode_notes = draw.log_episode(rec, session, int(position), videos)
         first_notes = episode_notes if rank == 0 else first_notes
     notes.update(first_notes)
-    streams.log_notes(rec, notes)
-    first = session.report.episodes[int(positions[0])].episode_index
-    rec.send_blueprint(
-        inspector_blueprint(episode_index=first, has_3d=pca_3d is not None, notes=notes)
-    )
+    draw.draw_episode(rec, session, int(positions[0]), notes, videos=videos)
     rec.flush()
     rec.disconnect()
     return out_file
@@ -183,12 +219,11 @@ def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
 def serve_inspector(app: InspectorApp, *, open_browser: bool = True) -> int:
     """Start ``app``, print its URL, serve until Ctrl-C (or SIGTERM), shut down cleanly."""
     url = app.start()
-    sys.stdout.write(f"calibra inspect: open {url}\n")
-    if app.rerun_server is not None:
-        sys.stdout.write(f"  (Rerun view: {app.rerun_server.viewer_url})\n")
+    for note in app.notes:
+        sys.stdout.write(f"calibra inspect: {note}\n")
     if app.watcher is not None:
-        sys.stdout.write(f"  live mode: watching {app.watcher.root} (episodes appear as saved)\n")
-    sys.stdout.write("  press Ctrl-C to stop\n")
+        sys.stdout.write(f"calibra inspect: live mode, watching {app.watcher.root}\n")
+    sys.stdout.write(f"calibra inspect: open {url}  (panel and Rerun view; Ctrl-C stops)\n")
     sys.stdout.flush()
     if open_browser:
         threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()

@@ -32,6 +32,7 @@ class PanelHandles:
     gui_colour_by: Any
     gui_episode: Any
     gui_episode_info: Any
+    gui_episode_folder: Any
     gui_policy: Any
     gui_prediction: Any
     gui_rerun_audit: Any
@@ -85,7 +86,7 @@ def build_panel(
         gui_colour_by = gui.add_dropdown(
             "Colour by", options=COLOUR_BY_FIXED, initial_value=COLOUR_BY_FIXED[0]
         )
-    with gui.add_folder("Episode"):
+    with gui.add_folder("Episode") as gui_episode_folder:
         gui_episode = gui.add_number("Episode index", initial_value=0, step=1)
         gui_episode_info = gui.add_markdown("")
     with gui.add_folder("Predicted score"):
@@ -111,7 +112,9 @@ def summary_markdown(report: Any, *, n_top_flags: int = 5) -> str:
         f"WARN {counts['WARN']} · FAIL {counts['FAIL']}",
     ]
     flags = list(report.flag_counts().items())[:n_top_flags]
-    lines += [f"- {kind}: {n} episodes" for kind, n in flags] or ["- no flags"]
+    lines += [f"- {kind}: {n} episode{'' if n == 1 else 's'}" for kind, n in flags] or [
+        "- no flags"
+    ]
     lines += [f"- ⚠ {w}" for w in report.dataset.get("warnings", [])[:3]]
     return "\n".join(lines)
 

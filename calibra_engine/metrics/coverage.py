@@ -2,7 +2,7 @@
 
 Entropies come from fixed-range histograms of each dimension's marginal, kept per episode
 so the bootstrap can resample episodes (pooled counts = resample counts @ per-episode
-counts). PCA runs on the d×d covariance of range-normalized steps; novelty is the distance
+counts). PCA takes the top components of range-normalized steps at cost linear in d; novelty is the distance
 to the nearest other episode in fingerprint space.
 """
 
@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import OptionError
 from calibra_engine.metrics.fingerprint import column_range, column_values, fingerprint_neighbors
+from calibra_engine.metrics.principal import top_components
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 from calibra_engine.stats import BootstrapCI, bootstrap_statistic_ci
 
@@ -34,6 +35,8 @@ __all__ = [
 ]
 
 _PERCENTILES = (0.5, 99.5)
+_BLOCK_ENTRIES = 1 << 21  # steps × dimensions binned per pass (~16 MB per float64 temporary)
+_FEW_STEPS = 4096  # below this, per-dimension call overhead beats the per-step work
 
 
 @dataclass(frozen=True)
@@ -116,18 +119,36 @@ def histogram_counts(
     -------
     ndarray of shape (n_episodes, d, n_bins), int32
     """
-    n_episodes = offsets.size - 1
-    episode_bin = np.repeat(np.arange(n_episodes, dtype=np.int64) * n_bins, np.diff(offsets))
-    width = high - low
-    counts = np.empty((n_episodes, values.shape[1], n_bins), dtype=np.int32)
-    for dim in range(values.shape[1]):  # loop over dimensions only; steps are vectorized
-        x = values[:, dim].astype(np.float64)
+    n_episodes, n_dims = offsets.size - 1, values.shape[1]
+    episode = np.repeat(np.arange(n_episodes, dtype=np.int64), np.diff(offsets))
+    counts = np.empty((n_episodes, n_dims, n_bins), dtype=np.int32)
+    # many steps: one dimension per pass is fastest; few steps: a block of dimensions per pass
+    n_steps = max(values.shape[0], 1)
+    block = 1 if n_steps >= _FEW_STEPS else max(1, _BLOCK_ENTRIES // n_steps)
+    for first in range(0, n_dims, block):  # loop over blocks of dimensions; steps vectorized
+        dims = slice(first, min(first + block, n_dims))
+        x = values[:, dims].astype(np.float64)
+        width = high[dims] - low[dims]
         finite = np.isfinite(x)
+        all_finite = bool(finite.all())
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            scaled = np.where(width[dim] > 0, (x - low[dim]) / width[dim] * n_bins, 0.0)
-        bins = np.clip(np.where(finite, scaled, 0.0), 0, n_bins - 1).astype(np.int64)
-        flat = np.bincount((episode_bin + bins)[finite], minlength=n_episodes * n_bins)
-        counts[:, dim, :] = flat.reshape(n_episodes, n_bins)
+            x -= low[dims]  # in place, same operations as (x - low) / width * n_bins
+            x /= width
+            x *= n_bins
+        if not (width > 0).all():
+            x[:, ~(width > 0)] = 0.0
+        if not all_finite:
+            x[~finite] = 0.0
+        bins = np.clip(x, 0, n_bins - 1, out=x).astype(np.int64)
+        n_block = x.shape[1]
+        if n_block == 1:
+            bins = bins[:, 0] + episode * n_bins
+            finite = finite[:, 0]
+        else:
+            bins += (episode[:, None] * n_block + np.arange(n_block)) * n_bins
+        kept = bins if all_finite else bins[finite]
+        flat = np.bincount(kept.reshape(-1), minlength=n_episodes * n_block * n_bins)
+        counts[:, dims, :] = flat.reshape(n_episodes, n_block, n_bins)
     return counts
 
 
@@ -296,9 +317,11 @@ def pca_explained_variance(
     """Fraction of the per-step variance explained by the top principal components.
 
     Steps are divided by the dataset range scale per dimension (so servo ticks and radians
-    weigh alike) and the eigenvalues of their d×d covariance, computed in float64 over
-    finite steps, are sorted and normalized to sum to 1. Collinear points give
-    ``[1.0, 0.0, ...]``.
+    weigh alike) and the top eigenvalues of their covariance, computed in float64 over
+    finite steps, are divided by its trace. Collinear points give ``[1.0, 0.0, ...]``.
+    Cost is linear in d: the d×d covariance is formed only up to 512 dimensions, past
+    that the Gram matrix of the steps or a randomized SVD gives the top components
+    (:func:`calibra_engine.metrics.principal.top_components`).
 
     Parameters
     ----------
@@ -321,18 +344,15 @@ def pca_explained_variance(
         raise OptionError(f"n_components must be at least 1; found {n_components}")
     values = column_values(batch, column)
     scales = dataset_scales(batch) if scales is None else scales
-    rows = values[np.isfinite(values).all(axis=1)].astype(np.float64)
-    rows /= column_range(scales, column, values.shape[1])
     n_keep = min(n_components, values.shape[1])
-    if rows.shape[0] < 2:
+    found = top_components(
+        values, column_range(scales, column, values.shape[1]), n_components=n_keep
+    )
+    if found is None or not found.total_variance > 0:
         return np.full(n_keep, np.nan)
-    centred = rows - rows.mean(axis=0)
-    covariance = centred.T @ centred / (rows.shape[0] - 1)
-    variances = np.linalg.svd(covariance, compute_uv=False)  # PSD: singular = eigen values
-    total = variances.sum()
-    if not total > 0:
-        return np.full(n_keep, np.nan)
-    return variances[:n_keep] / total
+    shares = np.zeros(n_keep)  # fewer finite steps than components: the rest explain 0
+    shares[: found.variances.size] = found.variances / found.total_variance
+    return shares
 
 
 def episode_novelty(fingerprints: NDArray[np.float64]) -> NDArray[np.float64]:
