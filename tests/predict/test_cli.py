@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from calibra_engine.claims import load_claims
 from calibra_engine.cli import main
 from calibra_engine.predict.api import predict_dataset
 from calibra_engine.predict.store import Outcome, OutcomeStore
@@ -127,7 +128,11 @@ def test_certify_names_the_failed_claims_on_real_data(home, capsys):
     lift = shared_dataset(
         "robosuite_v1.0.1/robosuite/models/assets/demonstrations/lift/panda/demo.hdf5"
     )
+    assert main(["certify", str(lift), "--class", "sim", "--json"]) == 1
+    failed = json.loads(capsys.readouterr().out)["failed_claims"]
+    assert failed  # which claims fail follows the detectors (issue #11 changed them)
     assert main(["certify", str(lift), "--class", "sim"]) == 1
     out = capsys.readouterr().out
-    assert "FAILED faults.frozen_rate" in out
-    assert "FAIL:" in out
+    for claim_id in failed:
+        assert f"FAILED {claim_id} [" in out
+    assert f"FAIL: {len(load_claims()) - len(failed)}/{len(load_claims())} claims met" in out
