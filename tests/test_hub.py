@@ -178,6 +178,21 @@ def test_cli_audits_a_hub_id_found_under_root(tmp_path, hf_home, capsys):
     assert report["dataset"]["path"] == str(tmp_path / "acme" / "demo")
 
 
+def test_inspect_resolves_a_hub_id_like_every_command(tmp_path, hf_home, monkeypatch, capsys):
+    monkeypatch.setenv("HF_LEROBOT_HOME", str(tmp_path / "lerobot_home"))
+    shutil.copytree(DEMO, tmp_path / "lerobot_home" / "acme" / "demo")
+    out = tmp_path / "demo.rrd"
+    assert main(["inspect", "acme/demo", "--save", str(out)]) == 0
+    assert out.stat().st_size > 0
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_inspect_offline_hub_id_exits_2(hf_home, monkeypatch, capsys):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    assert main(["inspect", "lerobot/pusht", "--save", "never.rrd"]) == 2
+    assert capsys.readouterr().err.startswith("calibra: error: 'lerobot/pusht' is not a local path")
+
+
 # -- a real download from a local Hub stand-in (tests/hub_server.py) --------------------------
 
 REPO_ID = "user/dataset"

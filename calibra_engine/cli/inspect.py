@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from calibra_engine.cli._common import FORMATS, add_command
+from calibra_engine.cli._common import FORMATS, add_command, resolve_dataset_argument
 
 __all__ = ["DEFAULT_PORT", "DEFAULT_RERUN_PORT", "register"]
 
@@ -32,7 +32,10 @@ def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``inspect`` sub-command."""
     parser = add_command(commands, "inspect", help=HELP, epilog=EPILOG)
     parser.add_argument(
-        "path", metavar="PATH", nargs="?", help="dataset directory or file (default: the demo)"
+        "path",
+        metavar="PATH",
+        nargs="?",
+        help="dataset directory, file or Hub id user/name (default: the demo)",
     )
     parser.add_argument("--format", choices=FORMATS, default="auto", help="dataset format")
     parser.add_argument("--action-key", help="column/key/topic holding the actions")
@@ -76,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
     options = {"format": args.format, "action_key": args.action_key, "state_key": args.state_key}
     if args.watch is not None:
         return _run_live(args, options)
+    if args.path is not None:
+        resolve_dataset_argument(args)  # a Hub id becomes its local copy, as for every command
     path = demo_or(args.path)
     planner = default_planner()
     if args.save:
