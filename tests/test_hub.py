@@ -203,6 +203,7 @@ PADDING = "meta/padding.bin"  # a file the LeRobot reader does not read
 
 @pytest.fixture
 def hub_state():
+    pytest.importorskip("huggingface_hub", reason="the download tests need the hub extra")
     from tests.hub_server import HubState, repo_files
 
     extra = {VIDEO: b"\0" * 4096, "README.md": b"# a dataset\n"}
