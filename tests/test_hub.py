@@ -242,6 +242,7 @@ def _audited(result: subprocess.CompletedProcess) -> dict:
     return json.loads(result.stdout)
 
 
+@pytest.mark.slow  # subprocess downloads from a local Hub stand-in
 def test_audit_downloads_meta_and_data_only_then_works_offline(tmp_path, hub_state):
     from tests.hub_server import COMMIT, HubServer
 
@@ -264,6 +265,7 @@ def test_audit_downloads_meta_and_data_only_then_works_offline(tmp_path, hub_sta
     assert len(hub_state.requests) == n_requests
 
 
+@pytest.mark.slow  # subprocess downloads from a local Hub stand-in
 def test_every_dataset_command_takes_the_hub_id(tmp_path, hub_state):
     from tests.hub_server import HubServer
 
@@ -285,6 +287,7 @@ def test_every_dataset_command_takes_the_hub_id(tmp_path, hub_state):
     assert json.loads((tmp_path / "keep.json").read_text())["selected"]
 
 
+@pytest.mark.slow  # subprocess downloads from a local Hub stand-in
 def test_a_transfer_cut_short_is_resumed_with_a_range_request(tmp_path, hub_state):
     from tests.hub_server import HubServer
 
@@ -301,6 +304,7 @@ def test_a_transfer_cut_short_is_resumed_with_a_range_request(tmp_path, hub_stat
     assert (Path(report["dataset"]["path"]) / PADDING).read_bytes() == hub_state.files[PADDING]
 
 
+@pytest.mark.slow  # subprocess downloads from a local Hub stand-in
 def test_an_interrupted_download_fails_clearly_and_the_next_run_completes_it(tmp_path, hub_state):
     from tests.hub_server import HubServer
 

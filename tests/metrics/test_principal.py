@@ -26,7 +26,11 @@ def _low_rank(n_rows: int, n_dims: int, seed: int) -> np.ndarray:
 
 @pytest.mark.parametrize(
     ("n_rows", "n_dims"),
-    [(400, 7), (60, 900), (3000, 700)],  # covariance, Gram, randomized
+    [
+        (400, 7),  # covariance
+        pytest.param(60, 900, marks=pytest.mark.slow),  # Gram
+        pytest.param(3000, 700, marks=pytest.mark.slow),  # randomized
+    ],
 )
 def test_each_path_matches_the_dense_eigendecomposition(n_rows, n_dims):
     values = _low_rank(n_rows, n_dims, seed=n_dims)

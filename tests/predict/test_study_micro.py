@@ -27,6 +27,7 @@ def test_spearman_ci_on_hand_made_pairs():
     assert lo <= noisy["rho"] <= hi and noisy["rho"] == pytest.approx(0.8286, abs=1e-3)
 
 
+@pytest.mark.slow  # trains three tiny policies
 def test_micro_study_trains_resumes_and_scores(tmp_path):
     config = CONFIGS["micro"]
     first = train(config, tmp_path)
