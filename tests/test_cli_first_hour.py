@@ -122,8 +122,8 @@ def test_prune_out_says_what_it_wrote(tmp_path: Path) -> None:
 
 
 def test_cli_format_choices_are_the_adapters() -> None:
-    # the CLI keeps its own tuple so `calibra --help` imports no adapter registry; this
-    # keeps it from drifting when an adapter is added to formats/detect.py
+    # --format offers exactly the adapter registry's names (plus auto), so a new adapter in
+    # formats/detect.py needs no CLI change; test_startup checks --help still imports no numpy
     from calibra_engine.cli._common import FORMATS
     from calibra_engine.formats.detect import FORMATS as ADAPTERS
 

@@ -7,6 +7,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from calibra_engine.atomic import write_text_atomic
+from calibra_engine.formats.detect import FORMATS as ADAPTER_FORMATS
 
 if TYPE_CHECKING:  # numpy stays unimported until a command loads data
     from calibra_engine.batch import EpisodeBatch
@@ -19,7 +20,8 @@ __all__ = [
     "write_text_atomic",
 ]
 
-FORMATS = ("auto", "lerobot", "hdf5", "mcap", "rlds")
+#: ``--format`` choices: the adapter registry's names (formats/detect.py imports no numpy)
+FORMATS = ("auto", *ADAPTER_FORMATS)
 
 
 def add_command(

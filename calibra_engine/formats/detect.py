@@ -11,10 +11,13 @@ import os
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import FormatNotRecognizedError, OptionError
 from calibra_engine.formats.paths import relative_name, require_exists, walk_files
+
+if TYPE_CHECKING:  # the CLI reads FORMATS for --help without importing numpy
+    from calibra_engine.batch import EpisodeBatch
 
 __all__ = ["FORMATS", "detect_format", "load_dataset"]
 
