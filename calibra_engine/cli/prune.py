@@ -61,6 +61,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--pca-components", type=int, default=16, help="PCA components of the features (16)"
     )
+    parser.add_argument(
+        "--ldlj-policy",
+        choices=("act", "diffusion", "bc-mlp", "vla"),
+        help="stage 1 also rejects episodes less smooth than this policy tolerates "
+        "(LDLJ, claim smoothness.ldlj; see docs/predict.md)",
+    )
     parser.add_argument("--export-dataset", metavar="DIR", help="write a filtered dataset copy")
     parser.add_argument("--force", action="store_true", help="replace a non-empty export DIR")
     parser.add_argument(
@@ -133,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         batch, audit_batch(batch, dataset_metrics=False), keep=args.keep,
         strategy=args.strategy, marks=marks, embeddings=embeddings, seed=args.seed,
         method="exact" if args.exact else "approx" if args.approx else "auto",
-        pca_components=args.pca_components,
+        pca_components=args.pca_components, ldlj_policy=args.ldlj_policy,
     )  # fmt: skip
     document = coreset.document(dataset_path=args.path)
     n_kept = len(coreset.selection.selected)

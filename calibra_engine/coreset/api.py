@@ -108,6 +108,7 @@ def select_coreset(
     seed: int | None = None,
     method: str = "auto",
     pca_components: int | None = 16,
+    ldlj_policy: str | None = None,
 ) -> Coreset:
     """Select the coreset of ``batch``: plan, apply ``keep`` and ``marks``, summarize lazily.
 
@@ -125,7 +126,7 @@ def select_coreset(
     plan : CoresetPlan or None, default=None
         A plan of ``batch`` already computed (the inspector caches one per strategy and
         ranks every episode); None: plan here, ranking only as many as the budget needs.
-    embeddings, seed, method, pca_components
+    embeddings, seed, method, pca_components, ldlj_policy
         As :func:`~calibra_engine.coreset.plan.plan_coreset`.
 
     Returns
@@ -144,7 +145,7 @@ def select_coreset(
         plan = plan_coreset(
             batch, report, strategy=strategy, embeddings=embeddings, seed=seed, method=method,
             keep=keep, max_rank=min(batch.n_episodes, n_keep + len(marks.drop)),
-            pca_components=pca_components,
+            pca_components=pca_components, ldlj_policy=ldlj_policy,
         )  # fmt: skip
     elif plan.n_episodes != batch.n_episodes:
         raise OptionError(

@@ -233,9 +233,14 @@ def nearest_selected(
 
 
 def _rejections(
-    batch: EpisodeBatch, report: DiagnosticReport, features: EpisodeFeatures, *, filtering: bool
+    batch: EpisodeBatch,
+    report: DiagnosticReport,
+    features: EpisodeFeatures,
+    *,
+    filtering: bool,
+    ldlj_policy: str | None = None,
 ) -> dict[int, str]:
-    rejected = quality_filter(report) if filtering else {}
+    rejected = quality_filter(report, ldlj_policy=ldlj_policy) if filtering else {}
     n_bad = report.per_episode.get("n_non_finite_steps")
     for position in np.flatnonzero(~features.valid).tolist():
         if position not in rejected:
@@ -281,6 +286,7 @@ def plan_coreset(
     keep: Keep | None = None,
     max_rank: int | None = None,
     pca_components: int | None = 16,
+    ldlj_policy: str | None = None,
 ) -> CoresetPlan:
     """Rank the episodes of ``batch`` for coreset selection with ``strategy``.
 
@@ -305,6 +311,9 @@ def plan_coreset(
         Rank only the first ``max_rank`` episodes (default: all eligible, which the
         inspector's slider needs; the CLI passes its ``--keep``).
     pca_components : int or None, default=16
+    ldlj_policy : str or None, default=None
+        Stage 1 also rejects episodes past this policy's LDLJ threshold
+        (:func:`~calibra_engine.coreset.quality.ldlj_rejections`); filtering strategies only.
 
     Returns
     -------
@@ -334,10 +343,10 @@ def plan_coreset(
     )
     reason = REGISTRY[strategy].description if strategy in REGISTRY else ""
     if strategy == AUTO:
-        clean = _rejections(batch, report, features, filtering=True)
+        clean = _rejections(batch, report, features, filtering=True, ldlj_policy=ldlj_policy)
         strategy, reason = auto_strategy(batch.n_episodes - len(clean), n_requested)
     filtering = REGISTRY[strategy].filtering
-    filtered = _rejections(batch, report, features, filtering=filtering)
+    filtered = _rejections(batch, report, features, filtering=filtering, ldlj_policy=ldlj_policy)
     keep_mask = np.ones(batch.n_episodes, dtype=bool)
     keep_mask[list(filtered)] = False
     eligible = np.flatnonzero(keep_mask).astype(np.int64)

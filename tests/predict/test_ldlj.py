@@ -118,3 +118,41 @@ def test_evidence_no_clean_reference_episode_is_flagged_even_for_act():
             assert flagged <= claim.falsification["value"], (profile.name, threshold)
     assert len(lowest) == 10
     assert min(lowest.values()) == pytest.approx(-15.46, abs=0.05)  # the anchor
+
+
+def test_prune_ldlj_policy_rejects_only_episodes_past_that_policy_threshold():
+    import dataclasses
+
+    from calibra_engine.audit import audit_batch
+    from calibra_engine.coreset.api import select_coreset
+    from calibra_engine.formats import load_dataset
+
+    batch = load_dataset(Path(__file__).resolve().parents[2] / "assets" / "demo")
+    report = audit_batch(batch, dataset_metrics=False)
+    clean = [p for p, e in enumerate(report.episodes) if e.verdict == "PASS"][:3]
+    ldlj = report.per_episode["ldlj"].copy()
+    ldlj[clean] = [-17.0, -18.0, -20.0]  # past ACT's -16.9; only -20 is past Diffusion's -19.7
+    jerky = dataclasses.replace(report, per_episode={**report.per_episode, "ldlj": ldlj})
+
+    def rejected(policy):
+        coreset = select_coreset(batch, jerky, keep=1.0, ldlj_policy=policy)
+        return {p for p, why in coreset.selection.filtered.items() if "smoothness.ldlj" in why}
+
+    assert rejected(None) == set()
+    assert rejected("act") == set(clean)
+    assert rejected("diffusion") == {clean[2]}
+
+
+def test_prune_cli_takes_the_ldlj_policy(tmp_path, capsys):
+    from calibra_engine.cli import main
+
+    demo = str(Path(__file__).resolve().parents[2] / "assets" / "demo")
+    with pytest.raises(SystemExit) as caught:
+        main(["prune", demo, "--ldlj-policy", "transformer"])
+    assert caught.value.code == 2
+    capsys.readouterr()
+    assert main(["prune", demo, "--keep", "0.5", "--ldlj-policy", "act", "--json"]) == 0
+    with_policy = json.loads(capsys.readouterr().out)
+    assert main(["prune", demo, "--keep", "0.5", "--json"]) == 0
+    # no demo episode is rougher than ACT's threshold (min LDLJ -15.6): the same coreset
+    assert with_policy["selected"] == json.loads(capsys.readouterr().out)["selected"]
