@@ -152,7 +152,7 @@ def episode_quantile(
     keys *= (0.5 / span)[:, None]
     keys += episode[None, :]
     np.copyto(keys, episode[None, :] + 0.75, where=~valid)
-    keys.sort(axis=1)
+    _sort_by_episode(keys, offsets)
     counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=1).T  # (N, d)
     quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
     out = []
@@ -162,6 +162,28 @@ def episode_quantile(
         chosen = np.take_along_axis(keys, pick.T, axis=1).T - np.arange(n_episodes)[:, None]
         out.append(np.where(counts > 0, low + 2.0 * chosen * span, np.nan))
     return tuple(out) if isinstance(quantile, tuple) else out[0]
+
+
+SORT_CHUNK_STEPS = 4096
+
+
+def _sort_by_episode(keys: NDArray[np.float64], offsets: NDArray[np.int64]) -> None:
+    """Sort each row of ``keys`` (d, n_steps) in place, given keys never interleave episodes.
+
+    Every key of episode e lies in [e, e + 0.75], so sorting each episode's slice, or any
+    run of whole episodes, gives the same array as one sort of the row, in n log(L) instead
+    of n log(n). Equal-length episodes sort as a (d, N, L) view in one call; otherwise runs
+    of whole episodes of about ``SORT_CHUNK_STEPS`` steps are sorted one after the other.
+    """
+    n_steps = keys.shape[1]
+    lengths = np.diff(offsets)
+    if lengths.size and n_steps and (lengths == lengths[0]).all():
+        keys.reshape(keys.shape[0], lengths.size, int(lengths[0])).sort(axis=2)
+        return
+    cuts = np.unique(offsets[np.searchsorted(offsets, np.arange(0, n_steps, SORT_CHUNK_STEPS))])
+    bounds = np.append(cuts[cuts < n_steps], n_steps)
+    for start, stop in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        keys[:, start:stop].sort(axis=1)
 
 
 def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
