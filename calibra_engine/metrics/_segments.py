@@ -60,9 +60,9 @@ def segment_mean(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.floa
 
 def segment_max(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:
     """Per-episode max over non-NaN steps; NaN where an episode has none."""
-    filled = np.where(np.isnan(values), -np.inf, values).astype(np.float64, copy=False)
-    out = np.maximum.reduceat(filled, offsets[:-1], axis=0)
-    return np.where(np.isneginf(out), np.nan, out)
+    out = np.fmax.reduceat(values, offsets[:-1], axis=0).astype(np.float64, copy=False)
+    out[np.isneginf(out)] = np.nan  # as before: -inf steps count as missing
+    return out
 
 
 def segment_median(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
