@@ -209,8 +209,13 @@ def reduce_verdicts(
     copy, a zeroed block not also a frozen one).
     """
     results = []
+    index = np.asarray(batch.episode_index).tolist()
+    lengths = np.asarray(batch.lengths).tolist()
     for position in range(batch.n_episodes):
-        flags = per_episode.get(position, [])
+        flags = per_episode.get(position)
+        if not flags:  # most episodes: no flag to filter, rank or sort
+            results.append(EpisodeResult(index[position], lengths[position], "PASS", ()))
+            continue
         kinds = {f.kind for f in flags}
         for kind, implied in _IMPLIED.items():
             if kind in kinds:
