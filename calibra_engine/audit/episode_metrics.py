@@ -44,6 +44,7 @@ class AuditReference:
     n_eligible: NDArray[np.int64] | None = None
     measured_on: int = 0
     typical_episode_range: NDArray[np.float64] | None = None
+    episode_ranges: NDArray[np.float64] | None = None  # (n_episodes, d) of the measured batch
 
     @property
     def static_dims(self) -> NDArray[np.bool_]:
@@ -59,10 +60,19 @@ def _episode_ranges(batch: EpisodeBatch) -> NDArray[np.float64]:
     return segment_max(values, batch.offsets) + segment_max(-values, batch.offsets)
 
 
-def _moves(batch: EpisodeBatch, scales: DatasetScales) -> NDArray[np.bool_]:
+def _moves(ranges: NDArray[np.float64], scales: DatasetScales) -> NDArray[np.bool_]:
     """(n_episodes, d): the dim changes beyond the noise floor within the episode."""
     with np.errstate(invalid="ignore"):
-        return _episode_ranges(batch) > scales.noise("action", batch.action.shape[1])
+        return ranges > scales.noise("action", ranges.shape[1])
+
+
+def _ranges_for(batch: EpisodeBatch, ref: AuditReference) -> NDArray[np.float64]:
+    """``_episode_ranges(batch)``, taken from ``ref`` when it was measured on this batch."""
+    kept = ref.episode_ranges
+    shape = (batch.n_episodes, batch.action.shape[1])
+    if ref.measured_on == id(batch.action) and kept is not None and kept.shape == shape:
+        return kept
+    return _episode_ranges(batch)
 
 
 def measure_reference(batch: EpisodeBatch) -> AuditReference:
@@ -77,9 +87,10 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
     everything_short = np.ones(batch.n_episodes, dtype=bool)
     truncation = task.truncated(batch, short=everything_short, scales=scales)
     dead = faults.dead_dimensions(batch, moving_rate_min=1.0, min_episodes=2, scales=scales)
-    moves = _moves(batch, scales)
+    ranges = _episode_ranges(batch)  # once: _dead reuses it when scoring this batch
+    moves = _moves(ranges, scales)
     n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
-    typical = nan_median_rows(np.where(moves, _episode_ranges(batch), np.nan))
+    typical = nan_median_rows(np.where(moves, ranges, np.nan))
     return AuditReference(
         scales=scales,
         smoothness=smoothness.smoothness_scales(batch, scales=scales),
@@ -95,6 +106,7 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
         n_eligible=n_eligible,
         measured_on=id(batch.action),
         typical_episode_range=typical,
+        episode_ranges=ranges,
     )
 
 
@@ -218,7 +230,7 @@ def _dead(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> NDArray
     """Dead dims per episode against the reference's other episodes (leave-one-out)."""
     rate_min = claims.parameter("n_dead_dims", "moving_rate_min")
     min_episodes = int(claims.parameter("n_dead_dims", "min_episodes"))
-    ranges = _episode_ranges(batch)  # one pass: constant and moving from the same ranges
+    ranges = _ranges_for(batch, ref)  # one pass: constant and moving from the same ranges
     noise = ref.scales.noise("action", ranges.shape[1])
     eligible = segment_count(np.isfinite(batch.action), batch.offsets) >= 2
     with np.errstate(invalid="ignore"):
