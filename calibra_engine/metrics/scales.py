@@ -136,11 +136,13 @@ def episode_quantile(
     offsets : ndarray of shape (n_episodes + 1,)
     quantile : float in [0, 1], or a tuple of them
     """
-    values = np.asarray(values, np.float64).reshape(values.shape[0], -1)
+    values = np.asarray(values).reshape(values.shape[0], -1)
     n_episodes = offsets.size - 1
-    keys = values.T.copy()  # (d, n_steps), C-contiguous: each dim's sort is one memory run
+    # (d, n_steps), C-contiguous float64 in one pass: each dim's sort is one memory run
+    keys = np.array(values.T, dtype=np.float64, order="C")
     valid = np.isfinite(keys)
-    if not valid.all():
+    all_valid = bool(valid.all())
+    if not all_valid:
         keys[~valid] = np.nan
     with np.errstate(all="ignore"):
         low = np.fmin.reduce(keys, axis=1)  # NaN-ignoring; NaN only for an all-NaN dim
@@ -151,9 +153,14 @@ def episode_quantile(
     keys -= low[:, None]
     keys *= (0.5 / span)[:, None]
     keys += episode[None, :]
-    np.copyto(keys, episode[None, :] + 0.75, where=~valid)
-    _sort_by_episode(keys, offsets)
-    counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=1).T  # (N, d)
+    lengths = np.diff(offsets)
+    if all_valid and (lengths > 0).all():  # every step counts: no mask to place or count
+        _sort_by_episode(keys, offsets)
+        counts = np.broadcast_to(lengths[:, None], (n_episodes, keys.shape[0]))  # (N, d)
+    else:
+        np.copyto(keys, episode[None, :] + 0.75, where=~valid)
+        _sort_by_episode(keys, offsets)
+        counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=1).T  # (N, d)
     quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
     out = []
     for q in quantiles:
