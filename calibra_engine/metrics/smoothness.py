@@ -372,14 +372,20 @@ def impulse_heights(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> 
     neighbours, else 0; NaN at episode edges. A level change (a gripper closing) is 0.
     """
     back = step_diff(values, offsets)  # row t: x_t - x_{t-1}; NaN on each episode's first row
-    height = np.full_like(back, np.nan)
+    height = np.empty_like(back)
+    height[-1:] = np.nan
     if back.shape[0] > 1:
-        size = np.abs(back)
+        inner = height[:-1]
         with np.errstate(invalid="ignore"):
             # x_t lies beyond both neighbours when the step in and the step out reverse
-            reverses = back[:-1] * back[1:] < 0
-            height[:-1] = np.where(reverses, np.fmin(size[:-1], size[1:]), 0.0)
-        height[:-1][np.isnan(back[:-1]) | np.isnan(back[1:])] = np.nan
+            np.multiply(back[:-1], back[1:], out=inner)
+            reverses = inner < 0
+            size = np.abs(back)
+            np.fmin(size[:-1], size[1:], out=inner)
+        del size
+        np.copyto(inner, 0.0, where=~reverses)
+        missing = np.isnan(back)
+        inner[missing[:-1] | missing[1:]] = np.nan
     return height
 
 
