@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
+from calibra_engine.blas_threads import one_blas_thread
 from calibra_engine.errors import OptionError, SchemaError
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 
@@ -239,6 +240,11 @@ def exact_twins(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.in
 
 def _principal_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
     """Top right-singular vectors of ``sample`` (m, D) as columns (D, n_components)."""
+    with one_blas_thread():  # a small eigh: OpenBLAS threads only spin (0.9 s at 1M x 7-D)
+        return _top_directions(sample, n_components)
+
+
+def _top_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
     if sample.shape[0] >= sample.shape[1]:
         _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
         return vectors[:, ::-1][:, :n_components]
