@@ -246,17 +246,18 @@ def _range_scale(
 
     One vectorized percentile call over all dims (a 10,000-D action is one call, not 10,000).
     """
-    sample = quantile_sample(values).astype(np.float64)
+    # (d, m) C-contiguous float64 in one copy: each dim's partition runs over one memory run
+    sample = np.array(quantile_sample(values).T, dtype=np.float64, order="C")
     finite = np.isfinite(sample)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN dims -> NaN, handled below
         if finite.all():
-            q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=0)
-            low, high = sample.min(axis=0, initial=np.inf), sample.max(axis=0, initial=-np.inf)
+            q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=1)
+            low, high = sample.min(axis=1, initial=np.inf), sample.max(axis=1, initial=-np.inf)
         else:
             sample[~finite] = np.nan
-            q25, q50, q75 = np.nanpercentile(sample, [25, 50, 75], axis=0)
-            low, high = np.nanmin(sample, axis=0), np.nanmax(sample, axis=0)
+            q25, q50, q75 = np.nanpercentile(sample, [25, 50, 75], axis=1)
+            low, high = np.nanmin(sample, axis=1), np.nanmax(sample, axis=1)
     spread = np.where(q75 > q25, q75 - q25, high - low)
     spread = np.fmax(
         np.nan_to_num(spread, nan=0.0), RANGE_FLOOR_QUANTA * np.nan_to_num(resolution, nan=0.0)
