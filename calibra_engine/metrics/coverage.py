@@ -84,7 +84,8 @@ class EntropyCI:
 def _percentile_range(values: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     finite = np.isfinite(values)
     if finite.all() and values.shape[0]:
-        low, high = np.percentile(values, _PERCENTILES, axis=0)
+        rows = np.ascontiguousarray(values.T)  # (d, n): each dim's partition is one memory run
+        low, high = np.percentile(rows, _PERCENTILES, axis=1)
         return low.astype(np.float64), high.astype(np.float64)
     low, high = np.zeros(values.shape[1]), np.zeros(values.shape[1])
     for dim in range(values.shape[1]):  # loop over dimensions only
