@@ -87,7 +87,9 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
     everything_short = np.ones(batch.n_episodes, dtype=bool)
     truncation = task.truncated(batch, short=everything_short, scales=scales)
     dead = faults.dead_dimensions(batch, moving_rate_min=1.0, min_episodes=2, scales=scales)
-    ranges = _episode_ranges(batch)  # once: _dead reuses it when scoring this batch
+    # measured once, by dead_dimensions (high - low == max + (-min) bit for bit); _dead
+    # reuses it when scoring this batch
+    ranges = dead.episode_range if dead.episode_range is not None else _episode_ranges(batch)
     moves = _moves(ranges, scales)
     n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
     typical = nan_median_rows(np.where(moves, ranges, np.nan))

@@ -117,6 +117,9 @@ class DeadDimensions:
         One finite value over the whole dataset: normalizing by its spread divides by zero.
     moving_rate : ndarray of shape (d,)
         Fraction of episodes (with at least 2 finite steps) in which the dimension moves.
+    episode_range : ndarray of shape (n_episodes, d) or None
+        Max − min of the finite values per episode (NaN where none), so a caller needing
+        the ranges of the same column does not measure them again.
     """
 
     is_constant: NDArray[np.bool_]
@@ -124,6 +127,7 @@ class DeadDimensions:
     n_dead_dims: NDArray[np.int64]
     dataset_dead: NDArray[np.bool_]
     moving_rate: NDArray[np.float64]
+    episode_range: NDArray[np.float64] | None = None
 
 
 def _rate(n_flagged: NDArray[np.int64], batch: EpisodeBatch) -> NDArray[np.float64]:
@@ -373,5 +377,10 @@ def dead_dimensions(
         & (typical >= DEAD_MIN_RANGE_QUANTA * resolution)[None, :]
     )
     return DeadDimensions(
-        is_constant, is_dead, is_dead.sum(axis=1).astype(np.int64), dataset_dead, moving_rate
+        is_constant,
+        is_dead,
+        is_dead.sum(axis=1).astype(np.int64),
+        dataset_dead,
+        moving_rate,
+        episode_range=high - low,
     )
