@@ -136,11 +136,13 @@ def episode_quantile(
     offsets : ndarray of shape (n_episodes + 1,)
     quantile : float in [0, 1], or a tuple of them
     """
-    values = np.asarray(values, np.float64).reshape(values.shape[0], -1)
+    values = np.asarray(values).reshape(values.shape[0], -1)
     n_episodes = offsets.size - 1
-    keys = values.T.copy()  # (d, n_steps), C-contiguous: each dim's sort is one memory run
+    # (d, n_steps), C-contiguous float64 in one pass: each dim's sort is one memory run
+    keys = np.array(values.T, dtype=np.float64, order="C")
     valid = np.isfinite(keys)
-    if not valid.all():
+    all_valid = bool(valid.all())
+    if not all_valid:
         keys[~valid] = np.nan
     with np.errstate(all="ignore"):
         low = np.fmin.reduce(keys, axis=1)  # NaN-ignoring; NaN only for an all-NaN dim
@@ -151,9 +153,14 @@ def episode_quantile(
     keys -= low[:, None]
     keys *= (0.5 / span)[:, None]
     keys += episode[None, :]
-    np.copyto(keys, episode[None, :] + 0.75, where=~valid)
-    keys.sort(axis=1)
-    counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=1).T  # (N, d)
+    lengths = np.diff(offsets)
+    if all_valid and (lengths > 0).all():  # every step counts: no mask to place or count
+        _sort_by_episode(keys, offsets)
+        counts = np.broadcast_to(lengths[:, None], (n_episodes, keys.shape[0]))  # (N, d)
+    else:
+        np.copyto(keys, episode[None, :] + 0.75, where=~valid)
+        _sort_by_episode(keys, offsets)
+        counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=1).T  # (N, d)
     quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
     out = []
     for q in quantiles:
@@ -162,6 +169,28 @@ def episode_quantile(
         chosen = np.take_along_axis(keys, pick.T, axis=1).T - np.arange(n_episodes)[:, None]
         out.append(np.where(counts > 0, low + 2.0 * chosen * span, np.nan))
     return tuple(out) if isinstance(quantile, tuple) else out[0]
+
+
+SORT_CHUNK_STEPS = 4096
+
+
+def _sort_by_episode(keys: NDArray[np.float64], offsets: NDArray[np.int64]) -> None:
+    """Sort each row of ``keys`` (d, n_steps) in place, given keys never interleave episodes.
+
+    Every key of episode e lies in [e, e + 0.75], so sorting each episode's slice, or any
+    run of whole episodes, gives the same array as one sort of the row, in n log(L) instead
+    of n log(n). Equal-length episodes sort as a (d, N, L) view in one call; otherwise runs
+    of whole episodes of about ``SORT_CHUNK_STEPS`` steps are sorted one after the other.
+    """
+    n_steps = keys.shape[1]
+    lengths = np.diff(offsets)
+    if lengths.size and n_steps and (lengths == lengths[0]).all():
+        keys.reshape(keys.shape[0], lengths.size, int(lengths[0])).sort(axis=2)
+        return
+    cuts = np.unique(offsets[np.searchsorted(offsets, np.arange(0, n_steps, SORT_CHUNK_STEPS))])
+    bounds = np.append(cuts[cuts < n_steps], n_steps)
+    for start, stop in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        keys[:, start:stop].sort(axis=1)
 
 
 def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -217,17 +246,18 @@ def _range_scale(
 
     One vectorized percentile call over all dims (a 10,000-D action is one call, not 10,000).
     """
-    sample = quantile_sample(values).astype(np.float64)
+    # (d, m) C-contiguous float64 in one copy: each dim's partition runs over one memory run
+    sample = np.array(quantile_sample(values).T, dtype=np.float64, order="C")
     finite = np.isfinite(sample)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN dims -> NaN, handled below
         if finite.all():
-            q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=0)
-            low, high = sample.min(axis=0, initial=np.inf), sample.max(axis=0, initial=-np.inf)
+            q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=1)
+            low, high = sample.min(axis=1, initial=np.inf), sample.max(axis=1, initial=-np.inf)
         else:
             sample[~finite] = np.nan
-            q25, q50, q75 = np.nanpercentile(sample, [25, 50, 75], axis=0)
-            low, high = np.nanmin(sample, axis=0), np.nanmax(sample, axis=0)
+            q25, q50, q75 = np.nanpercentile(sample, [25, 50, 75], axis=1)
+            low, high = np.nanmin(sample, axis=1), np.nanmax(sample, axis=1)
     spread = np.where(q75 > q25, q75 - q25, high - low)
     spread = np.fmax(
         np.nan_to_num(spread, nan=0.0), RANGE_FLOOR_QUANTA * np.nan_to_num(resolution, nan=0.0)
