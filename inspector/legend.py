@@ -13,6 +13,8 @@ views and the panel can show the same entries, so both say the same thing.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -113,16 +115,18 @@ def legend_positions(points: NDArray[np.float64] | None, n_legend: int) -> NDArr
 
 
 def unplaced_episodes(
-    episode_index: NDArray[np.int64], verdicts: NDArray[np.str_], flags: list[list[str]],
+    episode_index: Mapping[int, int] | NDArray[np.int64],
+    verdicts: Mapping[int, str] | NDArray[np.str_],
+    flags: Mapping[int, list[str]] | list[list[str]],
     points: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.int64], str]:  # fmt: skip
+) -> tuple[NDArray[np.int64], str]:
     """Positions of episodes without a finite embedding position and a note saying why.
 
     Parameters
     ----------
-    episode_index : ndarray of shape (n_episodes,)
-    verdicts : ndarray of shape (n_episodes,)
-    flags : list of list of str
+    episode_index, verdicts : ndarray of shape (n_episodes,), or a mapping position -> value
+        Only the unplaced positions are read, so a mapping of those suffices.
+    flags : list of list of str, or a mapping position -> list of str
         Each episode's flag kinds (a NaN action or a dead dimension explains NaN features).
     points : ndarray of shape (n_episodes, k) or None
 

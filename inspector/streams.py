@@ -267,9 +267,15 @@ def log_embedding_legend(
     dict of str to str
         ``{"unplaced": text}`` when some episode has no finite position, else empty.
     """
-    flags = [[f.kind for f in e.flags] for e in report.episodes]
+    # facts of the unplaced episodes only: a retention change re-logs this legend, and
+    # walking every episode's flags cost ~100 ms a slider move at 50,000 episodes
+    unplaced = np.flatnonzero(~np.isfinite(np.asarray(pca_2d, dtype=np.float64)).all(axis=1))
+    episodes = {int(p): report.episodes[int(p)] for p in unplaced}
     positions, text = unplaced_episodes(
-        np.array([e.episode_index for e in report.episodes]), report.verdicts, flags, pca_2d
+        {p: e.episode_index for p, e in episodes.items()},
+        {p: e.verdict for p, e in episodes.items()},
+        {p: [f.kind for f in e.flags] for p, e in episodes.items()},
+        pca_2d,
     )
     entries = list(entries)
     if positions.size:
