@@ -84,41 +84,28 @@ def test_help_shows_one_example_per_command() -> None:
         assert len(shown) == 1, f"calibra --help shows {len(shown)} examples for '{name}'"
 
 
-def test_audit_table_fits_80_columns_without_cutting_names() -> None:
-    result = subprocess.run(
-        [sys.executable, "-m", "calibra_engine.cli", "audit", DEMO],
-        capture_output=True,
-        text=True,
-        env=_env(COLUMNS="80"),
-        timeout=300,
-    )
-    assert result.returncode == 0, result.stderr
-    lines = result.stdout.splitlines()
+def test_audit_table_fits_80_columns_without_cutting_names(monkeypatch, capsys) -> None:
+    from calibra_engine.cli import main
+
+    monkeypatch.setenv("COLUMNS", "80")
+    assert main(["audit", DEMO]) == 0
+    text = capsys.readouterr().out
+    lines = text.splitlines()
     assert max(len(line.rstrip()) for line in lines) <= 80
-    assert "…" not in result.stdout
-    report = json.loads(
-        subprocess.run(
-            [sys.executable, "-m", "calibra_engine.cli", "audit", DEMO, "--json"],
-            capture_output=True,
-            text=True,
-            env=_env(),
-            timeout=300,
-        ).stdout
-    )
+    assert "…" not in text
+    assert main(["audit", DEMO, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
     for name in report["metrics"]:
         assert any(line.strip("│ ").startswith(name + " ") for line in lines), name
 
 
-def test_prune_out_says_what_it_wrote(tmp_path: Path) -> None:
+def test_prune_out_says_what_it_wrote(tmp_path: Path, capsys) -> None:
+    from calibra_engine.cli import main
+
     out = tmp_path / "keep.json"
-    result = subprocess.run(
-        [sys.executable, "-m", "calibra_engine.cli", "prune", DEMO, "--keep", "0.3", "--out",
-         str(out)],
-        capture_output=True, text=True, env=_env(), timeout=300,
-    )  # fmt: skip
-    assert result.returncode == 0, result.stderr
+    assert main(["prune", DEMO, "--keep", "0.3", "--out", str(out)]) == 0
     n_kept = len(json.loads(out.read_text())["selected"])
-    assert f"wrote the {n_kept} kept episode indices to {out}" in result.stderr
+    assert f"wrote the {n_kept} kept episode indices to {out}" in capsys.readouterr().err
 
 
 def test_cli_format_choices_are_the_adapters() -> None:

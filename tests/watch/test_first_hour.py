@@ -27,12 +27,14 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     )
 
 
-def test_watch_once_prints_one_final_summary() -> None:
-    result = _cli("watch", str(REPO / "assets" / "demo"), "--once")
-    assert result.returncode == 0, result.stderr
-    summaries = [line for line in result.stdout.splitlines() if "episodes:" in line]
+def test_watch_once_prints_one_final_summary(capsys) -> None:
+    from calibra_engine.cli import main
+
+    assert main(["watch", str(REPO / "assets" / "demo"), "--once"]) == 0
+    out = capsys.readouterr().out
+    summaries = [line for line in out.splitlines() if "episodes:" in line]
     assert summaries == [summaries[0]] and summaries[0].strip().startswith("60 episodes:")
-    assert sum(line.startswith("ep ") for line in result.stdout.splitlines()) == 60
+    assert sum(line.startswith("ep ") for line in out.splitlines()) == 60
 
 
 def test_copied_file_keeping_its_episode_number_is_named_by_file(tmp_path: Path) -> None:
