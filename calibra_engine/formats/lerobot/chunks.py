@@ -26,11 +26,11 @@ from calibra_engine.batch import DatasetSource, EpisodeBatch
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
 from calibra_engine.formats.lerobot.arrow_columns import (
     Keys,
-    column_matrix,
     column_vector,
     schema_names,
 )
 from calibra_engine.formats.lerobot.layout import (
+    action_state,
     batch_from_rows,
     data_files,
     read_info,
@@ -162,15 +162,7 @@ class LeRobotChunks:
             vectors["episode_index"] = np.concatenate(
                 [np.full(p.num_rows, _file_episode(self.files[n]), np.int64) for n, p in pieces]
             )
-        episodes = vectors["episode_index"]
-        action = column_matrix(
-            table.column(keys.action), key=keys.action, where=where, episodes=episodes
-        )
-        state = None
-        if keys.state:
-            state = column_matrix(
-                table.column(keys.state), key=keys.state, where=where, episodes=episodes
-            )
+        action, state = action_state(table, keys, where=where, episodes=vectors["episode_index"])
         return self._assemble(action, state, vectors, expected=lengths, where=where)
 
     def _assemble(

@@ -37,6 +37,7 @@ __all__ = [
     "CHUNK_FILE",
     "EPISODE_FILE",
     "STATE_KEYS",
+    "action_state",
     "assemble",
     "data_files",
     "declared_fps_hz",
@@ -200,7 +201,18 @@ def read_part(file: Path, *, keys: Keys, root: Path, layout: str, warnings: list
             f"{table.column_names}",
             path=file,
         )
-    episodes = vectors["episode_index"]
+    action, state = action_state(table, keys, where=where, episodes=vectors["episode_index"])
+    return Part(table.num_rows, where, action, state, vectors)
+
+
+def action_state(
+    table: Any, keys: Keys, *, where: str, episodes: NDArray[np.int64]
+) -> tuple[NDArray, NDArray | None]:
+    """The ``(n_rows, dim)`` action matrix of ``table`` and its state matrix (None without one).
+
+    ``keys`` names the columns (:func:`resolve_keys`); ``episodes`` (shape (n_rows,)) lets a
+    ragged row be reported with its episode.
+    """
     action = column_matrix(
         table.column(keys.action), key=keys.action, where=where, episodes=episodes
     )
@@ -209,7 +221,7 @@ def read_part(file: Path, *, keys: Keys, root: Path, layout: str, warnings: list
         state = column_matrix(
             table.column(keys.state), key=keys.state, where=where, episodes=episodes
         )
-    return Part(table.num_rows, where, action, state, vectors)
+    return action, state
 
 
 def batch_from_rows(
