@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,10 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, deadline=None, max_examples=60)
 settings.register_profile("dev", deadline=None, max_examples=40)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+# claim-validation stamps (calibra_engine/claims/validated.py) go to a throwaway directory,
+# inherited by the CLI subprocesses, never to the user's ~/.cache
+os.environ.setdefault("CALIBRA_CACHE_DIR", tempfile.mkdtemp(prefix="calibra-test-cache-"))
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DATA_DIR = Path(os.environ.get("CALIBRA_DATA_DIR", REPO_ROOT.parent / "shared" / "datasets"))

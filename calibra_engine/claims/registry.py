@@ -10,6 +10,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from calibra_engine.claims import validated
 from calibra_engine.errors import ClaimError
 from calibra_engine.package_data import data_dir
 
@@ -134,17 +135,24 @@ class ClaimSet:
         return float(claim.parameters[name])
 
 
-def _schema(directory: Path) -> dict[str, Any]:
+def _schema(directory: Path) -> tuple[dict[str, Any], bytes]:
+    """The claim schema of ``directory``, parsed, and its bytes (part of every stamp)."""
     path = directory / "schema.json"
     try:
-        return json.loads(path.read_text())
+        raw = path.read_bytes()
+        return json.loads(raw), raw
     except (OSError, json.JSONDecodeError) as err:
         raise ClaimError(f"cannot read the claim schema {path}: {err}", path=path) from err
 
 
 def _read_json(path: Path) -> Any:
+    return _read_json_bytes(path)[0]
+
+
+def _read_json_bytes(path: Path) -> tuple[Any, bytes]:
     try:
-        return json.loads(path.read_text())
+        raw = path.read_bytes()
+        return json.loads(raw), raw
     except json.JSONDecodeError as err:
         raise ClaimError(
             f"{path.name}: invalid JSON at line {err.lineno} column {err.colno}: {err.msg}",
@@ -154,15 +162,21 @@ def _read_json(path: Path) -> Any:
         raise ClaimError(f"cannot read claim file {path}: {err.strerror}", path=path) from err
 
 
-def _validate(document: Any, schema: Mapping[str, Any], path: Path) -> None:
-    import jsonschema
+def _validate(
+    document: Any, schema: tuple[Mapping[str, Any], bytes], path: Path, raw: bytes
+) -> None:
+    """Schema-check ``document`` (skipped when these bytes passed before), then its id."""
+    schema_document, schema_bytes = schema
+    if not validated.is_stamped(schema_bytes, raw):
+        import jsonschema
 
-    validator = jsonschema.Draft202012Validator(schema)
-    errors = sorted(validator.iter_errors(document), key=lambda e: list(e.absolute_path))
-    if errors:
-        first = errors[0]
-        field_path = "/".join(str(p) for p in first.absolute_path) or "(top level)"
-        raise ClaimError(f"{path.name}: field '{field_path}': {first.message}", path=path)
+        validator = jsonschema.Draft202012Validator(schema_document)
+        errors = sorted(validator.iter_errors(document), key=lambda e: list(e.absolute_path))
+        if errors:
+            first = errors[0]
+            field_path = "/".join(str(p) for p in first.absolute_path) or "(top level)"
+            raise ClaimError(f"{path.name}: field '{field_path}': {first.message}", path=path)
+        validated.stamp(schema_bytes, raw)
     if document["id"] != path.stem:
         raise ClaimError(
             f"{path.name}: field 'id' is '{document['id']}' but the file name says '{path.stem}'",
@@ -210,8 +224,8 @@ def _load_claims_cached(directory: Path, include_retired: bool) -> ClaimSet:
     schema = _schema(directory)
     claims = []
     for path in sorted(directory.glob("*.*.json")):
-        document = _read_json(path)
-        _validate(document, schema, path)
+        document, raw = _read_json_bytes(path)
+        _validate(document, schema, path, raw)
         if document["status"] == "retired" and not include_retired:
             continue
         claims.append(Claim(**document, path=str(path)))
