@@ -10,15 +10,14 @@ Everything runs on all episodes at once from the flat columns and ``offsets``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.blas_threads import one_blas_thread
 from calibra_engine.errors import OptionError, SchemaError
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.metrics.tree_search import _query, _space
 
 __all__ = [
     "FingerprintNeighbors",
@@ -236,79 +235,6 @@ def exact_twins(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.in
     confirmed = np.add.reduceat(mismatch.astype(np.int64), starts) == 0
     twin[candidates[~confirmed]] = -1  # a 64-bit hash collision: not a duplicate
     return twin
-
-
-def _principal_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
-    """Top right-singular vectors of ``sample`` (m, D) as columns (D, n_components)."""
-    with one_blas_thread():  # a small eigh: OpenBLAS threads only spin (0.9 s at 1M x 7-D)
-        return _top_directions(sample, n_components)
-
-
-def _top_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
-    if sample.shape[0] >= sample.shape[1]:
-        _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
-        return vectors[:, ::-1][:, :n_components]
-    values, vectors = np.linalg.eigh(sample @ sample.T)  # fewer rows: the Gram matrix
-    values, vectors = values[::-1][:n_components], vectors[:, ::-1][:, :n_components]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(values > 1e-12 * max(values[0], 1e-300), 1.0 / np.sqrt(values), 0.0)
-    return (sample.T @ vectors) * scale
-
-
-class _Space(NamedTuple):
-    rows: NDArray[np.int64]  # positions of the finite fingerprint rows
-    clean: NDArray[np.float64]  # those rows
-    reduced: NDArray[np.float64]  # their PCA projection
-    tree: Any  # scipy.spatial.cKDTree over ``reduced``
-
-
-def _space(points: NDArray[np.float64], n_components: int) -> _Space:
-    from scipy.spatial import cKDTree
-
-    finite = np.isfinite(points).all(axis=1)
-    rows = np.flatnonzero(finite)
-    clean = points if finite.all() else points[rows]  # no copy in the common case
-    mean = clean.mean(axis=0) if rows.size else np.zeros(clean.shape[1])
-    if clean.shape[1] > n_components and rows.size:
-        sample = clean[:: max(1, rows.size // 512)] - mean  # <= ~1024 rows estimate the axes
-        directions = _principal_directions(sample, n_components)
-        reduced = clean @ directions - mean @ directions
-    else:
-        reduced = clean - mean
-    return _Space(rows, clean, reduced, cKDTree(reduced) if rows.size >= 2 else None)
-
-
-def _query(
-    space: _Space, n_rows: int, *, n_neighbors: int, eps: float = 0.0, radius: float = np.inf
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Tree candidates in the reduced space, re-ranked by exact full-space distance."""
-    distance = np.full((n_rows, n_neighbors), np.nan)
-    position = np.full((n_rows, n_neighbors), -1, dtype=np.int64)
-    n_clean = space.rows.size
-    if space.tree is None or n_neighbors == 0:
-        return distance, position
-    n_query = min(n_neighbors + 1, n_clean)
-    _, found = space.tree.query(
-        space.reduced, k=n_query, eps=eps, distance_upper_bound=radius * (1 + 1e-9), workers=-1
-    )
-    found = found.reshape(n_clean, n_query)
-    missing = (found >= n_clean) | (found == np.arange(n_clean)[:, None])
-    found[missing] = 0
-    exact = np.full(found.shape, np.inf)
-    query_row, slot = np.nonzero(~missing)
-    chunk = max(1, (8 << 20) // space.clean.shape[1])  # ~64 MB of float64 per chunk
-    for start in range(0, query_row.size, chunk):  # loop over pair chunks, not episodes
-        part = slice(start, start + chunk)
-        gap = space.clean[found[query_row[part], slot[part]]] - space.clean[query_row[part]]
-        exact[query_row[part], slot[part]] = np.sqrt(np.einsum("ij,ij->i", gap, gap))
-    exact[exact > radius] = np.inf
-    order = np.argsort(exact, axis=1, kind="stable")[:, : min(n_neighbors, n_query)]
-    best = np.take_along_axis(exact, order, axis=1)
-    found_rows = space.rows[np.take_along_axis(found, order, axis=1)]
-    keep = order.shape[1]
-    distance[space.rows, :keep] = np.where(np.isfinite(best), best, np.nan)
-    position[space.rows, :keep] = np.where(np.isfinite(best), found_rows, -1)
-    return distance, position
 
 
 @dataclass(frozen=True)
