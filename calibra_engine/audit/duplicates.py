@@ -35,6 +35,7 @@ __all__ = [
     "DuplicateAssignment",
     "DuplicateLinks",
     "batch_links",
+    "connected_labels",
     "duplicate_links",
     "group_duplicates",
     "hash_twins",
@@ -126,7 +127,8 @@ def duplicate_links(
 def batch_links(batch: EpisodeBatch, scales: DatasetScales, claims: ClaimSet) -> DuplicateLinks:
     """:func:`duplicate_links` of a batch in memory (exact twins confirmed bit by bit)."""
     fingerprints = trajectory_fingerprint(batch, n_points=N_FINGERPRINT_POINTS, scales=scales)
-    return duplicate_links(exact_twins(batch), fingerprints, radius=near_radius(claims))
+    twins = exact_twins(batch, fingerprints=fingerprints)
+    return duplicate_links(twins, fingerprints, radius=near_radius(claims))
 
 
 def hash_twins(hashes: NDArray[np.uint64], lengths: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -196,13 +198,9 @@ def group_duplicates(
     -------
     DuplicateAssignment
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     n_episodes = badness.size
     a, b = links.pairs[:, 0], links.pairs[:, 1]
-    graph = coo_matrix((np.ones(a.size), (a, b)), shape=(n_episodes, n_episodes))
-    _, label = connected_components(graph, directed=False)
+    label = connected_labels(n_episodes, a, b)
     positions = np.arange(n_episodes)
     order = np.lexsort((positions, badness, label))
     is_first = np.ones(n_episodes, bool)
@@ -224,6 +222,41 @@ def group_duplicates(
             label, np.isfinite(link_distance), kept_of_label, group_distance, episode_index
         ),
     )
+
+
+def connected_labels(
+    n_nodes: int, first: NDArray[np.int64], second: NDArray[np.int64]
+) -> NDArray[np.int64]:
+    """Component label of every node of an undirected graph given by its edges.
+
+    Min-label propagation along the edges with pointer jumping (O(log n) rounds in
+    practice; each round is vectorized over all edges), in numpy alone: no scipy.sparse
+    import (~0.15 s) for what is usually a few hundred links.
+
+    Parameters
+    ----------
+    n_nodes : int
+    first, second : ndarray of shape (n_edges,), int64
+        Edge end points in ``[0, n_nodes)``.
+
+    Returns
+    -------
+    ndarray of shape (n_nodes,), int64
+        One member's position per component (the same for all its members).
+    """
+    label = np.arange(n_nodes, dtype=np.int64)
+    while first.size:  # rounds of propagation, not nodes
+        lowest = np.minimum(label[first], label[second])
+        joined = label.copy()
+        np.minimum.at(joined, first, lowest)
+        np.minimum.at(joined, second, lowest)
+        jumped = joined[joined]
+        while not np.array_equal(jumped, joined):  # pointer jumping to each root
+            joined, jumped = jumped, jumped[jumped]
+        if np.array_equal(joined, label):
+            break
+        label = joined
+    return label
 
 
 def _groups(

@@ -109,13 +109,20 @@ def _audit(args: argparse.Namespace) -> DiagnosticReport:
 
 
 def _warn_ratio_rule() -> None:
-    """A warning on stderr while the claims outnumber their profiled reference datasets."""
-    from calibra_engine.claims import load_claims
-    from calibra_engine.predict.certify import ratio_rule_problem
+    """A warning on stderr while the claims outnumber their profiled reference datasets.
 
-    problem = ratio_rule_problem(load_claims())
-    if problem:
-        sys.stderr.write(f"calibra: warning: {problem}\n")
+    The rule of :func:`calibra_engine.predict.certify.ratio_rule_problem`, checked here
+    without importing ``calibra_engine.predict`` (its package imports the whole predictor:
+    ~0.1-0.3 s of every audit).
+    """
+    from calibra_engine.claims import load_claims, load_profiles
+    from calibra_engine.claims.evidence import check_ratio_rule
+    from calibra_engine.errors import ClaimError
+
+    try:
+        check_ratio_rule(load_claims(), load_profiles())
+    except ClaimError as err:
+        sys.stderr.write(f"calibra: warning: {err}\n")
 
 
 def run(args: argparse.Namespace) -> int:

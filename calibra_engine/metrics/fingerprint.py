@@ -2,8 +2,8 @@
 
 A *trajectory fingerprint* resamples every episode at the same number of evenly spaced
 positions, so episodes of any length become points in one feature space (near-duplicate
-search, novelty, coreset features); :func:`fingerprint_neighbors` finds close points with
-a k-d tree, never an N×N matrix. A *content hash* identifies bit-identical episodes.
+search, novelty, coreset features); :func:`fingerprint_neighbors` finds close points
+(exactly in numpy up to 8,192 rows, with a k-d tree above), never an N×N matrix. A *content hash* identifies bit-identical episodes.
 Everything runs on all episodes at once from the flat columns and ``offsets``.
 """
 
@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import OptionError, SchemaError
+from calibra_engine.metrics.exact_neighbors import EXACT_MAX_ROWS, exact_neighbors
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 from calibra_engine.metrics.tree_search import _query, _space
 
@@ -197,34 +198,69 @@ def content_hash(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.u
     return _mix64(per_episode ^ batch.lengths.astype(np.uint64))
 
 
-def exact_twins(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.int64]:
+def exact_twins(
+    batch: EpisodeBatch,
+    *,
+    column: str = "action",
+    fingerprints: NDArray[np.float64] | None = None,
+) -> NDArray[np.int64]:
     """Earliest bit-identical episode before each episode, or -1.
 
     Episodes with equal :func:`content_hash` and length are grouped, and every later
     member is compared element by element with the group's first episode (one gather,
     no per-episode loop); a 64-bit hash collision therefore never reports a duplicate.
+    Given the episodes' :func:`trajectory_fingerprint` rows (equal for bit-identical
+    episodes), a hash of those rows groups them first (~10x cheaper: 32 samples instead of
+    every step); the episodes of a group that then holds episodes that differ (equal
+    samples, different steps between them) are grouped again by the content hash.
 
     Parameters
     ----------
     batch : EpisodeBatch
     column : str, default="action"
+    fingerprints : ndarray of shape (n_episodes, n_features) or None, default=None
+        :func:`trajectory_fingerprint` of ``column`` (any origin and scale).
 
     Returns
     -------
     ndarray of shape (n_episodes,), int64
         Episode position of the earliest identical episode; -1 for the first of a group.
     """
-    hashes = content_hash(batch, column=column)
+    if fingerprints is None:
+        return _twins_of_key(batch, content_hash(batch, column=column), column)[0]
+    twin, unresolved = _twins_of_key(batch, _row_hash(fingerprints), column)
+    if unresolved.size:  # twins share a fingerprint: these groups are settled alone
+        some = batch.select(unresolved)
+        within = _twins_of_key(some, content_hash(some, column=column), column)[0]
+        twin[unresolved] = np.where(within >= 0, unresolved[within], -1)
+    return twin
+
+
+def _row_hash(rows: NDArray[np.float64]) -> NDArray[np.uint64]:
+    """64-bit hash of each row's float64 bits (``-0.0`` as ``0.0``), shape (n_rows,)."""
+    bits = (np.ascontiguousarray(rows, dtype=np.float64) + 0.0).view(np.uint64)
+    slot = np.arange(bits.shape[1], dtype=np.uint64) + np.uint64(_GOLDEN)
+    return _mix64(_mix64(bits ^ _mix64(slot)[None, :]).sum(axis=1, dtype=np.uint64))
+
+
+def _twins_of_key(
+    batch: EpisodeBatch, keys: NDArray[np.uint64], column: str
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Twins among episodes of equal key and length; members of groups where one failed.
+
+    The second array (ascending positions) lists every member of each group in which some
+    episode differs from the group's first: with a content hash, a 64-bit collision.
+    """
     positions = np.arange(batch.n_episodes)
-    order = np.lexsort((positions, batch.lengths, hashes))
+    order = np.lexsort((positions, batch.lengths, keys))
     key_changes = np.ones(order.size, dtype=bool)
-    key_changes[1:] = (np.diff(hashes[order]) != 0) | (np.diff(batch.lengths[order]) != 0)
+    key_changes[1:] = (np.diff(keys[order]) != 0) | (np.diff(batch.lengths[order]) != 0)
     first = order[np.flatnonzero(key_changes)[np.cumsum(key_changes) - 1]]
     twin = np.full(batch.n_episodes, -1, dtype=np.int64)
     twin[order] = np.where(first != order, first, -1)
     candidates = np.flatnonzero(twin >= 0)
     if candidates.size == 0:
-        return twin
+        return twin, candidates
     bits = (column_values(batch, column) + np.float32(0)).view(np.uint32)  # -0.0 == 0.0
     lengths = batch.lengths[candidates]
     within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
@@ -233,8 +269,11 @@ def exact_twins(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.in
     mismatch = (bits[rows] != bits[twin_rows]).any(axis=1)
     starts = np.cumsum(lengths) - lengths
     confirmed = np.add.reduceat(mismatch.astype(np.int64), starts) == 0
+    failed_first = np.unique(twin[candidates[~confirmed]])
     twin[candidates[~confirmed]] = -1  # a 64-bit hash collision: not a duplicate
-    return twin
+    group_first = np.empty(batch.n_episodes, dtype=np.int64)
+    group_first[order] = first
+    return twin, np.flatnonzero(np.isin(group_first, failed_first))
 
 
 @dataclass(frozen=True)
@@ -272,18 +311,23 @@ def fingerprint_neighbors(
 ) -> FingerprintNeighbors:
     """Nearest other row, and all rows within ``radius``, without an N×N distance matrix.
 
-    Rows are projected onto their top ``n_components`` principal directions (estimated on
-    at most ~1024 rows) and indexed by a ``scipy.spatial.cKDTree`` there; k-d trees slow
-    down sharply past ~8 dimensions. Candidates from the tree are re-ranked by their
-    exact distance in the full space.
+    Up to :data:`~calibra_engine.metrics.exact_neighbors.EXACT_MAX_ROWS` finite rows
+    (8,192) the search is **exact** and runs in numpy alone
+    (:func:`~calibra_engine.metrics.exact_neighbors.exact_neighbors`: lower bounds from a
+    32-D orthonormal projection, full distances only for the pairs they do not rule out).
+    Above, rows are projected onto their top ``n_components`` principal directions
+    (estimated on at most ~1024 rows) and indexed by a ``scipy.spatial.cKDTree`` there;
+    k-d trees slow down sharply past ~8 dimensions. Candidates from the tree are re-ranked
+    by their exact distance in the full space.
 
-    - *Nearest* (approximate): ``n_candidates`` ``(1 + eps)``-approximate neighbours in
-      the projection; the best in the full space wins. The distance is a true distance to
-      a real row, never below the true nearest distance, and can exceed it when the true
-      neighbour is not proposed (high-dimensional fingerprints of unrelated episodes).
-    - *Within radius* (exact up to the cap): a projection never lengthens a distance, so a
-      radius-bounded query in the projection returns every row that can lie within
-      ``radius``; bounded queries stay fast because the radius prunes the tree.
+    - *Nearest*: exact up to 8,192 rows (lowest row on a tie). Above, ``n_candidates``
+      ``(1 + eps)``-approximate neighbours in the projection, the best in the full space
+      winning: a true distance to a real row, never below the true nearest distance, and
+      above it when the true neighbour is not proposed (high-dimensional fingerprints of
+      unrelated episodes).
+    - *Within radius* (exact up to the cap; nearest first): a projection never lengthens a
+      distance, so a radius-bounded query in the projection returns every row that can lie
+      within ``radius``. Above 8,192 rows, the cap keeps the rows nearest in the projection.
 
     Parameters
     ----------
@@ -294,15 +338,19 @@ def fingerprint_neighbors(
     max_neighbors : int, default=8
         Cap on the rows returned within ``radius``.
     n_candidates : int, default=8
+        Tree search only (above 8,192 rows), as ``n_components`` and ``eps``.
     n_components : int, default=8
     eps : float, default=1.0
-        Approximation factor of the nearest search (scipy ``query(eps=...)``).
+        Approximation factor of the tree's nearest search (scipy ``query(eps=...)``).
 
     Returns
     -------
     FingerprintNeighbors
     """
     points = np.asarray(fingerprints, dtype=np.float64)
+    finite = np.isfinite(points).all(axis=1)
+    if np.count_nonzero(finite) <= EXACT_MAX_ROWS:
+        return _exact(points, finite, radius=radius, max_neighbors=max_neighbors)
     space = _space(points, n_components)
     nearest_distance, nearest_position = _query(
         space, points.shape[0], n_neighbors=n_candidates, eps=eps
@@ -318,3 +366,30 @@ def fingerprint_neighbors(
     return FingerprintNeighbors(
         nearest_distance[:, 0], nearest_position[:, 0], within_distance, within_position
     )
+
+
+def _exact(
+    points: NDArray[np.float64],
+    finite: NDArray[np.bool_],
+    *,
+    radius: float | None,
+    max_neighbors: int,
+) -> FingerprintNeighbors:
+    """:func:`fingerprint_neighbors` by :func:`exact_neighbors` over the finite rows."""
+    rows = np.flatnonzero(finite)
+    clean = points if rows.size == points.shape[0] else points[rows]
+    n_within = 0 if radius is None or not radius > 0 else max_neighbors
+    nearest, nearest_at, within, within_at = exact_neighbors(
+        clean, radius=0.0 if radius is None else radius, n_within=n_within
+    )
+    out = FingerprintNeighbors(
+        np.full(points.shape[0], np.nan),
+        np.full(points.shape[0], -1, dtype=np.int64),
+        np.full((points.shape[0], 0 if radius is None else max_neighbors), np.nan),
+        np.full((points.shape[0], 0 if radius is None else max_neighbors), -1, dtype=np.int64),
+    )
+    out.nearest_distance[rows] = nearest
+    out.nearest_position[rows] = np.where(nearest_at >= 0, rows[nearest_at], -1)
+    out.within_distance[rows, :n_within] = within
+    out.within_position[rows, :n_within] = np.where(within_at >= 0, rows[within_at], -1)
+    return out

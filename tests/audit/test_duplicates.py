@@ -6,9 +6,16 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
 
 from calibra_engine.audit import audit_batch
-from calibra_engine.audit.duplicates import DuplicateLinks, group_duplicates, near_radius
+from calibra_engine.audit.duplicates import (
+    DuplicateLinks,
+    connected_labels,
+    group_duplicates,
+    near_radius,
+)
 from calibra_engine.claims import load_claims
 from calibra_engine.formats.detect import load_dataset
 
@@ -99,3 +106,17 @@ def test_the_markdown_report_names_the_groups():
     text = report.to_markdown()
     assert "- duplicate group: keep 3, drop 37 (distance 0.005)" in text
     assert "- duplicate group: keep 10, drop 41 (distance 0.000)" in text
+
+
+@given(st.integers(1, 40), st.lists(st.tuples(st.integers(0, 39), st.integers(0, 39))))
+def test_connected_labels_partition_like_scipy(n_nodes, edges):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pairs = np.array([(a % n_nodes, b % n_nodes) for a, b in edges], np.int64).reshape(-1, 2)
+    label = connected_labels(n_nodes, pairs[:, 0], pairs[:, 1])
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), (n_nodes, n_nodes))
+    _, expected = connected_components(graph, directed=False)
+    same = label[:, None] == label[None, :]
+    np.testing.assert_array_equal(same, expected[:, None] == expected[None, :])
+    assert (label[label] == label).all()  # each label is a member of its component

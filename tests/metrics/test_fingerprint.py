@@ -183,3 +183,74 @@ def test_radius_search_finds_every_pair_in_radius():
     assert found == expected
     assert sum(len(s) for s in found) == 100  # each twin pair counted from both sides
     assert np.nanmax(distance) <= 0.5
+
+
+def test_exact_twins_from_fingerprints_regroup_equal_samples_by_content():
+    # Episodes 1 and 3 differ only at step 1, which no 2-point fingerprint samples: their
+    # fingerprints (and row hashes) are equal, so the content hash must settle that group.
+    base = np.arange(12.0).reshape(4, 3)
+    between = base.copy()
+    between[1] += 5.0
+    signed = base.copy()
+    signed[0, 0] = -0.0  # -0.0 counts as 0.0
+    batch = batch_from_episodes([base, between, base * 2, base, between, signed])
+    fingerprints = trajectory_fingerprint(batch, n_points=2, scales=_unit_scales(3))
+    assert np.array_equal(fingerprints[0], fingerprints[1])
+    expected = [-1, -1, -1, 0, 1, 0]
+    np.testing.assert_array_equal(exact_twins(batch), expected)
+    np.testing.assert_array_equal(exact_twins(batch, fingerprints=fingerprints), expected)
+
+
+@given(
+    episode_batches(max_episodes=10, max_length=6, non_finite=True),
+    st.randoms(use_true_random=False),
+)
+def test_exact_twins_from_fingerprints_match_the_content_hash(batch, random):
+    copies = [random.randrange(batch.n_episodes) for _ in range(4)]
+    batch = batch.select(np.r_[np.arange(batch.n_episodes), copies])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        fingerprints = trajectory_fingerprint(batch, n_points=3)
+    np.testing.assert_array_equal(exact_twins(batch, fingerprints=fingerprints), exact_twins(batch))
+
+
+@given(
+    st.integers(2, 60),
+    st.integers(1, 40),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([0.0, 0.5, 3.0]),
+)
+def test_exact_search_matches_brute_force(n_rows, n_features, seed, radius):
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(n_rows, n_features))
+    copies = rng.integers(0, n_rows, size=n_rows // 3)
+    points[: copies.size] = points[copies] + rng.normal(scale=0.05, size=(copies.size, 1))
+    points[n_rows // 2] = points[0]  # an exact twin: a distance-0 tie
+    found = fingerprint_neighbors(points, radius=radius, max_neighbors=3)
+    gaps = _brute_nearest(points)
+    np.testing.assert_allclose(found.nearest_distance, gaps.min(axis=1), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        gaps[np.arange(n_rows), found.nearest_position], found.nearest_distance, atol=1e-12
+    )
+    for row in range(n_rows):
+        distance, position = found.within_distance[row], found.within_position[row]
+        inside = np.flatnonzero(gaps[row] <= radius) if radius > 0 else np.array([], int)
+        taken = position[position >= 0]
+        assert taken.size == min(3, inside.size)
+        assert set(taken) <= set(inside)
+        np.testing.assert_allclose(distance[: taken.size], np.sort(gaps[row, inside])[: taken.size])
+
+
+def test_exact_search_projects_many_rows_and_the_tree_agrees_within_the_radius(monkeypatch):
+    import calibra_engine.metrics.fingerprint as fingerprint_module
+
+    rng = np.random.default_rng(4)
+    points = np.cumsum(rng.normal(size=(900, 64)), axis=1)  # > 512 rows: the projection
+    points[600:] = points[:300] + rng.normal(scale=0.3, size=(300, 64))
+    exact = fingerprint_neighbors(points, radius=3.0, max_neighbors=2)
+    gaps = _brute_nearest(points)
+    np.testing.assert_allclose(exact.nearest_distance, gaps.min(axis=1), rtol=1e-12)
+    monkeypatch.setattr(fingerprint_module, "EXACT_MAX_ROWS", 0)  # force the k-d tree
+    tree = fingerprint_neighbors(points, radius=3.0, max_neighbors=2)
+    assert (tree.nearest_distance >= exact.nearest_distance - 1e-12).all()
+    assert (np.isfinite(tree.within_distance) == np.isfinite(exact.within_distance)).all()
