@@ -49,6 +49,19 @@ def test_json_markdown_and_csv_outputs(tmp_path, capsys):
     assert rows[26].split(",")[:3] == ["25", str(report["episodes"][25]["length"]), "FAIL"]
 
 
+def test_json_out_and_stdout_are_one_document_with_one_line_per_episode(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["audit", str(DEMO), "--json", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert capsys.readouterr().out == text
+    report = json.loads(text)
+    lines = text.splitlines()
+    start = lines.index('  "episodes": [')
+    assert [json.loads(line.rstrip(",")) for line in lines[start + 1 : -2]] == report["episodes"]
+    assert lines[-2:] == ["  ]", "}"]
+    assert lines[1] == '  "schema_version": "1.0",'  # the head stays indented
+
+
 def test_audit_never_modifies_the_input(tmp_path):
     before = tree_digest(DEMO)
     assert main(["audit", str(DEMO), "--out", str(tmp_path / "r.json")]) == 0
@@ -131,3 +144,17 @@ def test_clock_going_backwards_is_a_fail_finding_not_a_load_error(tmp_path, caps
     assert episode["verdict"] == "FAIL"
     assert flag["claim"] == "check.non_monotonic_timestamps"
     assert flag["frames"] == [[39, 41]]
+
+
+@pytest.mark.parametrize("n_episodes", [0, 1, 3])
+@pytest.mark.parametrize("indent", [None, 2, 4])
+def test_report_json_is_its_dict(n_episodes, indent):
+    from calibra_engine.reports import DiagnosticReport
+    from calibra_engine.reports.report import EpisodeResult
+
+    episodes = [EpisodeResult(i, 10 + i, "PASS", ()) for i in range(n_episodes)]
+    report = DiagnosticReport(dataset={"path": 'a "b"\n'}, metrics={}, episodes=episodes)
+    text = report.to_json(indent=indent)
+    assert json.loads(text) == report.to_dict()
+    per_line = [line for line in text.splitlines() if '"episode_index"' in line]
+    assert len(per_line) == (min(n_episodes, 1) if indent is None else n_episodes)

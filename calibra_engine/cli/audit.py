@@ -133,14 +133,15 @@ def run(args: argparse.Namespace) -> int:
         raise OptionError(f"--n-resamples must be at least 10; got {args.n_resamples}")
     _warn_ratio_rule()
     report = _audit(args)
+    text = report.to_json() + "\n" if args.out or args.json else ""
     if args.out:
-        write_text_atomic(args.out, report.to_json() + "\n")
+        write_text_atomic(args.out, text)
     if args.markdown:
         write_text_atomic(args.markdown, report.to_markdown(n_worst=args.worst))
     if args.episodes_csv:
         write_text_atomic(args.episodes_csv, report.episodes_csv())
     if args.json:
-        sys.stdout.write(report.to_json() + "\n")
+        sys.stdout.write(text)
     else:
         from calibra_engine.cli.render import print_audit
 

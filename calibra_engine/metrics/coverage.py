@@ -18,6 +18,7 @@ from calibra_engine.errors import OptionError
 from calibra_engine.metrics.fingerprint import column_range, column_values, fingerprint_neighbors
 from calibra_engine.metrics.principal import top_components
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.metrics.tail_quantiles import selected_percentiles
 from calibra_engine.stats import BootstrapCI, bootstrap_statistic_ci
 
 __all__ = [
@@ -84,6 +85,8 @@ class EntropyCI:
 def _percentile_range(values: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     finite = np.isfinite(values)
     if finite.all() and values.shape[0]:
+        if values.shape[0] >= _FEW_STEPS * values.shape[1]:  # long columns: select the tails
+            return selected_percentiles(values, _PERCENTILES)
         rows = np.ascontiguousarray(values.T)  # (d, n): each dim's partition is one memory run
         low, high = np.percentile(rows, _PERCENTILES, axis=1)
         return low.astype(np.float64), high.astype(np.float64)
@@ -125,7 +128,10 @@ def histogram_counts(
     counts = np.empty((n_episodes, n_dims, n_bins), dtype=np.int32)
     # many steps: one dimension per pass is fastest; few steps: a block of dimensions per pass
     n_steps = max(values.shape[0], 1)
-    block = 1 if n_steps >= _FEW_STEPS else max(1, _BLOCK_ENTRIES // n_steps)
+    if n_steps >= _FEW_STEPS:
+        _count_by_dimension(values, episode * n_bins, low, high, counts)
+        return counts
+    block = max(1, _BLOCK_ENTRIES // n_steps)
     for first in range(0, n_dims, block):  # loop over blocks of dimensions; steps vectorized
         dims = slice(first, min(first + block, n_dims))
         x = values[:, dims].astype(np.float64)
@@ -151,6 +157,35 @@ def histogram_counts(
         flat = np.bincount(kept.reshape(-1), minlength=n_episodes * n_block * n_bins)
         counts[:, dims, :] = flat.reshape(n_episodes, n_block, n_bins)
     return counts
+
+
+def _count_by_dimension(values, episode_bins, low, high, counts) -> None:
+    """:func:`histogram_counts` one dimension at a time into ``counts``, in one buffer.
+
+    The same float64 operations as the block path ((x - low) / width * n_bins, clipped,
+    truncated), with the float32 → float64 conversion fused into the subtraction.
+    """
+    n_episodes, _, n_bins = counts.shape
+    x = np.empty(values.shape[0])
+    all_finite = bool(np.isfinite(values).all())
+    for dim in range(values.shape[1]):  # loop over dimensions only; steps vectorized
+        width = high[dim] - low[dim]
+        finite = None if all_finite else np.isfinite(values[:, dim])
+        finite = None if finite is None or finite.all() else finite
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            np.subtract(values[:, dim], low[dim], out=x)
+            x /= width
+            x *= n_bins
+        if not width > 0:
+            x[:] = 0.0
+        if finite is not None:
+            x[~finite] = 0.0
+        bins = np.clip(x, 0, n_bins - 1, out=x).astype(np.int64)
+        bins += episode_bins
+        kept = bins if finite is None else bins[finite]
+        counts[:, dim, :] = np.bincount(kept, minlength=n_episodes * n_bins).reshape(
+            n_episodes, n_bins
+        )
 
 
 def marginal_histograms(

@@ -57,7 +57,7 @@ def _chunks(values: NDArray, scale: NDArray[np.float64]):
     step = max(1, _CHUNK_ENTRIES // max(values.shape[1], 1))
     for start in range(0, values.shape[0], step):
         chunk = values[start : start + step].astype(np.float64)
-        finite = np.isfinite(chunk).all(axis=1)
+        finite = np.isfinite(chunk @ np.ones(chunk.shape[1]))  # a row sum: NaN/inf propagate
         chunk = chunk if finite.all() else chunk[finite]
         chunk /= scale
         yield chunk
@@ -71,12 +71,32 @@ def _mean(values: NDArray, scale: NDArray[np.float64]) -> tuple[NDArray[np.float
     return total / max(n_rows, 1), n_rows
 
 
-def _covariance_components(values, scale, mean, n_rows, n_keep):
-    covariance = np.zeros((values.shape[1], values.shape[1]))
+def _one_pass_moments(values, scale):
+    """Mean, scatter matrix Σ(x - mean)(x - mean)ᵀ and count of the finite scaled rows.
+
+    One pass: sums about a shift (the first chunk's mean, close to the mean, so the
+    correction n·δδᵀ loses no precision), instead of a pass for the mean and one for the
+    scatter; (0, 0, 0) for no finite row.
+    """
+    n_dims = values.shape[1]
+    shift, total, scatter, n_rows = None, np.zeros(n_dims), np.zeros((n_dims, n_dims)), 0
     for chunk in _chunks(values, scale):
-        chunk -= mean
-        covariance += chunk.T @ chunk
-    covariance /= n_rows - 1
+        if not chunk.shape[0]:
+            continue
+        shift = chunk.mean(axis=0) if shift is None else shift
+        chunk -= shift
+        total += chunk.sum(axis=0)
+        scatter += chunk.T @ chunk
+        n_rows += chunk.shape[0]
+    if not n_rows:
+        return np.zeros(n_dims), scatter, 0
+    offset = total / n_rows
+    scatter -= n_rows * np.outer(offset, offset)
+    return shift + offset, scatter, n_rows
+
+
+def _covariance_components(scatter, n_rows, n_keep):
+    covariance = scatter / (n_rows - 1)
     vectors, variances, _ = np.linalg.svd(covariance)  # PSD: singular = eigen, descending
     return variances[:n_keep], vectors[:, :n_keep], float(variances.sum())
 
@@ -159,14 +179,20 @@ def top_components(
 
 
 def _top_components(values, scale, n_components, rng) -> PrincipalComponents | None:
+    n_dims = values.shape[1]
+    if n_dims <= MAX_COVARIANCE_DIMS and n_dims <= values.shape[0]:
+        mean, scatter, n_rows = _one_pass_moments(values, scale)
+        if n_rows < 2:
+            return None
+        n_keep = min(n_components, n_dims, n_rows)
+        if n_dims <= n_rows:
+            variances, directions, total = _covariance_components(scatter, n_rows, n_keep)
+            return PrincipalComponents(variances, directions, total, mean, n_rows)
     mean, n_rows = _mean(values, scale)
     if n_rows < 2:
         return None
-    n_dims = values.shape[1]
     n_keep = min(n_components, n_dims, n_rows)
-    if n_dims <= MAX_COVARIANCE_DIMS and n_dims <= n_rows:
-        found = _covariance_components(values, scale, mean, n_rows, n_keep)
-    elif n_rows <= MAX_COVARIANCE_DIMS:
+    if n_rows <= MAX_COVARIANCE_DIMS:
         found = _gram_components(values, scale, mean, n_rows, n_keep)
     else:
         found = _randomized_components(

@@ -207,8 +207,25 @@ class DiagnosticReport:
         }
 
     def to_json(self, *, indent: int | None = 2) -> str:
-        """JSON text of :meth:`to_dict`."""
-        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+        """JSON text of :meth:`to_dict`: indented, each episode on one line.
+
+        The head (dataset, summary, metrics, groups) is indented by ``indent``; each entry of
+        ``episodes`` is one compact line (``", "``, ``": "`` separators), so the C encoder
+        writes them (``json`` falls back to pure Python whenever it indents: 1 s for 100,000
+        episodes) and a diff of two reports shows one line per changed episode.
+        ``indent=None``: everything on one line.
+        """
+        document = self.to_dict()
+        if indent is None:
+            return json.dumps(document, allow_nan=False)
+        episodes = document.pop("episodes")  # the last key
+        head = json.dumps(document, indent=indent, allow_nan=False)
+        pad = " " * indent
+        if not episodes:
+            return f'{head[:-2]},\n{pad}"episodes": []\n}}'
+        encode = json.JSONEncoder(allow_nan=False).encode
+        rows = f",\n{pad}{pad}".join(encode(episode) for episode in episodes)
+        return f'{head[:-2]},\n{pad}"episodes": [\n{pad}{pad}{rows}\n{pad}]\n}}'
 
     def episodes_csv(self) -> str:
         """One row per episode: index, length, verdict, flag kinds, then every per-episode metric."""

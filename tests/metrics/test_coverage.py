@@ -199,3 +199,50 @@ def test_histogram_counts_match_a_reference_loop(n_steps, n_dims):
             bins = np.clip(bins, 0, 7).astype(int)
             expected[episode, dim] = np.bincount(bins, minlength=8)
     np.testing.assert_array_equal(counts, expected)
+
+
+@given(
+    st.integers(1, 30_000),
+    st.integers(1, 3),
+    st.sampled_from(["normal", "few levels", "sorted", "reversed"]),
+    st.integers(0, 2**32 - 1),
+)
+def test_tail_percentiles_equal_numpy_bit_for_bit(n_rows, n_dims, kind, seed):
+    from calibra_engine.metrics.tail_quantiles import selected_percentiles
+
+    rng = np.random.default_rng(seed)
+    values = rng.standard_normal((n_rows, n_dims)).astype(np.float32)
+    if kind == "few levels":
+        values = np.round(values * 2)
+    elif kind != "normal":
+        values = np.sort(values, axis=0)[:: 1 if kind == "sorted" else -1]
+    q = (0.5, 99.5, 0.0, 100.0, 5.0)
+    found = selected_percentiles(values, q)
+    expected = np.percentile(values, q, axis=0).astype(np.float64)
+    for got, want in zip(found, expected, strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
+@given(
+    st.lists(st.integers(1, 40), min_size=1, max_size=60),
+    st.integers(1, 3),
+    st.booleans(),
+    st.integers(0, 2**32 - 1),
+)
+def test_counts_one_dimension_at_a_time_equal_the_block_path(lengths, n_dims, holes, seed):
+    import calibra_engine.metrics.coverage as coverage_module
+
+    rng = np.random.default_rng(seed)
+    offsets = np.r_[0, np.cumsum(lengths)]
+    values = (3 * rng.standard_normal((offsets[-1], n_dims))).astype(np.float32)
+    values[:, 0] = 1.5 if holes else values[:, 0]  # a constant dimension
+    if holes:
+        values[rng.random(values.shape) < 0.05] = rng.choice([np.nan, np.inf, -np.inf])
+    low, high = np.full(n_dims, -2.0), np.full(n_dims, 2.0)
+    low[0] = high[0] = 1.5 if holes else low[0]
+    blocks = histogram_counts(values, offsets, low, high)  # few steps: the block path
+    by_dimension = np.empty_like(blocks)
+    coverage_module._count_by_dimension(
+        values, np.repeat(np.arange(len(lengths)), lengths) * 32, low, high, by_dimension
+    )
+    np.testing.assert_array_equal(by_dimension, blocks)
