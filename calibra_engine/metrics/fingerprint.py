@@ -18,7 +18,7 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import OptionError, SchemaError
 from calibra_engine.metrics.exact_neighbors import EXACT_MAX_ROWS, exact_neighbors
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
-from calibra_engine.metrics.tree_search import _query, _space
+from calibra_engine.metrics.tree_search import _nearest, _query, _space
 
 __all__ = [
     "FingerprintNeighbors",
@@ -352,19 +352,19 @@ def fingerprint_neighbors(
     if np.count_nonzero(finite) <= EXACT_MAX_ROWS:
         return _exact(points, finite, radius=radius, max_neighbors=max_neighbors)
     space = _space(points, n_components)
-    nearest_distance, nearest_position = _query(
-        space, points.shape[0], n_neighbors=n_candidates, eps=eps
+    nearest_distance, nearest_position = _nearest(
+        space, points.shape[0], n_candidates=n_candidates, eps=eps
     )
     n_within = 0 if radius is None else max_neighbors
     within_distance, within_position = _query(
         space, points.shape[0], n_neighbors=n_within, radius=np.inf if radius is None else radius
     )
     if n_within:  # the exact radius search can beat the approximate nearest
-        closer = within_distance[:, 0] < nearest_distance[:, 0]
-        nearest_distance[closer, 0] = within_distance[closer, 0]
-        nearest_position[closer, 0] = within_position[closer, 0]
+        closer = within_distance[:, 0] < nearest_distance
+        nearest_distance[closer] = within_distance[closer, 0]
+        nearest_position[closer] = within_position[closer, 0]
     return FingerprintNeighbors(
-        nearest_distance[:, 0], nearest_position[:, 0], within_distance, within_position
+        nearest_distance, nearest_position, within_distance, within_position
     )
 
 

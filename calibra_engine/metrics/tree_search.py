@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.blas_threads import one_blas_thread
+from calibra_engine.metrics.exact_neighbors import pair_distances
 
 
 def _principal_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
@@ -35,6 +36,7 @@ class _Space(NamedTuple):
     clean: NDArray[np.float64]  # those rows
     reduced: NDArray[np.float64]  # their PCA projection
     tree: Any  # scipy.spatial.cKDTree over ``reduced``
+    stretch: float = 1.0  # bound on |projected gap| / |gap| (1 + rounding of the directions)
 
 
 def _space(points: NDArray[np.float64], n_components: int) -> _Space:
@@ -48,9 +50,51 @@ def _space(points: NDArray[np.float64], n_components: int) -> _Space:
         sample = clean[:: max(1, rows.size // 512)] - mean  # <= ~1024 rows estimate the axes
         directions = _principal_directions(sample, n_components)
         reduced = clean @ directions - mean @ directions
+        off = directions.T @ directions - np.eye(directions.shape[1])
+        stretch = float(np.sqrt(1.0 + np.sqrt(np.square(off).sum())))  # σ_max² ≤ 1 + ‖off‖_F
     else:
-        reduced = clean - mean
-    return _Space(rows, clean, reduced, cKDTree(reduced) if rows.size >= 2 else None)
+        reduced, stretch = clean - mean, 1.0
+    tree = cKDTree(reduced) if rows.size >= 2 else None
+    return _Space(rows, clean, reduced, tree, stretch)
+
+
+def _nearest(
+    space: _Space, n_rows: int, *, n_candidates: int, eps: float
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Column 0 of :func:`_query` (``radius`` inf), measuring only candidates that can win.
+
+    The tree's projected distance of a candidate is a lower bound of its full distance
+    (divided by ``space.stretch``, less a rounding margin); candidates are visited in the
+    tree's order and one whose bound exceeds the best full distance so far is skipped, as
+    it could neither beat nor tie-break it: the same winner and distance as ranking all
+    ``n_candidates`` (the first of equal distances), for a fraction of the row gathers.
+    """
+    distance = np.full(n_rows, np.nan)
+    position = np.full(n_rows, -1, dtype=np.int64)
+    n_clean = space.rows.size
+    if space.tree is None or n_candidates == 0:
+        return distance, position
+    n_query = min(n_candidates + 1, n_clean)
+    projected, found = space.tree.query(
+        space.reduced, k=n_query, eps=eps, distance_upper_bound=np.inf, workers=-1
+    )
+    found = found.reshape(n_clean, n_query)
+    missing = (found >= n_clean) | (found == np.arange(n_clean)[:, None])
+    norms = np.sqrt(np.einsum("ij,ij->i", space.reduced, space.reduced))
+    margin = 1e-9 * (float(norms.max()) + 1.0)  # rounding of the projected coordinates
+    bound = projected.reshape(n_clean, n_query) / (space.stretch * (1 + 1e-9)) - margin
+    best = np.full(n_clean, np.inf)
+    best_at = np.zeros(n_clean, dtype=np.int64)
+    for column in range(n_query):  # loop over candidate ranks (<= 9), not rows
+        rows = np.flatnonzero(~missing[:, column] & (bound[:, column] <= best))
+        full = pair_distances(space.clean, rows, found[rows, column])
+        better = full < best[rows]  # strictly: on a tie the earlier candidate stays
+        best[rows[better]] = full[better]
+        best_at[rows[better]] = found[rows[better], column]
+    finite = np.isfinite(best)
+    distance[space.rows] = np.where(finite, best, np.nan)
+    position[space.rows] = np.where(finite, space.rows[best_at], -1)
+    return distance, position
 
 
 def _query(
