@@ -18,7 +18,7 @@ from calibra_engine.errors import OptionError
 from calibra_engine.metrics.fingerprint import column_range, column_values, fingerprint_neighbors
 from calibra_engine.metrics.principal import top_components
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
-from calibra_engine.metrics.tail_quantiles import selected_percentiles
+from calibra_engine.metrics.tail_quantiles import columns, selected_percentiles
 from calibra_engine.stats import BootstrapCI, bootstrap_statistic_ci
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
 _PERCENTILES = (0.5, 99.5)
 _BLOCK_ENTRIES = 1 << 21  # steps × dimensions binned per pass (~16 MB per float64 temporary)
 _FEW_STEPS = 4096  # below this, per-dimension call overhead beats the per-step work
+_LONG_COLUMN = 16_384  # from here a column's percentiles come from its tails alone
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ class EntropyCI:
 def _percentile_range(values: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     finite = np.isfinite(values)
     if finite.all() and values.shape[0]:
-        if values.shape[0] >= _FEW_STEPS * values.shape[1]:  # long columns: select the tails
+        if values.shape[0] >= _LONG_COLUMN:  # long columns: select the tails
             return selected_percentiles(values, _PERCENTILES)
         rows = np.ascontiguousarray(values.T)  # (d, n): each dim's partition is one memory run
         low, high = np.percentile(rows, _PERCENTILES, axis=1)
@@ -168,12 +169,12 @@ def _count_by_dimension(values, episode_bins, low, high, counts) -> None:
     n_episodes, _, n_bins = counts.shape
     x = np.empty(values.shape[0])
     all_finite = bool(np.isfinite(values).all())
-    for dim in range(values.shape[1]):  # loop over dimensions only; steps vectorized
+    for dim, column in columns(values):  # loop over dimensions only; steps vectorized
         width = high[dim] - low[dim]
-        finite = None if all_finite else np.isfinite(values[:, dim])
+        finite = None if all_finite else np.isfinite(column)
         finite = None if finite is None or finite.all() else finite
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            np.subtract(values[:, dim], low[dim], out=x)
+            np.subtract(column, low[dim], out=x)
             x /= width
             x *= n_bins
         if not width > 0:

@@ -18,6 +18,7 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import OptionError, SchemaError
 from calibra_engine.metrics.exact_neighbors import EXACT_MAX_ROWS, exact_neighbors
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.metrics.tail_quantiles import selected_median
 from calibra_engine.metrics.tree_search import _nearest, _query, _space
 
 __all__ = [
@@ -31,6 +32,7 @@ __all__ = [
 ]
 
 _GOLDEN = 0x9E3779B97F4A7C15  # SplitMix64 increment
+_LONG_COLUMN = 16_384  # from here the median brackets the middle of each column
 
 
 def column_values(batch: EpisodeBatch, column: str) -> NDArray[np.float32]:
@@ -82,6 +84,8 @@ def dataset_median(values: NDArray) -> NDArray[np.float64]:
     if finite.all():
         if not values.shape[0]:
             return np.zeros(values.shape[1])
+        if values.shape[0] >= _LONG_COLUMN:  # bracket the middle: no full partitions
+            return selected_median(values)
         return np.median(values, axis=0).astype(np.float64)
     out = np.zeros(values.shape[1])
     for dim in range(values.shape[1]):  # loop over dimensions only (d is small)

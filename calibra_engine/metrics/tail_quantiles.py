@@ -1,24 +1,27 @@
-"""``np.percentile`` of long columns near their ends, without partitioning whole columns.
+"""``np.percentile`` and ``np.median`` of long columns without partitioning whole columns.
 
 A 0.5th percentile of a million steps needs the 5,000th and 5,001st smallest values only:
 a strided sample bounds them, one comparison pass keeps the values below the bound (~1%),
 and only those are partitioned. The two order statistics are then interpolated by
 ``np.quantile`` itself on a two-element array with the same interpolation weight, so the
 result equals ``np.percentile(column, q)`` bit for bit (tests check it); a bound that keeps
-too few values falls back to partitioning the whole column.
+too few values falls back to partitioning the whole column. The median is bracketed the
+same way from both sides (~5% of the column kept) and averaged by ``np.median`` itself.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["selected_percentiles"]
+__all__ = ["columns", "selected_median", "selected_percentiles"]
 
+_NARROW = 16  # float32 dimensions per 64-byte cache line: a strided column reads each once
 _SAMPLE = 8192  # strided sample per column that places the bounds
 _MARGIN = 64  # extra sample ranks past the target: the bound holds with a wide margin
+_MIDDLE_MARGIN = 256  # sample ranks either side of the median (~6 standard deviations)
 
 
 def _order_statistics(column: NDArray, ranks: NDArray[np.int64]) -> NDArray:
@@ -38,6 +41,24 @@ def _order_statistics(column: NDArray, ranks: NDArray[np.int64]) -> NDArray:
         kept = column
     inside = ranks - (n - kept.size) if from_top else ranks  # ranks among the kept values
     return np.partition(kept, inside)[inside]
+
+
+def columns(values: NDArray) -> Iterator[tuple[int, NDArray]]:
+    """``(dim, values[:, dim])`` for every dimension, read cache-friendly.
+
+    Up to 16 dimensions a row fits a cache line, so each strided column is yielded as is;
+    wider, blocks of 16 dimensions are transposed into contiguous rows (16 × n_rows
+    values at a time), instead of reading one cache line per value of every column.
+    """
+    n_dims = values.shape[1]
+    if n_dims <= _NARROW:
+        for dim in range(n_dims):  # loop over dimensions only
+            yield dim, values[:, dim]
+        return
+    for first in range(0, n_dims, _NARROW):  # loop over blocks of dimensions
+        block = np.ascontiguousarray(values[:, first : first + _NARROW].T)
+        for offset, column in enumerate(block):
+            yield first + offset, column
 
 
 def selected_percentiles(values: NDArray, q: Sequence[float]) -> tuple[NDArray[np.float64], ...]:
@@ -60,9 +81,37 @@ def selected_percentiles(values: NDArray, q: Sequence[float]) -> tuple[NDArray[n
     following = np.minimum(previous + 1, n_rows - 1)
     weight = virtual - previous
     out = np.empty((len(q), n_dims))
-    for dim in range(n_dims):  # loop over dimensions only
-        column = np.ascontiguousarray(values[:, dim])
+    for dim, column in columns(values):  # loop over dimensions only
+        column = np.ascontiguousarray(column)
         for i in range(len(q)):  # each percentile's pair of neighbouring order statistics
             pair = _order_statistics(column, np.array([previous[i], following[i]]))
             out[i, dim] = np.quantile(pair, weight[i])
     return tuple(out)
+
+
+def _middle_statistics(column: NDArray, low_rank: int, high_rank: int) -> NDArray:
+    """``np.sort(column)[[low_rank, high_rank]]`` for ranks near the middle, exactly."""
+    n = column.size
+    sample = np.sort(column[:: max(1, n // _SAMPLE)])
+    below_at = low_rank * sample.size // n - _MIDDLE_MARGIN
+    above_at = -(-high_rank * sample.size // n) + _MIDDLE_MARGIN
+    if below_at > 0 and above_at < sample.size - 1:
+        low, high = sample[below_at], sample[above_at]
+        n_below = int(np.count_nonzero(column < low))
+        kept = column[(column >= low) & (column <= high)]
+        if n_below <= low_rank and n_below + kept.size > high_rank:
+            return np.partition(kept, [low_rank - n_below, high_rank - n_below])[
+                [low_rank - n_below, high_rank - n_below]
+            ]
+    return np.partition(column, [low_rank, high_rank])[[low_rank, high_rank]]
+
+
+def selected_median(values: NDArray) -> NDArray[np.float64]:
+    """``np.median(values, axis=0)`` of finite columns (n_rows >= 1), as float64, shape (d,)."""
+    n_rows = values.shape[0]
+    low_rank, high_rank = (n_rows - 1) // 2, n_rows // 2
+    out = np.empty(values.shape[1])
+    for dim, column in columns(values):  # loop over dimensions only
+        pair = _middle_statistics(np.ascontiguousarray(column), low_rank, high_rank)
+        out[dim] = np.median(pair if high_rank > low_rank else pair[:1])
+    return out

@@ -202,8 +202,8 @@ def test_histogram_counts_match_a_reference_loop(n_steps, n_dims):
 
 
 @given(
-    st.integers(1, 30_000),
-    st.integers(1, 3),
+    st.integers(1, 20_000),
+    st.sampled_from([1, 2, 3, 18]),  # 18: transposed blocks of 16 dimensions
     st.sampled_from(["normal", "few levels", "sorted", "reversed"]),
     st.integers(0, 2**32 - 1),
 )
@@ -225,7 +225,7 @@ def test_tail_percentiles_equal_numpy_bit_for_bit(n_rows, n_dims, kind, seed):
 
 @given(
     st.lists(st.integers(1, 40), min_size=1, max_size=60),
-    st.integers(1, 3),
+    st.sampled_from([1, 2, 3, 18]),
     st.booleans(),
     st.integers(0, 2**32 - 1),
 )
@@ -246,3 +246,24 @@ def test_counts_one_dimension_at_a_time_equal_the_block_path(lengths, n_dims, ho
         values, np.repeat(np.arange(len(lengths)), lengths) * 32, low, high, by_dimension
     )
     np.testing.assert_array_equal(by_dimension, blocks)
+
+
+@given(
+    st.integers(1, 20_000),
+    st.sampled_from([1, 2, 18]),
+    st.sampled_from(["normal", "few levels", "sorted", "periodic"]),
+    st.integers(0, 2**32 - 1),
+)
+def test_bracketed_median_equals_numpy_bit_for_bit(n_rows, n_dims, kind, seed):
+    from calibra_engine.metrics.tail_quantiles import selected_median
+
+    rng = np.random.default_rng(seed)
+    values = rng.standard_normal((n_rows, n_dims)).astype(np.float32)
+    if kind == "few levels":
+        values = np.round(values * 2)
+    elif kind == "sorted":
+        values = np.sort(values, axis=0)
+    elif kind == "periodic":  # period = the sample stride: a misleading sample
+        values = np.tile(values[:2], (n_rows, 1))[:n_rows]
+    expected = np.median(values, axis=0).astype(np.float64)
+    np.testing.assert_array_equal(selected_median(values), expected)
