@@ -214,9 +214,10 @@ def exact_twins(
     member is compared element by element with the group's first episode (one gather,
     no per-episode loop); a 64-bit hash collision therefore never reports a duplicate.
     Given the episodes' :func:`trajectory_fingerprint` rows (equal for bit-identical
-    episodes), a hash of those rows groups them first (~10x cheaper: 32 samples instead of
-    every step); the episodes of a group that then holds episodes that differ (equal
-    samples, different steps between them) are grouped again by the content hash.
+    episodes) and fewer fingerprint values than steps × dimensions, a hash of those rows
+    groups them first (~6x cheaper at 200 steps: 32 samples instead of every step); the
+    episodes of a group that then holds episodes that differ (equal samples, different
+    steps between them) are grouped again by the content hash.
 
     Parameters
     ----------
@@ -230,7 +231,8 @@ def exact_twins(
     ndarray of shape (n_episodes,), int64
         Episode position of the earliest identical episode; -1 for the first of a group.
     """
-    if fingerprints is None:
+    n_values = batch.n_steps * column_values(batch, column).shape[1]
+    if fingerprints is None or fingerprints.size >= n_values:  # short episodes: hash steps
         return _twins_of_key(batch, content_hash(batch, column=column), column)[0]
     twin, unresolved = _twins_of_key(batch, _row_hash(fingerprints), column)
     if unresolved.size:  # twins share a fingerprint: these groups are settled alone
