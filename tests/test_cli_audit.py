@@ -150,11 +150,19 @@ def test_clock_going_backwards_is_a_fail_finding_not_a_load_error(tmp_path, caps
 @pytest.mark.parametrize("indent", [None, 2, 4])
 def test_report_json_is_its_dict(n_episodes, indent):
     from calibra_engine.reports import DiagnosticReport
-    from calibra_engine.reports.report import EpisodeResult
+    from calibra_engine.reports.report import EpisodeResult, Flag
 
-    episodes = [EpisodeResult(i, 10 + i, "PASS", ()) for i in range(n_episodes)]
+    flag = Flag("jerk_spikes", 1, "WARN", 0.25, 0.1, "c", 'say "why"', ((2, 4),), "VALIDATED")
+    episodes = [
+        EpisodeResult(i, 10 + i, "WARN" if i == 1 else "PASS", (flag,) if i == 1 else ())
+        for i in range(n_episodes)
+    ]
     report = DiagnosticReport(dataset={"path": 'a "b"\n'}, metrics={}, episodes=episodes)
     text = report.to_json(indent=indent)
     assert json.loads(text) == report.to_dict()
+    if indent is not None and n_episodes:  # each episode line: the compact encoding
+        rows = [json.dumps(e.to_dict(), allow_nan=False) for e in episodes]
+        lines = text.splitlines()[-2 - n_episodes : -2]
+        assert [line.strip().rstrip(",") for line in lines] == rows
     per_line = [line for line in text.splitlines() if '"episode_index"' in line]
     assert len(per_line) == (min(n_episodes, 1) if indent is None else n_episodes)

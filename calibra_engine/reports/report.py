@@ -194,6 +194,10 @@ class DiagnosticReport:
 
     def to_dict(self) -> dict[str, Any]:
         """The versioned JSON document (schema in docs/report-schema.md)."""
+        return {**self._head(), "episodes": [e.to_dict() for e in self.episodes]}
+
+    def _head(self) -> dict[str, Any]:
+        """:meth:`to_dict` without its last key, ``episodes``."""
         return {
             "schema_version": SCHEMA_VERSION,
             "calibra_version": self.calibra_version,
@@ -203,7 +207,6 @@ class DiagnosticReport:
             "metrics": {name: m.to_dict() for name, m in self.metrics.items()},
             "claims_used": list(self.claims_used),
             "duplicate_groups": [g.to_dict() for g in self.duplicate_groups],
-            "episodes": [e.to_dict() for e in self.episodes],
         }
 
     def to_json(self, *, indent: int | None = 2) -> str:
@@ -215,16 +218,24 @@ class DiagnosticReport:
         episodes) and a diff of two reports shows one line per changed episode.
         ``indent=None``: everything on one line.
         """
-        document = self.to_dict()
         if indent is None:
-            return json.dumps(document, allow_nan=False)
-        episodes = document.pop("episodes")  # the last key
-        head = json.dumps(document, indent=indent, allow_nan=False)
+            return json.dumps(self.to_dict(), allow_nan=False)
+        head = json.dumps(self._head(), indent=indent, allow_nan=False)
         pad = " " * indent
-        if not episodes:
+        if not self.episodes:
             return f'{head[:-2]},\n{pad}"episodes": []\n}}'
         encode = json.JSONEncoder(allow_nan=False).encode
-        rows = f",\n{pad}{pad}".join(encode(episode) for episode in episodes)
+        verdicts = {v: encode(v) for v in {e.verdict for e in self.episodes}}
+        rows = f",\n{pad}{pad}".join(
+            encode(e.to_dict())
+            if e.flags
+            # the same bytes as encode(e.to_dict()) for an episode without flags
+            else (
+                f'{{"episode_index": {int(e.episode_index)}, "length": {int(e.length)}, '
+                f'"verdict": {verdicts[e.verdict]}, "flags": []}}'
+            )
+            for e in self.episodes
+        )
         return f'{head[:-2]},\n{pad}"episodes": [\n{pad}{pad}{rows}\n{pad}]\n}}'
 
     def episodes_csv(self) -> str:
