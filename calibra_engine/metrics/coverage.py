@@ -240,8 +240,10 @@ def entropy_bits_from_counts(counts: NDArray) -> NDArray[np.float64]:
     total = counts.sum(axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         p = counts / total
-        terms = np.where(p > 0, p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
-    bits = -terms.sum(axis=-1)
+        log_p = np.zeros_like(p)
+        np.log2(p, out=log_p, where=p > 0)  # 0 where p is 0 (or NaN: masked below)
+        p *= log_p  # p log2 p, and 0 where p is 0
+    bits = -p.sum(axis=-1)
     return np.where(total[..., 0] > 0, np.maximum(bits, 0.0), np.nan)
 
 
