@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.metrics._segments import step_diff, step_episode
+from calibra_engine.metrics._segments import step_diff
 
 __all__ = [
     "DEAD_MIN_RANGE_QUANTA",
@@ -121,76 +121,136 @@ def quantile_sample(values: NDArray) -> NDArray:
 
 
 def episode_quantile(
-    values: NDArray[np.float64], offsets: NDArray[np.int64], quantile: float | tuple[float, ...]
+    values: NDArray, offsets: NDArray[np.int64], quantile: float | tuple[float, ...]
 ) -> NDArray[np.float64] | tuple[NDArray[np.float64], ...]:
-    """Per-episode, per-dim quantile(s) ignoring NaN (lower order statistic), shape (N, d).
+    """Per-episode, per-dim quantile(s) ignoring non-finite values (lower order statistic).
 
-    One sort per dim over all episodes at once: each value is mapped into [e, e + 0.5] for
-    its episode e (NaN to e + 0.75, after every value), so a plain sort of the contiguous
-    (d, n_steps) keys orders by episode, then value. The round trip costs ~1e-10 of a
-    dimension's range. A tuple of quantiles returns one array per quantile from that sort.
+    Episodes are grouped into length buckets (longest <= ``PAD_RATIO`` x shortest) and each
+    bucket is sorted as one (n_group, width, d) block along the step axis, rows padded with
+    NaN (sorted last): n log(L) work, no Python loop per episode, one sort serving every
+    quantile asked. The q-quantile of a row with ``c`` finite values is its
+    ``floor(q (c - 1))``-th smallest; NaN when c = 0.
+
+    Each value is then rounded once through the affine key map of the earlier single-sort
+    implementation (v -> e + (v - low) * 0.5 / span -> back, ~1e-10 of the dimension's
+    range), so results stay bit-identical to it: the map is monotone, so the order
+    statistic of the keys it sorted is the key of the order statistic.
 
     Parameters
     ----------
-    values : ndarray of shape (n_steps, d)
+    values : ndarray of shape (n_steps, d) or (n_steps,)
     offsets : ndarray of shape (n_episodes + 1,)
     quantile : float in [0, 1], or a tuple of them
+
+    Returns
+    -------
+    ndarray of shape (n_episodes, d), or a tuple of them (one per quantile)
     """
-    values = np.asarray(values).reshape(values.shape[0], -1)
-    n_episodes = offsets.size - 1
-    # (d, n_steps), C-contiguous float64 in one pass: each dim's sort is one memory run
-    keys = np.array(values.T, dtype=np.float64, order="C")
-    valid = np.isfinite(keys)
-    all_valid = bool(valid.all())
-    if not all_valid:
-        keys[~valid] = np.nan
+    values = np.asarray(values)
+    values = values.reshape(values.shape[0], -1)
+    n_dims, n_episodes = values.shape[1], offsets.size - 1
+    quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
+    picked = [np.full((n_episodes, n_dims), np.nan) for _ in quantiles]
+    low, high = np.full(n_dims, np.nan), np.full(n_dims, np.nan)
     with np.errstate(all="ignore"):
-        low = np.fmin.reduce(keys, axis=1)  # NaN-ignoring; NaN only for an all-NaN dim
-        span = np.fmax.reduce(keys, axis=1) - low
+        for group in _length_buckets(np.diff(offsets)):
+            width = int(offsets[group[-1] + 1] - offsets[group[-1]])
+            block = _sorted_block(values, offsets, group, width)
+            start = _prefix_length(block, lambda v: v == -np.inf)
+            stop = _prefix_length(block, lambda v: v < np.inf)  # -inf, finite | +inf, NaN
+            counts = stop - start  # finite values per (episode, dim), (n_group, d)
+            low = np.fmin(low, np.fmin.reduce(_at(block, start, counts > 0), axis=0))
+            high = np.fmax(high, np.fmax.reduce(_at(block, stop - 1, counts > 0), axis=0))
+            for q, out in zip(quantiles, picked, strict=True):
+                k = start + np.floor(q * (counts - 1)).astype(np.int64)
+                out[group] = _at(block, k, counts > 0)
+        span = high - low
+    rounded = [_key_round_trip(value, low, span) for value in picked]
+    return tuple(rounded) if isinstance(quantile, tuple) else rounded[0]
+
+
+PAD_RATIO = 1.25  # a length bucket pads its episodes by at most 25% (NaN, sorted last)
+
+
+def _length_buckets(lengths: NDArray[np.int64]) -> list[NDArray[np.int64]]:
+    """Episode positions grouped so each group's longest is <= PAD_RATIO x its shortest.
+
+    Greedy from the shortest episode: O(log(L_max / L_min)) groups, whatever the lengths.
+    Empty episodes are in no group (their quantile is NaN).
+    """
+    order = np.argsort(lengths, kind="stable")
+    order = order[lengths[order] > 0]
+    sorted_lengths = lengths[order]
+    groups, i = [], 0
+    while i < order.size:
+        cap = max(sorted_lengths[i] * PAD_RATIO, sorted_lengths[i] + 4)
+        j = int(np.searchsorted(sorted_lengths, cap, side="right"))
+        groups.append(order[i:j])
+        i = j
+    return groups
+
+
+def _sorted_block(
+    values: NDArray, offsets: NDArray[np.int64], group: NDArray[np.int64], width: int
+) -> NDArray:
+    """The group's steps as (n_group, width, d), each (episode, dim) row sorted along axis 1.
+
+    Padding past an episode's end is NaN, so a row sorts as -inf, finite values, +inf, NaN
+    (float32 stays float32: the order, hence every order statistic, is the same).
+    """
+    dtype = values.dtype if values.dtype in (np.float32, np.float64) else np.float64
+    n_steps = values.shape[0]
+    if group.size * width == n_steps and (np.diff(offsets) == width).all():  # one length
+        block = np.array(values.reshape(group.size, width, -1), dtype=dtype)
+    else:
+        rows = offsets[:-1][group][:, None] + np.arange(width)[None, :]
+        pad = rows >= offsets[1:][group][:, None]
+        block = np.take(values, np.minimum(rows, n_steps - 1), axis=0).astype(dtype, copy=False)
+        block[pad] = np.nan
+    block.sort(axis=1)
+    return block
+
+
+def _prefix_length(block: NDArray, holds) -> NDArray[np.int64]:
+    """Per (row, dim), how many leading steps of the sorted ``block`` satisfy ``holds``.
+
+    ``holds`` must be true on a prefix of every sorted row; bisection reads
+    O(log width) elements per row instead of the whole block.
+    """
+    width = block.shape[1]
+    lo = np.zeros((block.shape[0], block.shape[2]), np.int64)
+    hi = np.full_like(lo, width)
+    with np.errstate(invalid="ignore"):
+        if not holds(block[:, 0].astype(np.float64)).any():
+            return lo
+        if holds(block[:, -1].astype(np.float64)).all():
+            return hi
+        while (lo < hi).any():
+            mid = (lo + hi) // 2
+            inside = holds(_at(block, np.minimum(mid, width - 1), None)) & (mid < hi)
+            lo = np.where(inside, mid + 1, lo)
+            hi = np.where(inside | (mid >= hi), hi, mid)
+    return lo
+
+
+def _at(block: NDArray, step: NDArray[np.int64], keep: NDArray[np.bool_] | None) -> NDArray:
+    """block[i, step[i, j], j] as float64, (n_group, d); NaN where not ``keep``."""
+    n_rows, width, n_dims = block.shape
+    base = np.arange(n_rows)[:, None] * (width * n_dims) + np.arange(n_dims)[None, :]
+    value = block.reshape(-1)[base + np.clip(step, 0, width - 1) * n_dims].astype(np.float64)
+    return value if keep is None else np.where(keep, value, np.nan)
+
+
+def _key_round_trip(
+    value: NDArray[np.float64], low: NDArray[np.float64], span: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(N, d) order statistics rounded as the keys e + (v - low) * (0.5 / span) were."""
     low = np.where(np.isfinite(low), low, 0.0)
     span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
-    episode = step_episode(offsets).astype(np.float64)
-    keys -= low[:, None]
-    keys *= (0.5 / span)[:, None]
-    keys += episode[None, :]
-    lengths = np.diff(offsets)
-    if all_valid and (lengths > 0).all():  # every step counts: no mask to place or count
-        _sort_by_episode(keys, offsets)
-        counts = np.broadcast_to(lengths[:, None], (n_episodes, keys.shape[0]))  # (N, d)
-    else:
-        np.copyto(keys, episode[None, :] + 0.75, where=~valid)
-        _sort_by_episode(keys, offsets)
-        counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=1).T  # (N, d)
-    quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
-    out = []
-    for q in quantiles:
-        pick = offsets[:-1, None] + np.floor(q * (counts - 1)).astype(np.int64)
-        pick = np.clip(pick, 0, max(values.shape[0] - 1, 0))
-        chosen = np.take_along_axis(keys, pick.T, axis=1).T - np.arange(n_episodes)[:, None]
-        out.append(np.where(counts > 0, low + 2.0 * chosen * span, np.nan))
-    return tuple(out) if isinstance(quantile, tuple) else out[0]
-
-
-SORT_CHUNK_STEPS = 4096
-
-
-def _sort_by_episode(keys: NDArray[np.float64], offsets: NDArray[np.int64]) -> None:
-    """Sort each row of ``keys`` (d, n_steps) in place, given keys never interleave episodes.
-
-    Every key of episode e lies in [e, e + 0.75], so sorting each episode's slice, or any
-    run of whole episodes, gives the same array as one sort of the row, in n log(L) instead
-    of n log(n). Equal-length episodes sort as a (d, N, L) view in one call; otherwise runs
-    of whole episodes of about ``SORT_CHUNK_STEPS`` steps are sorted one after the other.
-    """
-    n_steps = keys.shape[1]
-    lengths = np.diff(offsets)
-    if lengths.size and n_steps and (lengths == lengths[0]).all():
-        keys.reshape(keys.shape[0], lengths.size, int(lengths[0])).sort(axis=2)
-        return
-    cuts = np.unique(offsets[np.searchsorted(offsets, np.arange(0, n_steps, SORT_CHUNK_STEPS))])
-    bounds = np.append(cuts[cuts < n_steps], n_steps)
-    for start, stop in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
-        keys[:, start:stop].sort(axis=1)
+    episode = np.arange(value.shape[0], dtype=np.float64)[:, None]
+    with np.errstate(all="ignore"):
+        chosen = ((value - low) * (0.5 / span) + episode) - episode
+        return low + 2.0 * chosen * span  # NaN stays NaN
 
 
 def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
