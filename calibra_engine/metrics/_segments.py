@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import weakref
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -10,6 +13,9 @@ from numpy.typing import NDArray
 __all__ = [
     "StepRanges",
     "boolean_runs",
+    "column_reduce",
+    "memo",
+    "rows_all",
     "segment_count",
     "segment_max",
     "segment_mean",
@@ -17,7 +23,40 @@ __all__ = [
     "segment_sum",
     "step_diff",
     "step_episode",
+    "step_speed",
 ]
+
+T = TypeVar("T")
+MEMO_ENTRIES = 32  # results kept at once (a few per batch column; old batches drop out)
+_MEMO: dict[tuple[int, Hashable], tuple[weakref.ref, object]] = {}
+
+
+def memo(values: NDArray, key: Hashable, compute: Callable[[], T]) -> T:
+    """``compute()``, remembered for as long as the read-only array ``values`` lives.
+
+    For per-step arrays derived from a batch column (``batch.action`` is read-only) that
+    several kernels need: the reference and the per-episode metrics measure the same batch,
+    so each such array is computed once per audit. ``key`` names the result and everything
+    else it depends on (offsets, scales: pass their bytes or a hash). A writeable ``values``
+    is never remembered (its contents may change); neither is anything after ``values`` is
+    freed. Arrays in the result should be treated as read-only (they are shared).
+    """
+    if values.flags.writeable:
+        return compute()
+    slot = (id(values), key)
+    hit = _MEMO.get(slot)
+    if hit is not None and hit[0]() is values:
+        return hit[1]  # type: ignore[return-value]
+    result = compute()
+    if len(_MEMO) >= MEMO_ENTRIES:
+        _MEMO.pop(next(iter(_MEMO)))
+    _MEMO[slot] = (weakref.ref(values, lambda _, slot=slot: _MEMO.pop(slot, None)), result)
+    return result
+
+
+def offsets_key(offsets: NDArray[np.int64]) -> int:
+    """A hashable stand-in for ``offsets`` in a :func:`memo` key."""
+    return hash(np.ascontiguousarray(offsets, dtype=np.int64).tobytes())
 
 
 def step_episode(offsets: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -36,6 +75,66 @@ def step_diff(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64
     out = np.empty(values.shape, dtype=np.float64)
     np.subtract(values[1:], values[:-1], out=out[1:], dtype=np.float64)  # one pass, no temp
     out[offsets[:-1]] = np.nan  # never difference across an episode boundary
+    return out
+
+
+def step_speed(
+    values: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """‖Δx / step‖ per step, shape (n_steps,); NaN on first steps and non-finite rows.
+
+    ``sqrt(sum((step_diff(values) / step) ** 2, axis=1))`` with non-finite values read as
+    NaN, bit for bit; remembered per read-only ``values`` (:func:`memo`): final speed,
+    idle spans and the smoothness speeds all use it. The result is read-only.
+    """
+    step = np.asarray(step, dtype=np.float64)
+    key = ("step_speed", offsets_key(offsets), step.tobytes())
+    return memo(values, key, lambda: _step_speed(values, offsets, step))
+
+
+def _step_speed(
+    values: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    if not np.isfinite(values).all():
+        values = values.astype(np.float64)
+        values[~np.isfinite(values)] = np.nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        diff = step_diff(values, offsets)
+        diff /= step
+        diff *= diff
+        speed = np.sqrt(np.sum(diff, axis=1))
+    speed.flags.writeable = False
+    return speed
+
+
+def column_reduce(ufunc: np.ufunc, values: NDArray) -> NDArray:
+    """``ufunc.reduce(values, axis=0)`` for an order-free ufunc (max, min, fmax, fmin, and, or).
+
+    A reduction down the rows of a narrow (n_steps, d) array runs d-wide inner loops;
+    folding k rows into one (n / k, k * d) row first gives long vectorized loops (~15x faster
+    at d = 7). The result is the same for any ufunc whose result does not depend on the
+    order (not ``add``: float sums would round differently).
+    """
+    values = np.asarray(values)
+    if values.ndim != 2 or values.shape[0] < 2 or values.shape[1] == 0:
+        return ufunc.reduce(values, axis=0)
+    n_steps, n_dims = values.shape
+    fold = max(1, min(n_steps, 1024 // n_dims))
+    whole = (n_steps // fold) * fold
+    head = ufunc.reduce(values[:whole].reshape(whole // fold, fold * n_dims), axis=0)
+    out = ufunc.reduce(head.reshape(fold, n_dims), axis=0)
+    if whole < n_steps:
+        out = ufunc(out, ufunc.reduce(values[whole:], axis=0))
+    return out
+
+
+def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """``mask.all(axis=1)`` for (n_steps, d), column by column when d is small (faster)."""
+    if mask.ndim != 2 or not 0 < mask.shape[1] <= 16:
+        return mask.all(axis=1)
+    out = mask[:, 0].copy()
+    for j in range(1, mask.shape[1]):
+        out &= mask[:, j]
     return out
 
 

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.metrics._segments import step_diff
+from calibra_engine.metrics._segments import column_reduce, step_diff
 
 __all__ = [
     "DEAD_MIN_RANGE_QUANTA",
@@ -264,8 +264,15 @@ def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def noise_floor(values: NDArray) -> NDArray[np.float64]:
     """``NOISE_ULPS`` float32 ULPs at each dimension's largest finite magnitude, shape (d,)."""
+    values = np.asarray(values)
     with np.errstate(invalid="ignore"):
-        magnitude = np.where(np.isfinite(values), np.abs(values), 0.0).max(axis=0, initial=0.0)
+        magnitude = np.fmax(
+            np.abs(column_reduce(np.fmax, values)), np.abs(column_reduce(np.fmin, values))
+        )  # NaN-ignoring; NaN only for an all-NaN dim, inf only if an inf is present
+        if not np.isinf(magnitude).any():
+            magnitude = np.where(np.isnan(magnitude), 0, magnitude)
+        else:
+            magnitude = np.where(np.isfinite(values), np.abs(values), 0.0).max(axis=0, initial=0.0)
     magnitude = magnitude.astype(np.float32)
     return NOISE_ULPS * np.spacing(magnitude).astype(np.float64)
 
@@ -275,20 +282,23 @@ def moving_steps(
 ) -> NDArray[np.float64]:
     """|Δx| per step and dim, NaN where the change is within ``noise`` (or not finite)."""
     with np.errstate(all="ignore"):
-        steps = np.abs(step_diff(values, offsets))
-    steps[~(steps > noise)] = np.nan
+        steps = step_diff(values, offsets)
+        np.abs(steps, out=steps)
+        np.copyto(steps, np.nan, where=~(steps > noise))
     return steps
 
 
 def _column_scales(values: NDArray, offsets: NDArray[np.int64]) -> dict[str, NDArray]:
     noise = noise_floor(values)
     moving = moving_steps(values, offsets, noise)
-    static = ~np.isfinite(moving).any(axis=0)
     with np.errstate(all="ignore"):
         # medians over per-episode statistics: one episode (a noisy copy in a quantized
         # dataset) moves neither the quantum nor the step by more than one rank
         low_q, median_q = episode_quantile(moving, offsets, (RESOLUTION_QUANTILE, 0.5))
         resolution, step = nan_median_rows(low_q), nan_median_rows(median_q)
+    del moving
+    # no finite moving step anywhere <=> no episode has a quantile of its moving steps
+    static = np.isnan(low_q).all(axis=0)
     step = np.where(static, np.inf, np.fmax(step, resolution))
     return {
         "step": step,

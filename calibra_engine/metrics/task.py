@@ -13,7 +13,7 @@ from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
     segment_count,
-    step_diff,
+    step_speed,
 )
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 
@@ -347,10 +347,7 @@ def final_speed(
     if n_steps < 1:
         raise OptionError(f"n_steps must be at least 1; found {n_steps}")
     scales = dataset_scales(batch) if scales is None else scales
-    with np.errstate(invalid="ignore"):
-        speed = np.sqrt(
-            np.sum((step_diff(batch.action, batch.offsets) / scales.action_step) ** 2, 1)
-        )
+    speed = step_speed(batch.action, batch.offsets, scales.action_step)
     finite = np.isfinite(speed)
     cumulative = np.concatenate([[0.0], np.cumsum(np.where(finite, speed, 0.0))])
     counted = np.concatenate([[0], np.cumsum(finite)])
@@ -443,8 +440,7 @@ def idle_segments(
         raise OptionError(f"speed_threshold must be ≥ 0; found {speed_threshold}")
     scales = dataset_scales(batch) if scales is None else scales
     offsets, lengths = batch.offsets, batch.lengths
-    step = step_diff(_finite(batch.action), offsets) / scales.action_step
-    speed = np.sqrt(np.sum(step**2, axis=1))
+    speed = step_speed(batch.action, offsets, scales.action_step)
     with np.errstate(invalid="ignore"):
         moving = speed >= speed_threshold
     step = batch.step_in_episode

@@ -1,11 +1,13 @@
-"""Per-episode quantiles of scales.py against a plain per-episode loop (bit for bit)."""
+"""Fast scale and segment kernels against their plain definitions (bit for bit)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from calibra_engine.metrics.scales import episode_quantile
+from calibra_engine.metrics import _segments
+from calibra_engine.metrics._segments import column_reduce, memo, step_diff, step_speed
+from calibra_engine.metrics.scales import NOISE_ULPS, episode_quantile, noise_floor
 
 
 def _naive(values: np.ndarray, offsets: np.ndarray, q: float) -> np.ndarray:
@@ -63,3 +65,58 @@ def test_episode_quantile_of_a_1d_column_is_n_by_1() -> None:
     out = episode_quantile(np.array([3.0, 1.0, 2.0, np.nan, 7.0]), offsets, 0.5)
     assert out.shape == (2, 1)
     np.testing.assert_allclose(out[:, 0], [2.0, 7.0], rtol=1e-12)
+
+
+@pytest.mark.parametrize("shape", [(1, 3), (7, 1), (1000, 7), (1001, 7), (333, 100), (50, 2000)])
+def test_column_reduce_equals_a_plain_reduce(shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(shape[0])
+    values = rng.normal(size=shape).astype(np.float32)
+    values[rng.random(shape) < 0.1] = np.nan
+    for ufunc in (np.fmax, np.fmin, np.maximum, np.minimum):
+        np.testing.assert_array_equal(
+            column_reduce(ufunc, values), ufunc.reduce(values, axis=0), strict=True
+        )
+
+
+def test_noise_floor_reads_only_finite_magnitudes() -> None:
+    rng = np.random.default_rng(3)
+    values = (rng.normal(size=(500, 4)) * [1.0, 1e3, 1e-3, 1.0]).astype(np.float32)
+    values[::7, 0] = np.nan
+    values[5, 1] = -np.inf
+    values[:, 3] = np.nan  # nothing finite: a zero magnitude
+    expected = np.where(np.isfinite(values), np.abs(values), 0.0).max(axis=0, initial=0.0)
+    expected = NOISE_ULPS * np.spacing(expected.astype(np.float32)).astype(np.float64)
+    np.testing.assert_array_equal(noise_floor(values), expected)
+    np.testing.assert_array_equal(
+        noise_floor(values[:, :3][np.isfinite(values[:, 1])]),
+        noise_floor(np.nan_to_num(values[:, :3], posinf=0, neginf=0)),
+    )
+
+
+def test_step_speed_is_the_norm_of_scaled_steps_and_is_remembered() -> None:
+    rng = np.random.default_rng(4)
+    values = rng.normal(size=(60, 3)).astype(np.float32)
+    values[10, 1] = np.inf
+    offsets = np.array([0, 25, 60])
+    step = np.array([0.5, 2.0, np.inf])
+    clean = np.where(np.isfinite(values), values, np.nan).astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        expected = np.sqrt(np.sum((step_diff(clean, offsets) / step) ** 2, axis=1))
+    frozen = values.copy()
+    frozen.flags.writeable = False
+    first = step_speed(frozen, offsets, step)
+    np.testing.assert_array_equal(first, expected)
+    assert step_speed(frozen, offsets, step) is first  # remembered: read-only input
+    assert step_speed(frozen, offsets, step * 2) is not first  # another key
+    assert step_speed(values, offsets, step) is not step_speed(values, offsets, step)
+    assert not first.flags.writeable
+
+
+def test_memo_forgets_an_array_once_it_is_freed() -> None:
+    values = np.zeros(10)
+    values.flags.writeable = False
+    memo(values, "probe", lambda: 1)
+    slot = (id(values), "probe")
+    assert slot in _segments._MEMO
+    del values
+    assert slot not in _segments._MEMO
