@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.metrics import faults, smoothness, task, temporal
-from calibra_engine.metrics._segments import StepRanges, segment_count, segment_max
+from calibra_engine.metrics._segments import StepRanges, segment_extent
 from calibra_engine.metrics.scales import (
     DEAD_MIN_RANGE_QUANTA,
     DatasetScales,
@@ -55,9 +55,8 @@ class AuditReference:
 
 def _episode_ranges(batch: EpisodeBatch) -> NDArray[np.float64]:
     """(n_episodes, d): max − min of each action dim per episode, NaN-aware."""
-    values = batch.action.astype(np.float64)
-    values[~np.isfinite(values)] = np.nan
-    return segment_max(values, batch.offsets) + segment_max(-values, batch.offsets)
+    high, low, _ = segment_extent(batch.action, batch.offsets)
+    return high - low
 
 
 def _moves(ranges: NDArray[np.float64], scales: DatasetScales) -> NDArray[np.bool_]:
@@ -234,7 +233,7 @@ def _dead(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> NDArray
     min_episodes = int(claims.parameter("n_dead_dims", "min_episodes"))
     ranges = _ranges_for(batch, ref)  # one pass: constant and moving from the same ranges
     noise = ref.scales.noise("action", ranges.shape[1])
-    eligible = segment_count(np.isfinite(batch.action), batch.offsets) >= 2
+    eligible = segment_extent(batch.action, batch.offsets)[2] >= 2
     with np.errstate(invalid="ignore"):
         moves = ranges > noise
         constant = eligible & (ranges <= noise)

@@ -17,6 +17,7 @@ __all__ = [
     "memo",
     "rows_all",
     "segment_count",
+    "segment_extent",
     "segment_max",
     "segment_mean",
     "segment_median",
@@ -136,6 +137,37 @@ def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     for j in range(1, mask.shape[1]):
         out &= mask[:, j]
     return out
+
+
+def segment_extent(
+    values: NDArray, offsets: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Per-episode max, min and count of the finite values of a (n_steps, d) column.
+
+    Each (n_episodes, d); max and min are NaN where an episode has no finite value.
+    Remembered per read-only ``values`` (:func:`memo`): dead dimensions, the reference's
+    episode ranges and the per-episode dead-dimension check all read it. Read-only result.
+    """
+    return memo(values, ("extent", offsets_key(offsets)), lambda: _extent(values, offsets))
+
+
+def _extent(
+    values: NDArray, offsets: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    starts = offsets[:-1]
+    if np.isfinite(values).all():  # max/min in the column's own dtype: exact either way
+        high = np.maximum.reduceat(values, starts, axis=0).astype(np.float64)
+        low = np.minimum.reduceat(values, starts, axis=0).astype(np.float64)
+        count = np.broadcast_to(np.diff(offsets)[:, None], high.shape).copy()
+    else:
+        clean = values.astype(np.float64)
+        clean[~np.isfinite(clean)] = np.nan
+        count = segment_count(~np.isnan(clean), offsets)
+        high = segment_max(clean, offsets)
+        low = -segment_max(-clean, offsets)
+    for array in (high, low, count):
+        array.flags.writeable = False
+    return high, low, count
 
 
 def segment_sum(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -20,8 +20,9 @@ from calibra_engine.errors import OptionError
 from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
+    rows_all,
     segment_count,
-    segment_max,
+    segment_extent,
 )
 from calibra_engine.metrics.fingerprint import (
     column_range,
@@ -152,9 +153,10 @@ def non_finite(batch: EpisodeBatch) -> NonFinite:
     NonFinite
         Per-episode counts, rates and the runs of non-finite steps.
     """
-    bad = ~np.isfinite(batch.action).all(axis=1)
-    if batch.state is not None:
-        bad |= ~np.isfinite(batch.state).all(axis=1)
+    bad = np.zeros(batch.n_steps, dtype=bool)
+    for values in (batch.action, batch.state):
+        if values is not None and not np.isfinite(values).all():
+            bad |= ~rows_all(np.isfinite(values))
     n_bad = segment_count(bad, batch.offsets)
     return NonFinite(n_bad, _rate(n_bad, batch), boolean_runs(bad, batch.offsets))
 
@@ -236,8 +238,8 @@ def frozen_blocks(
     limit = np.where(scales.static(column, n_dims), np.inf, scales.noise(column, n_dims))
     repeats = np.zeros(batch.n_steps, dtype=bool)
     with np.errstate(invalid="ignore", over="ignore"):
-        change = np.abs(np.diff(values, axis=0).astype(np.float64))
-        repeats[1:] = (change <= limit).all(axis=1)  # NaN never counts as a repeat
+        change = np.abs(np.diff(values, axis=0))  # compared as float64 (limit is)
+        repeats[1:] = rows_all(change <= limit)  # NaN never counts as a repeat
     repeats[batch.offsets[:-1]] = False
     runs = boolean_runs(repeats, batch.offsets)
     blocks = StepRanges(runs.episode_position, runs.start_step - 1, runs.stop_step)
@@ -292,7 +294,7 @@ def zeroed_blocks(
     scales = dataset_scales(batch) if scales is None else scales
     limit = tolerance * column_range(scales, column, values.shape[1])
     with np.errstate(invalid="ignore"):
-        zeroed = (np.abs(values.astype(np.float64)) <= limit).all(axis=1)
+        zeroed = rows_all(np.abs(values) <= limit)  # compared as float64 (limit is)
     runs = boolean_runs(zeroed, batch.offsets)
     runs = runs.where(
         _long_runs(runs, batch.lengths, min_steps=min_steps, min_fraction=min_fraction)
@@ -347,13 +349,10 @@ def dead_dimensions(
             f"moving_rate_min must be in [0, 1] and min_episodes >= 2; found "
             f"{moving_rate_min}, {min_episodes}"
         )
-    values = column_values(batch, column).astype(np.float64)
-    values[~np.isfinite(values)] = np.nan
+    values = column_values(batch, column)
     scales = dataset_scales(batch) if scales is None else scales
     noise = scales.noise(column, values.shape[1])
-    n_finite = segment_count(~np.isnan(values), batch.offsets)
-    high = segment_max(values, batch.offsets)
-    low = -segment_max(-values, batch.offsets)
+    high, low, n_finite = segment_extent(values, batch.offsets)
     eligible = n_finite >= 2
     with np.errstate(invalid="ignore"):
         is_constant = eligible & (high - low <= noise)
