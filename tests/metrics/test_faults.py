@@ -122,7 +122,9 @@ def _reference_frozen(batch, scales, min_steps=10, min_fraction=0.1):
         for t in range(1, n + 1):  # split into maximal blocks of repeated vectors
             with np.errstate(invalid="ignore"):  # inf - inf: NaN, never a repeat
                 step = np.abs(action[t] - action[t - 1]) if t < n else None
-            same = t < n and (step <= 1e-6 * scales.action_step).all()
+            # the definition's repeat: within the float32 rounding floor, static dims always
+            limit = np.where(scales.action_static, np.inf, scales.action_noise)
+            same = t < n and (step <= limit).all()
             if not same:
                 long_enough = t - start >= max(min_steps, np.ceil(min_fraction * n))
                 if long_enough and start > 0 and t < n:
