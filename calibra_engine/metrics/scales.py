@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
+from calibra_engine.metrics._order_stats import episode_quantile, moving_step_quantile
 from calibra_engine.metrics._segments import column_reduce, step_diff
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "DatasetScales",
     "dataset_scales",
     "episode_quantile",
+    "moving_step_quantile",
     "moving_steps",
     "nan_median_rows",
     "noise_floor",
@@ -120,139 +122,6 @@ def quantile_sample(values: NDArray) -> NDArray:
     return values[::stride]
 
 
-def episode_quantile(
-    values: NDArray, offsets: NDArray[np.int64], quantile: float | tuple[float, ...]
-) -> NDArray[np.float64] | tuple[NDArray[np.float64], ...]:
-    """Per-episode, per-dim quantile(s) ignoring non-finite values (lower order statistic).
-
-    Episodes are grouped into length buckets (longest <= ``PAD_RATIO`` x shortest) and each
-    bucket is sorted as one (n_group, width, d) block along the step axis, rows padded with
-    NaN (sorted last): n log(L) work, no Python loop per episode, one sort serving every
-    quantile asked. The q-quantile of a row with ``c`` finite values is its
-    ``floor(q (c - 1))``-th smallest; NaN when c = 0.
-
-    Each value is then rounded once through the affine key map of the earlier single-sort
-    implementation (v -> e + (v - low) * 0.5 / span -> back, ~1e-10 of the dimension's
-    range), so results stay bit-identical to it: the map is monotone, so the order
-    statistic of the keys it sorted is the key of the order statistic.
-
-    Parameters
-    ----------
-    values : ndarray of shape (n_steps, d) or (n_steps,)
-    offsets : ndarray of shape (n_episodes + 1,)
-    quantile : float in [0, 1], or a tuple of them
-
-    Returns
-    -------
-    ndarray of shape (n_episodes, d), or a tuple of them (one per quantile)
-    """
-    values = np.asarray(values)
-    values = values.reshape(values.shape[0], -1)
-    n_dims, n_episodes = values.shape[1], offsets.size - 1
-    quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
-    picked = [np.full((n_episodes, n_dims), np.nan) for _ in quantiles]
-    low, high = np.full(n_dims, np.nan), np.full(n_dims, np.nan)
-    with np.errstate(all="ignore"):
-        for group in _length_buckets(np.diff(offsets)):
-            width = int(offsets[group[-1] + 1] - offsets[group[-1]])
-            block = _sorted_block(values, offsets, group, width)
-            start = _prefix_length(block, lambda v: v == -np.inf)
-            stop = _prefix_length(block, lambda v: v < np.inf)  # -inf, finite | +inf, NaN
-            counts = stop - start  # finite values per (episode, dim), (n_group, d)
-            low = np.fmin(low, np.fmin.reduce(_at(block, start, counts > 0), axis=0))
-            high = np.fmax(high, np.fmax.reduce(_at(block, stop - 1, counts > 0), axis=0))
-            for q, out in zip(quantiles, picked, strict=True):
-                k = start + np.floor(q * (counts - 1)).astype(np.int64)
-                out[group] = _at(block, k, counts > 0)
-        span = high - low
-    rounded = [_key_round_trip(value, low, span) for value in picked]
-    return tuple(rounded) if isinstance(quantile, tuple) else rounded[0]
-
-
-PAD_RATIO = 1.25  # a length bucket pads its episodes by at most 25% (NaN, sorted last)
-
-
-def _length_buckets(lengths: NDArray[np.int64]) -> list[NDArray[np.int64]]:
-    """Episode positions grouped so each group's longest is <= PAD_RATIO x its shortest.
-
-    Greedy from the shortest episode: O(log(L_max / L_min)) groups, whatever the lengths.
-    Empty episodes are in no group (their quantile is NaN).
-    """
-    order = np.argsort(lengths, kind="stable")
-    order = order[lengths[order] > 0]
-    sorted_lengths = lengths[order]
-    groups, i = [], 0
-    while i < order.size:
-        cap = max(sorted_lengths[i] * PAD_RATIO, sorted_lengths[i] + 4)
-        j = int(np.searchsorted(sorted_lengths, cap, side="right"))
-        groups.append(order[i:j])
-        i = j
-    return groups
-
-
-def _sorted_block(
-    values: NDArray, offsets: NDArray[np.int64], group: NDArray[np.int64], width: int
-) -> NDArray:
-    """The group's steps as (n_group, width, d), each (episode, dim) row sorted along axis 1.
-
-    Padding past an episode's end is NaN, so a row sorts as -inf, finite values, +inf, NaN
-    (float32 stays float32: the order, hence every order statistic, is the same).
-    """
-    dtype = values.dtype if values.dtype in (np.float32, np.float64) else np.float64
-    n_steps = values.shape[0]
-    if group.size * width == n_steps and (np.diff(offsets) == width).all():  # one length
-        block = np.array(values.reshape(group.size, width, -1), dtype=dtype)
-    else:
-        rows = offsets[:-1][group][:, None] + np.arange(width)[None, :]
-        pad = rows >= offsets[1:][group][:, None]
-        block = np.take(values, np.minimum(rows, n_steps - 1), axis=0).astype(dtype, copy=False)
-        block[pad] = np.nan
-    block.sort(axis=1)
-    return block
-
-
-def _prefix_length(block: NDArray, holds) -> NDArray[np.int64]:
-    """Per (row, dim), how many leading steps of the sorted ``block`` satisfy ``holds``.
-
-    ``holds`` must be true on a prefix of every sorted row; bisection reads
-    O(log width) elements per row instead of the whole block.
-    """
-    width = block.shape[1]
-    lo = np.zeros((block.shape[0], block.shape[2]), np.int64)
-    hi = np.full_like(lo, width)
-    with np.errstate(invalid="ignore"):
-        if not holds(block[:, 0].astype(np.float64)).any():
-            return lo
-        if holds(block[:, -1].astype(np.float64)).all():
-            return hi
-        while (lo < hi).any():
-            mid = (lo + hi) // 2
-            inside = holds(_at(block, np.minimum(mid, width - 1), None)) & (mid < hi)
-            lo = np.where(inside, mid + 1, lo)
-            hi = np.where(inside | (mid >= hi), hi, mid)
-    return lo
-
-
-def _at(block: NDArray, step: NDArray[np.int64], keep: NDArray[np.bool_] | None) -> NDArray:
-    """block[i, step[i, j], j] as float64, (n_group, d); NaN where not ``keep``."""
-    n_rows, width, n_dims = block.shape
-    base = np.arange(n_rows)[:, None] * (width * n_dims) + np.arange(n_dims)[None, :]
-    value = block.reshape(-1)[base + np.clip(step, 0, width - 1) * n_dims].astype(np.float64)
-    return value if keep is None else np.where(keep, value, np.nan)
-
-
-def _key_round_trip(
-    value: NDArray[np.float64], low: NDArray[np.float64], span: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """(N, d) order statistics rounded as the keys e + (v - low) * (0.5 / span) were."""
-    low = np.where(np.isfinite(low), low, 0.0)
-    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
-    episode = np.arange(value.shape[0], dtype=np.float64)[:, None]
-    with np.errstate(all="ignore"):
-        chosen = ((value - low) * (0.5 / span) + episode) - episode
-        return low + 2.0 * chosen * span  # NaN stays NaN
-
-
 def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
     """Median over axis 0 ignoring NaN; NaN (silently) for an all-NaN column, shape (d,)."""
     with warnings.catch_warnings():
@@ -290,13 +159,11 @@ def moving_steps(
 
 def _column_scales(values: NDArray, offsets: NDArray[np.int64]) -> dict[str, NDArray]:
     noise = noise_floor(values)
-    moving = moving_steps(values, offsets, noise)
     with np.errstate(all="ignore"):
         # medians over per-episode statistics: one episode (a noisy copy in a quantized
         # dataset) moves neither the quantum nor the step by more than one rank
-        low_q, median_q = episode_quantile(moving, offsets, (RESOLUTION_QUANTILE, 0.5))
+        low_q, median_q = moving_step_quantile(values, offsets, noise, (RESOLUTION_QUANTILE, 0.5))
         resolution, step = nan_median_rows(low_q), nan_median_rows(median_q)
-    del moving
     # no finite moving step anywhere <=> no episode has a quantile of its moving steps
     static = np.isnan(low_q).all(axis=0)
     step = np.where(static, np.inf, np.fmax(step, resolution))

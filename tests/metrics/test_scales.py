@@ -7,7 +7,13 @@ import pytest
 
 from calibra_engine.metrics import _segments
 from calibra_engine.metrics._segments import column_reduce, memo, step_diff, step_speed
-from calibra_engine.metrics.scales import NOISE_ULPS, episode_quantile, noise_floor
+from calibra_engine.metrics.scales import (
+    NOISE_ULPS,
+    episode_quantile,
+    moving_step_quantile,
+    moving_steps,
+    noise_floor,
+)
 
 
 def _naive(values: np.ndarray, offsets: np.ndarray, q: float) -> np.ndarray:
@@ -58,6 +64,15 @@ def test_episode_quantile_matches_a_per_episode_loop(seed: int) -> None:
     for q, found in zip(quantiles, got, strict=True):
         np.testing.assert_array_equal(found, _naive(values, offsets, q))
     np.testing.assert_array_equal(episode_quantile(values, offsets, 0.5), got[2])
+    noise = noise_floor(values) * 1e5  # some steps count as still
+    with np.errstate(invalid="ignore"):
+        moving = moving_steps(values, offsets, noise)
+    for found, expected in zip(
+        moving_step_quantile(values, offsets, noise, quantiles),
+        episode_quantile(moving, offsets, quantiles),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(found, expected)
 
 
 def test_episode_quantile_of_a_1d_column_is_n_by_1() -> None:

@@ -1,0 +1,205 @@
+"""Per-episode order statistics: every episode's quantiles in a few vectorized sorts.
+
+Episodes are grouped into length buckets (longest <= ``PAD_RATIO`` x shortest) and each
+bucket is sorted as one (n_group, width, d) block along the step axis, rows padded with NaN
+(sorted last): n log(L) work, no Python loop per episode, one sort serving every quantile
+asked of the same values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["PAD_RATIO", "episode_quantile", "moving_step_quantile"]
+
+Quantiles = float | tuple[float, ...]
+Result = NDArray[np.float64] | tuple[NDArray[np.float64], ...]
+
+
+def episode_quantile(
+    values: NDArray, offsets: NDArray[np.int64], quantile: float | tuple[float, ...]
+) -> NDArray[np.float64] | tuple[NDArray[np.float64], ...]:
+    """Per-episode, per-dim quantile(s) ignoring non-finite values (lower order statistic).
+
+    Episodes are grouped into length buckets (longest <= ``PAD_RATIO`` x shortest) and each
+    bucket is sorted as one (n_group, width, d) block along the step axis, rows padded with
+    NaN (sorted last): n log(L) work, no Python loop per episode, one sort serving every
+    quantile asked. The q-quantile of a row with ``c`` finite values is its
+    ``floor(q (c - 1))``-th smallest; NaN when c = 0.
+
+    Each value is then rounded once through the affine key map of the earlier single-sort
+    implementation (v -> e + (v - low) * 0.5 / span -> back, ~1e-10 of the dimension's
+    range), so results stay bit-identical to it: the map is monotone, so the order
+    statistic of the keys it sorted is the key of the order statistic.
+
+    Parameters
+    ----------
+    values : ndarray of shape (n_steps, d) or (n_steps,)
+    offsets : ndarray of shape (n_episodes + 1,)
+    quantile : float in [0, 1], or a tuple of them
+
+    Returns
+    -------
+    ndarray of shape (n_episodes, d), or a tuple of them (one per quantile)
+    """
+    values = np.asarray(values)
+    values = values.reshape(values.shape[0], -1)
+
+    def block(group: NDArray[np.int64], width: int) -> NDArray:
+        return _gathered(values, offsets, group, width)
+
+    return _bucket_quantiles(offsets, values.shape[1], quantile, block, 0)
+
+
+def moving_step_quantile(
+    values: NDArray, offsets: NDArray[np.int64], noise: NDArray[np.float64], quantile: Quantiles
+) -> Result:
+    """``episode_quantile(moving_steps(values, offsets, noise), offsets, quantile)``, bit for bit.
+
+    The moving step sizes |x_t - x_(t-1)| (float64; within ``noise`` counts as not moving)
+    are formed bucket by bucket from the gathered values, never as a whole (n_steps, d)
+    float64 array.
+
+    Parameters
+    ----------
+    values : ndarray of shape (n_steps, d)
+    offsets : ndarray of shape (n_episodes + 1,)
+    noise : ndarray of shape (d,)
+    quantile : float in [0, 1], or a tuple of them
+    """
+    values = np.asarray(values)
+    values = values.reshape(values.shape[0], -1)
+
+    def block(group: NDArray[np.int64], width: int) -> NDArray:
+        gathered = _gathered(values, offsets, group, width + 1, pad=False)
+        steps = np.subtract(gathered[:, 1:], gathered[:, :-1], dtype=np.float64)
+        np.abs(steps, out=steps)
+        stop = (offsets[1:] - offsets[:-1])[group] - 1  # steps per episode
+        outside = ~(steps > noise) | (np.arange(width)[None, :] >= stop[:, None])[:, :, None]
+        np.copyto(steps, np.nan, where=outside)
+        return steps
+
+    return _bucket_quantiles(offsets, values.shape[1], quantile, block, 1)
+
+
+def _bucket_quantiles(
+    offsets: NDArray[np.int64],
+    n_dims: int,
+    quantile: Quantiles,
+    make_block: Callable[[NDArray[np.int64], int], NDArray],
+    shrink: int,
+) -> Result:
+    """Sort each length bucket's ``make_block(group, width - shrink)`` and pick the quantiles."""
+    n_episodes = offsets.size - 1
+    quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
+    picked = [np.full((n_episodes, n_dims), np.nan) for _ in quantiles]
+    low, high = np.full(n_dims, np.nan), np.full(n_dims, np.nan)
+    with np.errstate(all="ignore"):
+        for group in _length_buckets(np.diff(offsets)):
+            width = int(offsets[group[-1] + 1] - offsets[group[-1]]) - shrink
+            if width <= 0:
+                continue
+            block = make_block(group, width)
+            block.sort(axis=1)
+            start = _prefix_length(block, lambda v: v == -np.inf)
+            stop = _prefix_length(block, lambda v: v < np.inf)  # -inf, finite | +inf, NaN
+            counts = stop - start  # finite values per (episode, dim), (n_group, d)
+            low = np.fmin(low, np.fmin.reduce(_at(block, start, counts > 0), axis=0))
+            high = np.fmax(high, np.fmax.reduce(_at(block, stop - 1, counts > 0), axis=0))
+            for q, out in zip(quantiles, picked, strict=True):
+                k = start + np.floor(q * (counts - 1)).astype(np.int64)
+                out[group] = _at(block, k, counts > 0)
+        span = high - low
+    rounded = [_key_round_trip(value, low, span) for value in picked]
+    return tuple(rounded) if isinstance(quantile, tuple) else rounded[0]
+
+
+PAD_RATIO = 1.25  # a length bucket pads its episodes by at most 25% (NaN, sorted last)
+
+
+def _length_buckets(lengths: NDArray[np.int64]) -> list[NDArray[np.int64]]:
+    """Episode positions grouped so each group's longest is <= PAD_RATIO x its shortest.
+
+    Greedy from the shortest episode: O(log(L_max / L_min)) groups, whatever the lengths.
+    Empty episodes are in no group (their quantile is NaN).
+    """
+    order = np.argsort(lengths, kind="stable")
+    order = order[lengths[order] > 0]
+    sorted_lengths = lengths[order]
+    groups, i = [], 0
+    while i < order.size:
+        cap = max(sorted_lengths[i] * PAD_RATIO, sorted_lengths[i] + 4)
+        j = int(np.searchsorted(sorted_lengths, cap, side="right"))
+        groups.append(order[i:j])
+        i = j
+    return groups
+
+
+def _gathered(
+    values: NDArray,
+    offsets: NDArray[np.int64],
+    group: NDArray[np.int64],
+    width: int,
+    *,
+    pad: bool = True,
+) -> NDArray:
+    """The group's steps as a new (n_group, width, d) array (float32 stays float32).
+
+    With ``pad``, steps past an episode's end are NaN (a sorted row then reads -inf,
+    finite values, +inf, NaN); without, they repeat the column's last row.
+    """
+    dtype = values.dtype if values.dtype in (np.float32, np.float64) else np.float64
+    n_steps = values.shape[0]
+    if group.size * width == n_steps and (np.diff(offsets) == width).all():  # one length
+        whole = values.reshape(group.size, width, -1)
+        return np.array(whole, dtype=dtype) if pad else np.asarray(whole, dtype=dtype)
+    rows = offsets[:-1][group][:, None] + np.arange(width)[None, :]
+    block = np.take(values, np.minimum(rows, n_steps - 1), axis=0).astype(dtype, copy=False)
+    if pad:
+        block[rows >= offsets[1:][group][:, None]] = np.nan
+    return block
+
+
+def _prefix_length(block: NDArray, holds) -> NDArray[np.int64]:
+    """Per (row, dim), how many leading steps of the sorted ``block`` satisfy ``holds``.
+
+    ``holds`` must be true on a prefix of every sorted row; bisection reads
+    O(log width) elements per row instead of the whole block.
+    """
+    width = block.shape[1]
+    lo = np.zeros((block.shape[0], block.shape[2]), np.int64)
+    hi = np.full_like(lo, width)
+    with np.errstate(invalid="ignore"):
+        if not holds(block[:, 0].astype(np.float64)).any():
+            return lo
+        if holds(block[:, -1].astype(np.float64)).all():
+            return hi
+        while (lo < hi).any():
+            mid = (lo + hi) // 2
+            inside = holds(_at(block, np.minimum(mid, width - 1), None)) & (mid < hi)
+            lo = np.where(inside, mid + 1, lo)
+            hi = np.where(inside | (mid >= hi), hi, mid)
+    return lo
+
+
+def _at(block: NDArray, step: NDArray[np.int64], keep: NDArray[np.bool_] | None) -> NDArray:
+    """block[i, step[i, j], j] as float64, (n_group, d); NaN where not ``keep``."""
+    n_rows, width, n_dims = block.shape
+    base = np.arange(n_rows)[:, None] * (width * n_dims) + np.arange(n_dims)[None, :]
+    value = block.reshape(-1)[base + np.clip(step, 0, width - 1) * n_dims].astype(np.float64)
+    return value if keep is None else np.where(keep, value, np.nan)
+
+
+def _key_round_trip(
+    value: NDArray[np.float64], low: NDArray[np.float64], span: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(N, d) order statistics rounded as the keys e + (v - low) * (0.5 / span) were."""
+    low = np.where(np.isfinite(low), low, 0.0)
+    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
+    episode = np.arange(value.shape[0], dtype=np.float64)[:, None]
+    with np.errstate(all="ignore"):
+        chosen = ((value - low) * (0.5 / span) + episode) - episode
+        return low + 2.0 * chosen * span  # NaN stays NaN
