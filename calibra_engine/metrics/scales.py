@@ -43,6 +43,7 @@ __all__ = [
     "noise_floor",
     "nominal_dt_s",
     "quantile_sample",
+    "sorted_percentiles",
 ]
 
 NOISE_ULPS = 4.0  # changes up to 4 float32 ULPs at the dimension's magnitude are rounding
@@ -183,24 +184,76 @@ def _range_scale(
 
     One vectorized percentile call over all dims (a 10,000-D action is one call, not 10,000).
     """
+    sample = quantile_sample(values)
+    if sample.shape[0] and np.isfinite(sample).all():
+        # each dim's sample sorted in its own dtype (float32: SIMD sort; the order is that
+        # of the float64 values), then np.percentile's linear rule at the needed ranks
+        rows = np.array(sample.T, order="C")
+        rows.sort(axis=1)
+        q25, q50, q75 = sorted_percentiles(rows, (25.0, 50.0, 75.0))
+        low, high = rows[:, 0].astype(np.float64), rows[:, -1].astype(np.float64)
+        return _spread(q25, q50, q75, low, high, resolution, static)
     # (d, m) C-contiguous float64 in one copy: each dim's partition runs over one memory run
-    sample = np.array(quantile_sample(values).T, dtype=np.float64, order="C")
+    sample = np.array(sample.T, dtype=np.float64, order="C")
     finite = np.isfinite(sample)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN dims -> NaN, handled below
-        if finite.all():
+        if finite.all():  # no steps at all
             q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=1)
             low, high = sample.min(axis=1, initial=np.inf), sample.max(axis=1, initial=-np.inf)
         else:
             sample[~finite] = np.nan
             q25, q50, q75 = np.nanpercentile(sample, [25, 50, 75], axis=1)
             low, high = np.nanmin(sample, axis=1), np.nanmax(sample, axis=1)
+    return _spread(q25, q50, q75, low, high, resolution, static)
+
+
+def _spread(
+    q25: NDArray[np.float64],
+    q50: NDArray[np.float64],
+    q75: NDArray[np.float64],
+    low: NDArray[np.float64],
+    high: NDArray[np.float64],
+    resolution: NDArray[np.float64],
+    static: NDArray[np.bool_],
+) -> NDArray[np.float64]:
     spread = np.where(q75 > q25, q75 - q25, high - low)
     spread = np.fmax(
         np.nan_to_num(spread, nan=0.0), RANGE_FLOOR_QUANTA * np.nan_to_num(resolution, nan=0.0)
     )
     spread = np.where(static, np.maximum(np.abs(np.nan_to_num(q50, nan=0.0)), 1.0), spread)
     return np.where(np.isfinite(spread) & (spread > 0), spread, 1.0)
+
+
+def sorted_percentiles(
+    rows: NDArray, percentiles: tuple[float, ...]
+) -> tuple[NDArray[np.float64], ...]:
+    """``np.percentile(rows, percentiles, axis=1)`` of rows already sorted along axis 1.
+
+    The "linear" rule (Hyndman & Fan type 7, numpy's default) read off the sorted rows at
+    the two ranks around ``(m - 1) q``, with numpy's interpolation arithmetic, so the result
+    is bit-identical to np.percentile (tests/metrics/test_scales.py checks it) without the
+    selection passes over every value. Rows must be finite, m >= 1.
+
+    Parameters
+    ----------
+    rows : ndarray of shape (d, m), sorted along axis 1
+    percentiles : tuple of float in [0, 100]
+    """
+    n_values = rows.shape[1]
+    out = []
+    for percentile in percentiles:
+        virtual = (n_values - 1) * (np.float64(percentile) / 100.0)
+        below = int(np.floor(virtual))
+        above = below + 1
+        if virtual >= n_values - 1:
+            below = above = n_values - 1
+        gamma = virtual - below
+        a = rows[:, below].astype(np.float64)
+        b = rows[:, above].astype(np.float64)
+        diff = b - a
+        out.append(b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma)
+    return tuple(out)
 
 
 def nominal_dt_s(batch: EpisodeBatch) -> float:

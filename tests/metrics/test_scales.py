@@ -13,6 +13,7 @@ from calibra_engine.metrics.scales import (
     moving_step_quantile,
     moving_steps,
     noise_floor,
+    sorted_percentiles,
 )
 
 
@@ -135,3 +136,15 @@ def test_memo_forgets_an_array_once_it_is_freed() -> None:
     assert slot in _segments._MEMO
     del values
     assert slot not in _segments._MEMO
+
+
+@pytest.mark.parametrize("n_values", [1, 2, 3, 4, 5, 7, 8, 9, 100, 101, 102, 103, 250_001])
+def test_sorted_percentiles_equal_numpy_percentile(n_values: int) -> None:
+    rng = np.random.default_rng(n_values)
+    rows = np.sort(rng.normal(size=(3, n_values)) * 10 ** rng.uniform(-6, 6), axis=1)
+    for rows_of in (rows, rows.astype(np.float32)):
+        expected = np.percentile(rows_of.astype(np.float64), [25, 50, 75], axis=1)
+        for found, want in zip(
+            sorted_percentiles(rows_of, (25.0, 50.0, 75.0)), expected, strict=True
+        ):
+            np.testing.assert_array_equal(found, want)
