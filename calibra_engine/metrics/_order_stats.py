@@ -102,16 +102,14 @@ def _bucket_quantiles(
             width = int(offsets[group[-1] + 1] - offsets[group[-1]]) - shrink
             if width <= 0:
                 continue
-            block = make_block(group, width)
-            block.sort(axis=1)
-            start = _prefix_length(block, lambda v: v == -np.inf)
-            stop = _prefix_length(block, lambda v: v < np.inf)  # -inf, finite | +inf, NaN
+            block = _Sorted(make_block(group, width))
+            start, stop = block.finite_bounds()  # a row: -inf, finite | +inf, NaN
             counts = stop - start  # finite values per (episode, dim), (n_group, d)
-            low = np.fmin(low, np.fmin.reduce(_at(block, start, counts > 0), axis=0))
-            high = np.fmax(high, np.fmax.reduce(_at(block, stop - 1, counts > 0), axis=0))
+            has = counts > 0
+            low = np.fmin(low, np.fmin.reduce(block.at(start, has), axis=0))
+            high = np.fmax(high, np.fmax.reduce(block.at(stop - 1, has), axis=0))
             for q, out in zip(quantiles, picked, strict=True):
-                k = start + np.floor(q * (counts - 1)).astype(np.int64)
-                out[group] = _at(block, k, counts > 0)
+                out[group] = block.at(start + np.floor(q * (counts - 1)).astype(np.int64), has)
         span = high - low
     rounded = [_key_round_trip(value, low, span) for value in picked]
     return tuple(rounded) if isinstance(quantile, tuple) else rounded[0]
@@ -163,34 +161,48 @@ def _gathered(
     return block
 
 
-def _prefix_length(block: NDArray, holds) -> NDArray[np.int64]:
-    """Per (row, dim), how many leading steps of the sorted ``block`` satisfy ``holds``.
-
-    ``holds`` must be true on a prefix of every sorted row; bisection reads
-    O(log width) elements per row instead of the whole block.
-    """
-    width = block.shape[1]
-    lo = np.zeros((block.shape[0], block.shape[2]), np.int64)
-    hi = np.full_like(lo, width)
-    with np.errstate(invalid="ignore"):
-        if not holds(block[:, 0].astype(np.float64)).any():
-            return lo
-        if holds(block[:, -1].astype(np.float64)).all():
-            return hi
-        while (lo < hi).any():
-            mid = (lo + hi) // 2
-            inside = holds(_at(block, np.minimum(mid, width - 1), None)) & (mid < hi)
-            lo = np.where(inside, mid + 1, lo)
-            hi = np.where(inside | (mid >= hi), hi, mid)
-    return lo
+SHORT_ROWS = 32  # rows this short are counted in one pass; longer ones bisected
 
 
-def _at(block: NDArray, step: NDArray[np.int64], keep: NDArray[np.bool_] | None) -> NDArray:
-    """block[i, step[i, j], j] as float64, (n_group, d); NaN where not ``keep``."""
-    n_rows, width, n_dims = block.shape
-    base = np.arange(n_rows)[:, None] * (width * n_dims) + np.arange(n_dims)[None, :]
-    value = block.reshape(-1)[base + np.clip(step, 0, width - 1) * n_dims].astype(np.float64)
-    return value if keep is None else np.where(keep, value, np.nan)
+class _Sorted:
+    """A (n_group, width, d) block sorted along axis 1, read at per-(row, dim) steps."""
+
+    def __init__(self, block: NDArray) -> None:
+        block.sort(axis=1)
+        self.block = block
+        n_rows, self.width, n_dims = block.shape
+        self.base = np.arange(n_rows)[:, None] * (self.width * n_dims) + np.arange(n_dims)
+        self.n_dims = n_dims
+
+    def at(self, step: NDArray[np.int64], keep: NDArray[np.bool_] | None) -> NDArray:
+        """block[i, step[i, j], j] as float64, (n_group, d); NaN where not ``keep``."""
+        flat = self.base + np.clip(step, 0, self.width - 1) * self.n_dims
+        value = self.block.reshape(-1)[flat].astype(np.float64)
+        return value if keep is None else np.where(keep, value, np.nan)
+
+    def finite_bounds(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Per (row, dim): the number of -inf values, and of values below +inf."""
+        return self._prefix(lambda v: v == -np.inf), self._prefix(lambda v: v < np.inf)
+
+    def _prefix(self, holds: Callable[[NDArray], NDArray[np.bool_]]) -> NDArray[np.int64]:
+        """How many leading steps of each sorted row satisfy ``holds`` (true on a prefix)."""
+        first, last = self.block[:, 0], self.block[:, -1]
+        lo = np.zeros(first.shape, np.int64)
+        hi = np.full_like(lo, self.width)
+        with np.errstate(invalid="ignore"):
+            if not holds(first).any():
+                return lo
+            if holds(last).all():
+                return hi
+            if self.width <= SHORT_ROWS:  # one pass, 8-bit counts
+                inside = holds(self.block).view(np.uint8)
+                return np.add.reduce(inside, axis=1, dtype=np.uint8).astype(np.int64)
+            while (lo < hi).any():  # bisection: O(log width) reads per row
+                mid = (lo + hi) // 2
+                inside = holds(self.at(mid, None)) & (mid < hi)
+                lo = np.where(inside, mid + 1, lo)
+                hi = np.where(inside | (mid >= hi), hi, mid)
+        return lo
 
 
 def _key_round_trip(

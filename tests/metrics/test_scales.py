@@ -42,10 +42,11 @@ def _naive(values: np.ndarray, offsets: np.ndarray, q: float) -> np.ndarray:
 def test_episode_quantile_matches_a_per_episode_loop(seed: int) -> None:
     rng = np.random.default_rng(seed)
     n_episodes = int(rng.integers(1, 30))
+    longest = 200 if seed % 4 == 3 else 40  # short rows are counted, long ones bisected
     if seed % 3:
-        lengths = rng.integers(0 if seed % 5 == 0 else 1, 40, n_episodes)
+        lengths = rng.integers(0 if seed % 5 == 0 else 1, longest, n_episodes)
     else:
-        lengths = np.full(n_episodes, int(rng.integers(1, 40)))
+        lengths = np.full(n_episodes, int(rng.integers(1, longest)))
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     values = rng.normal(size=(int(offsets[-1]), int(rng.integers(1, 5))))
     values *= 10 ** rng.uniform(-6, 6)
