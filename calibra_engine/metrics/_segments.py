@@ -14,6 +14,7 @@ __all__ = [
     "StepRanges",
     "boolean_runs",
     "column_reduce",
+    "dtype_limit",
     "memo",
     "rows_all",
     "segment_count",
@@ -127,6 +128,22 @@ def column_reduce(ufunc: np.ufunc, values: NDArray) -> NDArray:
     if whole < n_steps:
         out = ufunc(out, ufunc.reduce(values[whole:], axis=0))
     return out
+
+
+def dtype_limit(limit: NDArray[np.float64], dtype: np.dtype) -> NDArray:
+    """The largest ``dtype`` value <= each ``limit``: ``x <= it`` iff ``x <= limit`` for x of ``dtype``.
+
+    Lets a float32 column be compared with a float64 threshold in float32 (no float64
+    copy), exactly. Non-float dtypes and float64 get ``limit`` back unchanged.
+    """
+    limit = np.asarray(limit, dtype=np.float64)
+    if np.dtype(dtype) != np.float32:
+        return limit
+    with np.errstate(over="ignore", invalid="ignore"):
+        rounded = limit.astype(np.float32)
+        over = rounded.astype(np.float64) > limit
+    rounded[over] = np.nextafter(rounded[over], np.float32(-np.inf))
+    return rounded
 
 
 def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:

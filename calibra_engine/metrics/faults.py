@@ -20,6 +20,7 @@ from calibra_engine.errors import OptionError
 from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
+    dtype_limit,
     rows_all,
     segment_count,
     segment_extent,
@@ -238,8 +239,9 @@ def frozen_blocks(
     limit = np.where(scales.static(column, n_dims), np.inf, scales.noise(column, n_dims))
     repeats = np.zeros(batch.n_steps, dtype=bool)
     with np.errstate(invalid="ignore", over="ignore"):
-        change = np.abs(np.diff(values, axis=0))  # compared as float64 (limit is)
-        repeats[1:] = rows_all(change <= limit)  # NaN never counts as a repeat
+        change = np.abs(np.diff(values, axis=0))
+        # NaN never counts as a repeat
+        repeats[1:] = rows_all(change <= dtype_limit(limit, change.dtype))
     repeats[batch.offsets[:-1]] = False
     runs = boolean_runs(repeats, batch.offsets)
     blocks = StepRanges(runs.episode_position, runs.start_step - 1, runs.stop_step)
@@ -294,7 +296,7 @@ def zeroed_blocks(
     scales = dataset_scales(batch) if scales is None else scales
     limit = tolerance * column_range(scales, column, values.shape[1])
     with np.errstate(invalid="ignore"):
-        zeroed = rows_all(np.abs(values) <= limit)  # compared as float64 (limit is)
+        zeroed = rows_all(np.abs(values) <= dtype_limit(limit, values.dtype))
     runs = boolean_runs(zeroed, batch.offsets)
     runs = runs.where(
         _long_runs(runs, batch.lengths, min_steps=min_steps, min_fraction=min_fraction)

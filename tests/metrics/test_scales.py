@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from calibra_engine.metrics import _segments
-from calibra_engine.metrics._segments import column_reduce, memo, step_diff, step_speed
+from calibra_engine.metrics._segments import (
+    column_reduce,
+    dtype_limit,
+    memo,
+    step_diff,
+    step_speed,
+)
 from calibra_engine.metrics.scales import (
     NOISE_ULPS,
     episode_quantile,
@@ -149,3 +155,18 @@ def test_sorted_percentiles_equal_numpy_percentile(n_values: int) -> None:
             sorted_percentiles(rows_of, (25.0, 50.0, 75.0)), expected, strict=True
         ):
             np.testing.assert_array_equal(found, want)
+
+
+def test_dtype_limit_compares_float32_exactly_like_float64() -> None:
+    rng = np.random.default_rng(5)
+    values = (rng.normal(size=20_000) * 10 ** rng.uniform(-30, 30, 20_000)).astype(np.float32)
+    values[:5] = [np.nan, np.inf, -np.inf, 0.0, np.finfo(np.float32).max]
+    limits = np.concatenate(
+        [
+            *(values[5:100].astype(np.float64) * factor for factor in (1 - 1e-12, 1, 1 + 1e-12)),
+            [0.0, 1e300, np.inf, 3.4e38, 1e-50],
+        ]
+    )
+    for limit in limits:
+        fast = values <= dtype_limit(np.array([limit]), values.dtype)[0]
+        np.testing.assert_array_equal(fast, values.astype(np.float64) <= limit)
