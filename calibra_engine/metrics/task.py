@@ -223,6 +223,10 @@ def episode_length_flags(
 ) -> tuple[NDArray[np.bool_], float]:
     """Short episodes: length < Q1 − 1.5·IQR of the lengths (Tukey's lower fence).
 
+    The IQR is floored at one step: lengths are integers, so a quartile spread below one
+    step is below the measurement's resolution (fixed-horizon data would otherwise call a
+    one-step-shorter episode short).
+
     Parameters
     ----------
     lengths : ndarray of shape (n_episodes,)
@@ -240,7 +244,7 @@ def episode_length_flags(
     """
     lengths = np.asarray(lengths, dtype=np.float64)
     q1, q3 = np.percentile(lengths, [25, 75])
-    threshold = float(q1 - 1.5 * (q3 - q1))
+    threshold = float(q1 - 1.5 * max(q3 - q1, 1.0))
     return lengths < threshold, threshold
 
 

@@ -89,10 +89,19 @@ def test_gripper_events_match_reference_loop(batch):
 
 def test_short_episodes_use_tukey_lower_fence():
     lengths = np.array([100, 100, 100, 100, 10])
-    # Q1 = Q3 = 100 → IQR 0, fence 100: only the 10-step episode is short.
+    # Q1 = Q3 = 100 → IQR 0, floored at one step: fence 98.5, only the 10-step one is short.
     short, fence = episode_length_flags(lengths)
-    assert fence == 100.0
+    assert fence == 98.5
     assert short.tolist() == [False, False, False, False, True]
+
+
+def test_short_fence_iqr_is_floored_at_one_step():
+    # fixed horizon: a one-step-shorter episode is within the length resolution, not short
+    short, fence = episode_length_flags(np.array([200] * 9 + [199]))
+    assert fence == 198.5 and not short.any()
+    # a spread above one step is used as is: Q1 = 10, Q3 = 14, fence 4
+    short, fence = episode_length_flags(np.array([10, 10, 14, 14, 3]))
+    assert fence == 4.0 and short.tolist() == [False] * 4 + [True]
 
 
 def test_truncated_needs_short_and_far_final_state():
