@@ -25,6 +25,7 @@ _BLOCK_VALUES = 1 << 20  # float64 values per (rows x rows) block: 8 MB
 _PAIR_VALUES = 1 << 23  # float64 values per chunk of pair differences: 64 MB
 _FULL_MAX_ROWS = 512  # up to here the bounds come from the full rows (n² F <= 512 n F)
 _N_COMPONENTS = 32  # projection width (fewer surviving pairs than 16 or 24)
+_MAX_PAIRS_PER_ROW = 512  # past this the search gives up (degenerate data: use the tree)
 _SLACK = 1e-5  # relative margin for float32 rounding of the projected squared distances
 
 
@@ -63,15 +64,20 @@ def _orthonormal_projection(rows: NDArray[np.float64], sample_rows: int) -> NDAr
     return rows @ basis - mean @ basis
 
 
-def _candidate_pairs(
-    reduced: NDArray[np.float64], clean: NDArray[np.float64], radius: float
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Every pair (i, j != i) whose projected distance can reach i's nearest or ``radius``.
+def _nearest_pairs(
+    reduced: NDArray[np.float64], clean: NDArray[np.float64], radius: float, n_keep: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]] | None:
+    """Each row's ``n_keep`` nearest other rows among those that can be its nearest or
+    within ``radius``: (row, other, full distance), rows ascending, nearest first; None
+    when a block of rows averages more than 512 candidates per row.
 
-    Per block of rows, ``score[i, j] = |r_j|² (1 - slack) - 2 r_i·r_j`` in float32 (the
-    row-constant ``|r_i|²`` moves to the threshold), so ``score + |r_i|² (1 - slack)`` is
-    below the projected squared distance by more than float32 rounding (relative slack
-    1e-5, against ~1e-7 of rounding).
+    Candidates: every pair (i, j != i) whose projected distance can reach i's nearest or
+    ``radius``. Per block of rows, ``score[i, j] = |r_j|² (1 - slack) - 2 r_i·r_j`` in
+    float32 (the row-constant ``|r_i|²`` moves to the threshold), so ``score + |r_i|² (1 -
+    slack)`` is below the projected squared distance by more than float32 rounding
+    (relative slack 1e-5, against ~1e-7 of rounding). A block's candidates are measured
+    and cut to ``n_keep`` per row before the next block, so memory stays at one block's
+    pairs (at most 2^20) even when thousands of rows lie within ``radius`` of each other.
     """
     n_rows = reduced.shape[0]
     norms = np.einsum("ij,ij->i", reduced, reduced)
@@ -79,7 +85,7 @@ def _candidate_pairs(
     points = reduced.astype(np.float32)
     twice = (-2.0 * reduced.T).astype(np.float32)
     block = max(1, _BLOCK_VALUES // n_rows)
-    firsts, seconds = [], []
+    firsts, seconds, distances = [], [], []
     for start in range(0, n_rows, block):  # loop over row blocks, not rows
         rows = np.arange(start, min(start + block, n_rows))
         score = points[rows] @ twice
@@ -91,15 +97,33 @@ def _candidate_pairs(
             np.maximum(bound, radius * radius, out=bound)
         threshold = (bound - norms[rows] * (1 - _SLACK)).astype(np.float32)
         flat = np.flatnonzero(score <= threshold[:, None])
-        firsts.append(rows[flat // n_rows])
-        seconds.append(flat % n_rows)
-    return np.concatenate(firsts), np.concatenate(seconds)
+        if flat.size > _MAX_PAIRS_PER_ROW * rows.size:  # the bounds rule out too little
+            return None
+        first, second = rows[flat // n_rows], flat % n_rows
+        distance = pair_distances(clean, first, second)
+        order = np.lexsort((second, distance, first))  # per row: nearest first, lower row
+        first, second, distance = first[order], second[order], distance[order]
+        kept = _rank_in_row(first) < n_keep
+        firsts.append(first[kept])
+        seconds.append(second[kept])
+        distances.append(distance[kept])
+    return np.concatenate(firsts), np.concatenate(seconds), np.concatenate(distances)
+
+
+def _rank_in_row(first: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Position of each entry within its run of equal ``first`` (sorted), from 0."""
+    starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
+    return np.arange(first.size) - np.repeat(starts, np.diff(np.r_[starts, first.size]))
 
 
 def exact_neighbors(
     clean: NDArray[np.float64], *, radius: float, n_within: int, sample_rows: int = 1024
-) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+) -> tuple[NDArray, NDArray, NDArray, NDArray] | None:
     """Exact nearest other row, and the ``n_within`` nearest rows within ``radius``.
+
+    None when the projected bounds leave more than 512 candidate pairs per row in some block
+    of rows (thousands of rows nearly on top of each other, or no low-dimensional
+    structure): measuring them all would cost O(n² F), so the caller uses another search.
 
     Parameters
     ----------
@@ -132,14 +156,13 @@ def exact_neighbors(
         return nearest, nearest_at, within, within_at
     with one_blas_thread():  # small products: OpenBLAS threads only spin (2-3x slower)
         reduced = clean if n_rows <= _FULL_MAX_ROWS else _orthonormal_projection(clean, sample_rows)
-        first, second = _candidate_pairs(reduced, clean, radius if n_within else 0.0)
-    distance = pair_distances(clean, first, second)
-    order = np.lexsort((second, distance, first))  # per row: nearest first, then lower row
-    first, second, distance = first[order], second[order], distance[order]
-    starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
-    nearest[first[starts]] = distance[starts]
-    nearest_at[first[starts]] = second[starts]
-    rank = np.arange(first.size) - np.repeat(starts, np.diff(np.r_[starts, first.size]))
+        found = _nearest_pairs(reduced, clean, radius if n_within else 0.0, max(n_within, 1))
+    if found is None:
+        return None
+    first, second, distance = found
+    rank = _rank_in_row(first)
+    nearest[first[rank == 0]] = distance[rank == 0]
+    nearest_at[first[rank == 0]] = second[rank == 0]
     keep = (distance <= radius) & (rank < n_within)
     within[first[keep], rank[keep]] = distance[keep]
     within_at[first[keep], rank[keep]] = second[keep]

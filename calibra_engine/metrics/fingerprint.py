@@ -320,8 +320,9 @@ def fingerprint_neighbors(
     Up to :data:`~calibra_engine.metrics.exact_neighbors.EXACT_MAX_ROWS` finite rows
     (8,192) the search is **exact** and runs in numpy alone
     (:func:`~calibra_engine.metrics.exact_neighbors.exact_neighbors`: lower bounds from a
-    32-D orthonormal projection, full distances only for the pairs they do not rule out).
-    Above, rows are projected onto their top ``n_components`` principal directions
+    32-D orthonormal projection, full distances only for the pairs they do not rule out),
+    unless those bounds leave over 512 candidates per row (thousands of near-identical
+    rows). Above, or then, rows are projected onto their top ``n_components`` principal directions
     (estimated on at most ~1024 rows) and indexed by a ``scipy.spatial.cKDTree`` there;
     k-d trees slow down sharply past ~8 dimensions. Candidates from the tree are re-ranked
     by their exact distance in the full space.
@@ -356,7 +357,9 @@ def fingerprint_neighbors(
     points = np.asarray(fingerprints, dtype=np.float64)
     finite = np.isfinite(points).all(axis=1)
     if np.count_nonzero(finite) <= EXACT_MAX_ROWS:
-        return _exact(points, finite, radius=radius, max_neighbors=max_neighbors)
+        found = _exact(points, finite, radius=radius, max_neighbors=max_neighbors)
+        if found is not None:
+            return found
     space = _space(points, n_components)
     nearest_distance, nearest_position = _nearest(
         space, points.shape[0], n_candidates=n_candidates, eps=eps
@@ -380,14 +383,15 @@ def _exact(
     *,
     radius: float | None,
     max_neighbors: int,
-) -> FingerprintNeighbors:
-    """:func:`fingerprint_neighbors` by :func:`exact_neighbors` over the finite rows."""
+) -> FingerprintNeighbors | None:
+    """:func:`fingerprint_neighbors` by :func:`exact_neighbors` over the finite rows, or None."""
     rows = np.flatnonzero(finite)
     clean = points if rows.size == points.shape[0] else points[rows]
     n_within = 0 if radius is None or not radius > 0 else max_neighbors
-    nearest, nearest_at, within, within_at = exact_neighbors(
-        clean, radius=0.0 if radius is None else radius, n_within=n_within
-    )
+    found = exact_neighbors(clean, radius=0.0 if radius is None else radius, n_within=n_within)
+    if found is None:
+        return None
+    nearest, nearest_at, within, within_at = found
     out = FingerprintNeighbors(
         np.full(points.shape[0], np.nan),
         np.full(points.shape[0], -1, dtype=np.int64),

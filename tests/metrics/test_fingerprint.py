@@ -268,3 +268,15 @@ def test_tree_nearest_skips_only_candidates_that_cannot_win(n_rows, n_features, 
     pruned_distance, pruned_position = _nearest(space, n_rows, n_candidates=8, eps=1.0)
     np.testing.assert_array_equal(pruned_distance, distance[:, 0])
     np.testing.assert_array_equal(pruned_position, position[:, 0])
+
+
+def test_a_cloud_of_near_identical_rows_falls_back_to_the_tree():
+    from calibra_engine.metrics.exact_neighbors import exact_neighbors
+
+    rng = np.random.default_rng(5)
+    points = rng.normal(scale=1e-3, size=(1200, 64))  # isotropic: no projection bound helps
+    assert exact_neighbors(points, radius=1.0, n_within=8) is None
+    found = fingerprint_neighbors(points, radius=1.0)  # the k-d tree answers instead
+    assert (found.within_position >= 0).all()
+    gaps = _brute_nearest(points)
+    assert (found.nearest_distance >= gaps.min(axis=1) - 1e-12).all()
