@@ -230,7 +230,7 @@ def test_tail_percentiles_equal_numpy_bit_for_bit(n_rows, n_dims, kind, seed):
     st.integers(0, 2**32 - 1),
 )
 def test_counts_one_dimension_at_a_time_equal_the_block_path(lengths, n_dims, holes, seed):
-    import calibra_engine.metrics.coverage as coverage_module
+    import calibra_engine.metrics.histograms as histograms_module
 
     rng = np.random.default_rng(seed)
     offsets = np.r_[0, np.cumsum(lengths)]
@@ -242,7 +242,7 @@ def test_counts_one_dimension_at_a_time_equal_the_block_path(lengths, n_dims, ho
     low[0] = high[0] = 1.5 if holes else low[0]
     blocks = histogram_counts(values, offsets, low, high)  # few steps: the block path
     by_dimension = np.empty_like(blocks)
-    coverage_module._count_by_dimension(
+    histograms_module._count_by_dimension(
         values, np.repeat(np.arange(len(lengths)), lengths) * 32, low, high, by_dimension
     )
     np.testing.assert_array_equal(by_dimension, blocks)
