@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 __all__ = ["columns", "selected_median", "selected_percentiles"]
 
 _NARROW = 16  # float32 dimensions per 64-byte cache line: a strided column reads each once
+_BLOCK_VALUES = 1 << 24  # at most 16M values (64 MB of float32) per transposed block
 _SAMPLE = 8192  # strided sample per column that places the bounds
 _MARGIN = 64  # extra sample ranks past the target: the bound holds with a wide margin
 _MIDDLE_MARGIN = 256  # sample ranks either side of the median (~6 standard deviations)
@@ -47,16 +48,17 @@ def columns(values: NDArray) -> Iterator[tuple[int, NDArray]]:
     """``(dim, values[:, dim])`` for every dimension, read cache-friendly.
 
     Up to 16 dimensions a row fits a cache line, so each strided column is yielded as is;
-    wider, blocks of 16 dimensions are transposed into contiguous rows (16 × n_rows
-    values at a time), instead of reading one cache line per value of every column.
+    wider, blocks of up to 16 dimensions (and 2^24 values) are transposed into contiguous
+    rows, instead of reading one cache line per value of every column.
     """
     n_dims = values.shape[1]
     if n_dims <= _NARROW:
         for dim in range(n_dims):  # loop over dimensions only
             yield dim, values[:, dim]
         return
-    for first in range(0, n_dims, _NARROW):  # loop over blocks of dimensions
-        block = np.ascontiguousarray(values[:, first : first + _NARROW].T)
+    width = max(1, min(_NARROW, _BLOCK_VALUES // max(values.shape[0], 1)))
+    for first in range(0, n_dims, width):  # loop over blocks of dimensions
+        block = np.ascontiguousarray(values[:, first : first + width].T)
         for offset, column in enumerate(block):
             yield first + offset, column
 
