@@ -72,30 +72,32 @@ def _nearest_pairs(
     when a block of rows averages more than 512 candidates per row.
 
     Candidates: every pair (i, j != i) whose projected distance can reach i's nearest or
-    ``radius``. Per block of rows, ``score[i, j] = |r_j|² (1 - slack) - 2 r_i·r_j`` in
-    float32 (the row-constant ``|r_i|²`` moves to the threshold), so ``score + |r_i|² (1 -
-    slack)`` is below the projected squared distance by more than float32 rounding
-    (relative slack 1e-5, against ~1e-7 of rounding). A block's candidates are measured
+    ``radius``. Per block of rows, ``score[i, j] = |r_j|² (1 - slack) - 2 r_i·r_j`` (float32
+    for a projection, the rows' float64 otherwise; the row-constant ``|r_i|²`` moves to
+    the threshold), so ``score + |r_i|² (1 - slack)`` is below the projected squared
+    distance by more than rounding (relative slack 1e-5, against ~1e-7 in float32). A block's candidates are measured
     and cut to ``n_keep`` per row before the next block, so memory stays at one block's
     pairs (at most 2^20) even when thousands of rows lie within ``radius`` of each other.
     """
     n_rows = reduced.shape[0]
     norms = np.einsum("ij,ij->i", reduced, reduced)
-    scaled = (norms * (1 - _SLACK)).astype(np.float32)
-    points = reduced.astype(np.float32)
-    twice = (-2.0 * reduced.T).astype(np.float32)
+    # a projection (n x 32) is scored in float32; full rows (n <= 512) as they are, no copy
+    dtype = np.float32 if reduced.shape[1] <= _N_COMPONENTS else reduced.dtype
+    scaled = (norms * (1 - _SLACK)).astype(dtype)
+    points = reduced.astype(dtype, copy=False)
     block = max(1, _BLOCK_VALUES // n_rows)
     firsts, seconds, distances = [], [], []
     for start in range(0, n_rows, block):  # loop over row blocks, not rows
         rows = np.arange(start, min(start + block, n_rows))
-        score = points[rows] @ twice
+        score = points[rows] @ points.T
+        score *= -2.0
         score += scaled[None, :]
         score[np.arange(rows.size), rows] = np.inf
         projected = np.argmin(score, axis=1)
         bound = pair_distances(clean, rows, projected) ** 2  # distance to a real row
         if radius > 0:
             np.maximum(bound, radius * radius, out=bound)
-        threshold = (bound - norms[rows] * (1 - _SLACK)).astype(np.float32)
+        threshold = (bound - norms[rows] * (1 - _SLACK)).astype(dtype)
         flat = np.flatnonzero(score <= threshold[:, None])
         if flat.size > _MAX_PAIRS_PER_ROW * rows.size:  # the bounds rule out too little
             return None
