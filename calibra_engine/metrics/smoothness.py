@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,6 +10,15 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.errors import OptionError, SchemaError
+from calibra_engine.metrics._blocks import (
+    Block,
+    OrderStats,
+    block_order_stats,
+    episode_blocks,
+    finish_quantile,
+    row_fmax,
+    row_sum_of_squares,
+)
 from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
@@ -21,10 +31,7 @@ from calibra_engine.metrics._segments import (
 from calibra_engine.metrics.scales import (
     DatasetScales,
     dataset_scales,
-    episode_quantile,
-    moving_steps,
     nan_median_rows,
-    quantile_sample,
 )
 
 __all__ = [
@@ -75,19 +82,57 @@ class SmoothnessScales:
     noise: NDArray[np.float64] | None = None
 
 
-def _values(batch: EpisodeBatch, column: str) -> NDArray[np.float64]:
+def _stored(batch: EpisodeBatch, column: str) -> NDArray:
+    """The stored per-step column of ``batch`` (no copy)."""
     if column == "action":
-        values = batch.action
-    elif column == "state" and batch.state is not None:
-        values = batch.state
-    elif column in batch.extras:
-        values = batch.extras[column]
-    else:
-        found = ["action", *(["state"] if batch.state is not None else []), *batch.extras]
-        raise SchemaError(f"expected a per-step column '{column}'; found {found}")
-    values = values.astype(np.float64)
-    values[~np.isfinite(values)] = np.nan  # inf - inf would make NaN anyway; keep it uniform
-    return values
+        return batch.action
+    if column == "state" and batch.state is not None:
+        return batch.state
+    if column in batch.extras:
+        return batch.extras[column]
+    found = ["action", *(["state"] if batch.state is not None else []), *batch.extras]
+    raise SchemaError(f"expected a per-step column '{column}'; found {found}")
+
+
+class _Column:
+    """One per-step column, read in cache-sized blocks of whole episodes.
+
+    A block's values are the stored float32 rows when every value is finite (each
+    difference and division casts them to float64 exactly), else a float64 copy with
+    non-finite values as NaN (inf - inf would make NaN anyway; keep it uniform).
+    """
+
+    def __init__(self, batch: EpisodeBatch, column: str) -> None:
+        stored = _stored(batch, column)
+        if stored.dtype not in (np.float32, np.float64):
+            stored = stored.astype(np.float64)
+        self.stored = stored
+        self.finite = bool(np.isfinite(stored).all())
+        self.blocks = episode_blocks(batch.offsets, stored.shape[1])
+
+    @property
+    def n_dims(self) -> int:
+        """Dimensions of the column."""
+        return int(self.stored.shape[1])
+
+    def values(self, block: Block) -> NDArray:
+        """The block's rows, (n_rows, d); NaN where not finite."""
+        values = self.stored[block.rows]
+        if self.finite:
+            return values
+        values = values.astype(np.float64)
+        values[~np.isfinite(values)] = np.nan
+        return values
+
+
+# Per-episode statistics shared by smoothness_scales and the kernels scoring the same batch
+# (the audit measures the reference, then scores that batch): keyed by the batch object, which
+# is immutable, and dropped with it. Only (n_episodes, d) arrays are kept.
+_SHARED: weakref.WeakKeyDictionary[EpisodeBatch, dict[tuple, NDArray]] = weakref.WeakKeyDictionary()
+
+
+def _shared(batch: EpisodeBatch) -> dict[tuple, NDArray]:
+    return _SHARED.setdefault(batch, {})
 
 
 def _column_scales(
@@ -98,18 +143,23 @@ def _column_scales(
         return scales.action_step, scales.action_range
     if column == "state" and scales.state_step is not None and scales.state_range is not None:
         return scales.state_step, scales.state_range
-    n_dims = _values(batch, column).shape[1]
+    n_dims = _stored(batch, column).shape[1]
     return np.ones(n_dims), np.ones(n_dims)
 
 
-def _finite_quantile(values: NDArray[np.float64], quantile: float) -> float:
-    values = quantile_sample(values)
-    finite = values[np.isfinite(values)]
-    return float(np.quantile(finite, quantile)) if finite.size else np.nan
+def _abs_third(first: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
+    """|Δ³x| from Δx (the step difference of the step difference of Δx), (n_rows, d)."""
+    third = step_diff(step_diff(first, offsets), offsets)
+    return np.abs(third, out=third)
 
 
-def _third_difference(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray:
-    return step_diff(step_diff(step_diff(values, offsets), offsets), offsets)
+def _speed(first: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
+    """‖Δx / step‖ per row, (n_rows,)."""
+    return np.sqrt(row_sum_of_squares(first / step))
+
+
+def _speed_key(column: str, step: NDArray[np.float64]) -> tuple:
+    return ("speed", column, np.asarray(step, np.float64).tobytes())
 
 
 def smoothness_scales(
@@ -121,17 +171,25 @@ def smoothness_scales(
     :func:`jerk_spikes` / :func:`velocity_discontinuities`, like ``DatasetScales``.
     Every scale is a median over per-episode statistics, so one episode moves it by at most
     one rank (bounded influence: faulting or removing other episodes cannot move a verdict).
+    The per-episode statistics are kept with ``batch`` for those kernels (same values).
     """
     scales = dataset_scales(batch) if scales is None else scales
     step, _ = _column_scales(batch, column, scales)
-    values = _values(batch, column)
-    n_dims = values.shape[1]
-    third = np.abs(_third_difference(values, batch.offsets))
+    values = _Column(batch, column)
+    n_dims = values.n_dims
+    jerk_stats = OrderStats.empty(batch.n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
+    speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
     with np.errstate(all="ignore"):
-        jerk = nan_median_rows(episode_quantile(third, batch.offsets, JERK_QUANTILE))
-        speed = np.sqrt(np.sum((step_diff(values, batch.offsets) / step) ** 2, axis=1))
-        per_episode_speed = episode_quantile(speed[:, None], batch.offsets, SPEED_QUANTILE)
+        for block in values.blocks:
+            first = step_diff(values.values(block), block.offsets)
+            block_order_stats(_abs_third(first, block.offsets), block, jerk_stats)
+            block_order_stats(_speed(first, step)[:, None], block, speed_stats)
+        jerk = nan_median_rows(finish_quantile(jerk_stats, JERK_QUANTILE))
+        per_episode_speed = finish_quantile(speed_stats, SPEED_QUANTILE)
         speed_scale = float(nan_median_rows(per_episode_speed)[0])
+    shared = _shared(batch)
+    shared[("own_jerk", column)] = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
+    shared[_speed_key(column, step)] = per_episode_speed[:, 0]
     return SmoothnessScales(
         step=np.asarray(step, np.float64),
         jerk=np.nan_to_num(jerk, nan=0.0),
@@ -179,8 +237,8 @@ def ldlj_segments(
     velocity, velocity_s, dt_s = _derivative(values, time_s, offsets)
     acceleration, acceleration_s, _ = _derivative(velocity, velocity_s, offsets)
     jerk, _, jerk_dt_s = _derivative(acceleration, acceleration_s, offsets)
-    speed = np.sqrt(np.sum(velocity**2, axis=1))
-    jerk_sq = np.sum(jerk**2, axis=1) * jerk_dt_s  # rectangle rule, NaN rows skipped
+    speed = np.sqrt(row_sum_of_squares(velocity))
+    jerk_sq = row_sum_of_squares(jerk) * jerk_dt_s  # rectangle rule, NaN rows skipped
     peak_speed = segment_max(speed, offsets)
     integral = segment_sum(jerk_sq, offsets)
     n_jerk = segment_count(np.isfinite(jerk_sq), offsets)
@@ -240,8 +298,13 @@ def ldlj(
         return ldlj_windowed(batch, column=column, scales=scales, window_s=window_s)
     scales = dataset_scales(batch) if scales is None else scales
     _, range_scale = _column_scales(batch, column, scales)
-    values = _values(batch, column) / range_scale
-    return ldlj_segments(values, batch.timestamp_s, batch.offsets)
+    values = _Column(batch, column)
+    out = np.empty(batch.n_episodes)
+    for block in values.blocks:  # segments are independent: each block gives the same values
+        out[block.episodes] = ldlj_segments(
+            values.values(block) / range_scale, batch.timestamp_s[block.rows], block.offsets
+        )
+    return out
 
 
 def ldlj_windowed(
@@ -290,13 +353,21 @@ def ldlj_windowed(
     window_steps = max(round(window_s / scales.nominal_dt_s), 4)
     lengths = batch.lengths
     n_windows = np.maximum(lengths // window_steps, 1)
-    last_window = np.repeat(n_windows - 1, lengths)
-    window = np.minimum(batch.step_in_episode // window_steps, last_window)
-    first_window_row = np.repeat(np.cumsum(n_windows) - n_windows, lengths)
-    window_lengths = np.bincount(first_window_row + window, minlength=int(n_windows.sum()))
-    values = _values(batch, column) / range_scale
-    per_window = ldlj_segments(values, batch.timestamp_s, offsets_from_lengths(window_lengths))
-    return segment_median(per_window, offsets_from_lengths(n_windows))
+    window_offsets = offsets_from_lengths(n_windows)  # episode e: windows w_e .. w_{e+1} - 1
+    window_lengths = np.full(int(window_offsets[-1]), window_steps, dtype=np.int64)
+    window_lengths[window_offsets[1:] - 1] = lengths - (n_windows - 1) * window_steps
+    values = _Column(batch, column)
+    per_window = np.empty(window_lengths.size)
+    for block in values.blocks:  # windows are independent: each block gives the same values
+        windows = slice(
+            int(window_offsets[block.episodes.start]), int(window_offsets[block.episodes.stop])
+        )
+        per_window[windows] = ldlj_segments(
+            values.values(block) / range_scale,
+            batch.timestamp_s[block.rows],
+            offsets_from_lengths(window_lengths[windows]),
+        )
+    return segment_median(per_window, window_offsets)
 
 
 # -- jerk spikes ------------------------------------------------------------------------------
@@ -371,42 +442,75 @@ def impulse_heights(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> 
     ``min(|x_t − x_{t−1}|, |x_t − x_{t+1}|)`` where x_t lies on the same side of both
     neighbours, else 0; NaN at episode edges. A level change (a gripper closing) is 0.
     """
-    back = step_diff(values, offsets)  # row t: x_t - x_{t-1}; NaN on each episode's first row
+    return _heights(step_diff(values, offsets))
+
+
+def _heights(back: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`impulse_heights` from ``back`` = Δx (row t: x_t − x_{t−1}, NaN on first rows)."""
     height = np.empty_like(back)
     height[-1:] = np.nan
     if back.shape[0] > 1:
         inner = height[:-1]
+        size = np.abs(back)
+        np.minimum(size[:-1], size[1:], out=inner)  # NaN where a neighbouring step is missing
         with np.errstate(invalid="ignore"):
             # x_t lies beyond both neighbours when the step in and the step out reverse
-            np.multiply(back[:-1], back[1:], out=inner)
-            reverses = inner < 0
-            size = np.abs(back)
-            np.fmin(size[:-1], size[1:], out=inner)
-        del size
-        np.copyto(inner, 0.0, where=~reverses)
-        missing = np.isnan(back)
-        inner[missing[:-1] | missing[1:]] = np.nan
+            same_side = back[:-1] * back[1:] >= 0  # False where missing: those stay NaN
+        np.copyto(inner, 0.0, where=same_side)
     return height
 
 
-def _own_impulses(
-    values: NDArray[np.float64],
-    batch: EpisodeBatch,
-    pooled: SmoothnessScales,
-    own_steps: float,
-    own_step: NDArray[np.float64],
-) -> NDArray[np.bool_]:
-    """Steps holding an out-and-back above ``own_steps`` x the episode's own p95 step."""
+def _impulse_limits(
+    pooled: SmoothnessScales, own_steps: float, own_step: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(N, d) out-and-back height above which a step is an impulse of its episode.
+
+    ``own_steps`` x the episode's own p95 moving step, floored at one quantum and the noise
+    floor; +inf on static dims (they never spike).
+    """
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
     resolution = np.zeros_like(pooled.step) if pooled.resolution is None else pooled.resolution
-    height = impulse_heights(values, batch.offsets)
-    own = own_step
     floor = np.fmax(DITHER_IMPULSE_QUANTA * resolution, noise)
-    own = np.fmax(np.nan_to_num(own, nan=0.0), floor)  # (N, d)
-    own = np.where(np.isfinite(pooled.step), own, np.inf)  # static dims never spike
+    own = np.fmax(np.nan_to_num(own_step, nan=0.0), floor)  # (N, d)
+    own = np.where(np.isfinite(pooled.step), own, np.inf)
+    return own_steps * own
+
+
+def _any_row(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """``mask.any(axis=1)``, column by column for few dims."""
+    if mask.shape[1] >= 16:
+        return mask.any(axis=1)
+    out = mask[:, 0].copy()
+    for dim in range(1, mask.shape[1]):
+        out |= mask[:, dim]
+    return out
+
+
+def _own_scales(
+    batch: EpisodeBatch, values: _Column, column: str, noise: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(N, d) each episode's median |Δ³x| (NaN as 0) and 95th percentile moving |Δx|.
+
+    The median comes from :func:`smoothness_scales` when it measured this batch.
+    """
+    own_jerk = _shared(batch).get(("own_jerk", column))
+    jerk_stats = None
+    if own_jerk is None:
+        quantiles = (JERK_QUANTILE, OWN_JERK_QUANTILE)
+        jerk_stats = OrderStats.empty(batch.n_episodes, values.n_dims, quantiles)
+    step_stats = OrderStats.empty(batch.n_episodes, values.n_dims, (OWN_STEP_QUANTILE,))
     with np.errstate(invalid="ignore"):
-        above = height > own_steps * np.repeat(own, batch.lengths, axis=0)
-    return above.any(axis=1)
+        for block in values.blocks:
+            first = step_diff(values.values(block), block.offsets)
+            if jerk_stats is not None:
+                block_order_stats(_abs_third(first, block.offsets), block, jerk_stats)
+            moving = np.abs(first, out=first)
+            moving[~(moving > noise)] = np.nan  # as scales.moving_steps
+            block_order_stats(moving, block, step_stats)
+    if jerk_stats is not None:
+        own_jerk = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
+        _shared(batch)[("own_jerk", column)] = own_jerk
+    return np.nan_to_num(own_jerk, nan=0.0), finish_quantile(step_stats, OWN_STEP_QUANTILE)
 
 
 def jerk_spikes(
@@ -480,24 +584,29 @@ def jerk_spikes(
         )
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
-    values = _values(batch, column)
-    third = np.abs(_third_difference(values, offsets))
+    values = _Column(batch, column)
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
+    own_jerk, own_step = _own_scales(batch, values, column, noise)
     with np.errstate(invalid="ignore", divide="ignore"):
-        own_jerk = np.nan_to_num(episode_quantile(third, offsets, OWN_JERK_QUANTILE), nan=0.0)
-        own_step = episode_quantile(
-            moving_steps(values, offsets, noise), offsets, OWN_STEP_QUANTILE
-        )
         own = np.fmax(own_jerk, LEVEL_CHANGE_JERK_STEPS * np.nan_to_num(own_step) / spike_magnitude)
-        jerk_scale = np.fmax(
-            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[None, :] / spike_magnitude,
-            np.repeat(own, batch.lengths, axis=0),
+        dataset_scale = (
+            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[None, :] / spike_magnitude
         )
-        third = third / jerk_scale
-    magnitude = np.fmax.reduce(third, axis=1)  # NaN only when every dim is NaN
-    own = _own_impulses(values, batch, pooled, own_steps, own_step)
-    with np.errstate(invalid="ignore"):
-        mask = (magnitude > spike_magnitude) | _shifted_or(own, batch.step_in_episode, 3)
+    impulse_limit = _impulse_limits(pooled, own_steps, own_step)
+    magnitude = np.empty(batch.n_steps)
+    impulse = np.empty(batch.n_steps, dtype=bool)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for block in values.blocks:
+            first = step_diff(values.values(block), block.offsets)
+            third = _abs_third(first, block.offsets)
+            jerk_scale = np.fmax(
+                dataset_scale, np.repeat(own[block.episodes], block.lengths, axis=0)
+            )
+            # NaN only when every dim is NaN
+            magnitude[block.rows] = row_fmax(np.divide(third, jerk_scale, out=third))
+            limit = np.repeat(impulse_limit[block.episodes], block.lengths, axis=0)
+            impulse[block.rows] = _any_row(_heights(first) > limit)
+        mask = (magnitude > spike_magnitude) | _shifted_or(impulse, batch.step_in_episode, 3)
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
     lengths = batch.lengths
     centre = (events.start_step + events.stop_step - 3) // 2
@@ -586,14 +695,22 @@ def velocity_discontinuities(
     threshold = jump_speed
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
-    velocity = step_diff(_values(batch, column), offsets) / pooled.step
+    values = _Column(batch, column)
+    own_speed = _shared(batch).get(_speed_key(column, pooled.step))
     with np.errstate(invalid="ignore"):
-        speed = np.sqrt(np.sum(velocity**2, axis=1))
-    own_speed = episode_quantile(speed[:, None], offsets, SPEED_QUANTILE)[:, 0]
-    scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
-    jump = np.sqrt(np.sum(step_diff(velocity, offsets) ** 2, axis=1)) / np.repeat(
-        scale, batch.lengths
-    )
+        if own_speed is None:
+            speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
+            for block in values.blocks:
+                first = step_diff(values.values(block), block.offsets)
+                block_order_stats(_speed(first, pooled.step)[:, None], block, speed_stats)
+            own_speed = finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
+        scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
+        jump = np.empty(batch.n_steps)
+        for block in values.blocks:
+            velocity = step_diff(values.values(block), block.offsets) / pooled.step
+            jump[block.rows] = np.sqrt(
+                row_sum_of_squares(step_diff(velocity, block.offsets))
+            ) / np.repeat(scale[block.episodes], block.lengths)
     with np.errstate(invalid="ignore"):
         mask = jump > threshold
     count = segment_count(mask, offsets)

@@ -1,0 +1,181 @@
+"""Cache-sized blocks of whole episodes and exact per-episode order statistics over them.
+
+A per-step kernel that streams a 1M x 7 float64 column through ten numpy passes is bound by
+memory bandwidth; run over blocks of whole episodes of ~512 KiB, its temporaries stay in
+cache and each pass costs about a third. Every value is computed exactly as on the whole
+column: a step difference never crosses an episode start, and a block never splits one.
+
+:func:`block_order_stats` with :func:`finish_quantile` reproduces
+:func:`calibra_engine.metrics.scales.episode_quantile` bit for bit (see there for the
+mapping of each value into [e, e + 0.5]): that mapping is monotone, so the order statistic of
+the mapped keys is the mapped order statistic of the values; only the chosen value goes
+through the round trip, after the column's extremes are known.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "BLOCK_ELEMENTS",
+    "Block",
+    "OrderStats",
+    "block_order_stats",
+    "episode_blocks",
+    "finish_quantile",
+    "row_fmax",
+    "row_sum_of_squares",
+]
+
+BLOCK_ELEMENTS = 1 << 16  # values per block (512 KiB of float64): the temporaries fit in cache
+MAX_PAD_RATIO = 2  # a block's padded (episodes x longest) layout is at most twice its steps
+SMALL_DIMS = 8  # below this numpy sums a row sequentially, so column-wise adds are identical
+
+
+@dataclass(frozen=True)
+class Block:
+    """A run of whole episodes: global ``rows`` and ``episodes``, block-local ``offsets``.
+
+    ``width`` is the longest episode of the block (its padded layout's row length).
+    """
+
+    rows: slice
+    episodes: slice
+    offsets: NDArray[np.int64]
+    lengths: NDArray[np.int64]
+    width: int
+
+
+def episode_blocks(offsets: NDArray[np.int64], n_dims: int) -> list[Block]:
+    """Split episodes into consecutive runs of about ``BLOCK_ELEMENTS`` values.
+
+    A run ends before the episode that would take it past ``BLOCK_ELEMENTS`` values or make
+    its padded layout more than ``MAX_PAD_RATIO`` times its steps; an episode larger than a
+    block is a block of its own. Costs O(n_episodes) numpy work, one Python step per block.
+    """
+    lengths = np.diff(offsets)
+    n_episodes = lengths.size
+    max_rows = max(BLOCK_ELEMENTS // max(n_dims, 1), 1)
+    blocks = []
+    start = 0
+    while start < n_episodes:
+        window = lengths[start : start + max_rows]
+        count = np.arange(1, window.size + 1)
+        padded = count * np.maximum.accumulate(window)
+        ok = (padded <= max_rows) & (padded <= MAX_PAD_RATIO * np.cumsum(window))
+        n_taken = window.size if ok.all() else max(int(np.argmin(ok)), 1)
+        stop = start + n_taken
+        block_lengths = lengths[start:stop]
+        local = offsets[start : stop + 1] - offsets[start]
+        blocks.append(
+            Block(
+                rows=slice(int(offsets[start]), int(offsets[stop])),
+                episodes=slice(start, stop),
+                offsets=local,
+                lengths=block_lengths,
+                width=int(block_lengths.max()),
+            )
+        )
+        start = stop
+    return blocks
+
+
+@dataclass
+class OrderStats:
+    """Per-episode order statistics of one column, gathered block by block.
+
+    ``values[q]`` (n_episodes, d) holds each episode's lower order statistic at quantile q
+    of its finite values, ``counts`` (n_episodes, d) how many finite values it has, and
+    ``low`` / ``high`` (d,) the column's finite extremes so far (NaN when none).
+    """
+
+    values: dict[float, NDArray[np.float64]]
+    counts: NDArray[np.int64]
+    low: NDArray[np.float64]
+    high: NDArray[np.float64]
+
+    @staticmethod
+    def empty(n_episodes: int, n_dims: int, quantiles: tuple[float, ...]) -> OrderStats:
+        """Nothing gathered yet."""
+        return OrderStats(
+            values={q: np.full((n_episodes, n_dims), np.nan) for q in quantiles},
+            counts=np.zeros((n_episodes, n_dims), np.int64),
+            low=np.full(n_dims, np.nan),
+            high=np.full(n_dims, np.nan),
+        )
+
+
+def block_order_stats(values: NDArray[np.float64], block: Block, out: OrderStats) -> None:
+    """Add the order statistics of ``values`` (the block's rows, (n_rows, d)) to ``out``.
+
+    Non-finite values are missing. One sort of the padded (d, episodes, width) layout, NaN
+    last; every quantile of ``out`` is read from it.
+    """
+    n_rows, n_dims = values.shape
+    n_block = block.lengths.size
+    pad = np.empty((n_dims, n_block, block.width))
+    if block.width * n_block == n_rows:  # equal lengths: a transposed copy, no padding
+        pad[...] = values.reshape(n_block, block.width, n_dims).transpose(2, 0, 1)
+    else:
+        pad.fill(np.nan)
+        slot = np.repeat(np.arange(n_block) * block.width - block.offsets[:-1], block.lengths)
+        pad.reshape(n_dims, -1)[:, slot + np.arange(n_rows)] = values.T
+    finite = np.isfinite(pad)
+    if not finite.all():
+        pad[~finite] = np.nan
+    counts = finite.sum(axis=2)  # (d, n_block)
+    flat = pad.reshape(n_dims, -1)
+    with np.errstate(invalid="ignore"):
+        out.low = np.fmin(out.low, np.fmin.reduce(flat, axis=1))
+        out.high = np.fmax(out.high, np.fmax.reduce(flat, axis=1))
+    pad.sort(axis=2)
+    out.counts[block.episodes] = counts.T
+    for q, chosen in out.values.items():
+        pick = np.clip(np.floor(q * (counts - 1)).astype(np.int64), 0, block.width - 1)
+        chosen[block.episodes] = np.take_along_axis(pad, pick[:, :, None], axis=2)[:, :, 0].T
+
+
+def finish_quantile(stats: OrderStats, quantile: float) -> NDArray[np.float64]:
+    """``episode_quantile`` of the gathered column at ``quantile``, bit for bit, (N, d)."""
+    with np.errstate(all="ignore"):
+        span = stats.high - stats.low
+    low = np.where(np.isfinite(stats.low), stats.low, 0.0)
+    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
+    n_episodes = stats.counts.shape[0]
+    episode = np.arange(n_episodes, dtype=np.float64)[:, None]
+    with np.errstate(invalid="ignore"):
+        keys = (stats.values[quantile] - low) * (0.5 / span) + episode
+        chosen = keys - np.arange(n_episodes)[:, None]
+        return np.where(stats.counts > 0, low + 2.0 * chosen * span, np.nan)
+
+
+def row_sum_of_squares(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.sum(values**2, axis=1)`` bit for bit, shape (n,).
+
+    Below ``SMALL_DIMS`` columns numpy adds a row's terms one after the other, so adding
+    whole columns gives the same sums without the slow short-row reduction.
+    """
+    n_dims = values.shape[1]
+    if n_dims >= SMALL_DIMS or n_dims == 0:
+        return np.sum(values**2, axis=1)
+    total = values[:, 0] ** 2
+    if n_dims > 1:
+        term = np.empty_like(total)
+        for dim in range(1, n_dims):
+            np.multiply(values[:, dim], values[:, dim], out=term)
+            total += term
+    return total
+
+
+def row_fmax(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.fmax.reduce(values, axis=1)`` (order-free, so column-wise for few dims), (n,)."""
+    n_dims = values.shape[1]
+    if n_dims >= 2 * SMALL_DIMS or n_dims == 0:
+        return np.fmax.reduce(values, axis=1)
+    out = values[:, 0].copy()
+    for dim in range(1, n_dims):
+        np.fmax(out, values[:, dim], out=out)
+    return out
