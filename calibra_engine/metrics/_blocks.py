@@ -2,8 +2,11 @@
 
 A per-step kernel that streams a 1M x 7 float64 column through ten numpy passes is bound by
 memory bandwidth; run over blocks of whole episodes of ~512 KiB, its temporaries stay in
-cache and each pass costs about a third. Every value is computed exactly as on the whole
-column: a step difference never crosses an episode start, and a block never splits one.
+cache and each pass costs about a third. Within a block a column is held transposed,
+(d, n_rows), so every pass over a dimension and every reduction over dimensions runs over
+contiguous memory. Every value is computed exactly as on the whole (n_steps, d) column: a
+step difference never crosses an episode start, a block never splits one, and sums over
+dimensions add in numpy's order.
 
 :func:`block_order_stats` with :func:`finish_quantile` reproduces
 :func:`calibra_engine.metrics.scales.episode_quantile` bit for bit (see there for the
@@ -26,13 +29,13 @@ __all__ = [
     "block_order_stats",
     "episode_blocks",
     "finish_quantile",
-    "row_fmax",
-    "row_sum_of_squares",
+    "step_diff_rows",
+    "sum_of_squares",
 ]
 
 BLOCK_ELEMENTS = 1 << 16  # values per block (512 KiB of float64): the temporaries fit in cache
 MAX_PAD_RATIO = 2  # a block's padded (episodes x longest) layout is at most twice its steps
-SMALL_DIMS = 8  # below this numpy sums a row sequentially, so column-wise adds are identical
+SMALL_DIMS = 8  # below this numpy sums a row's terms one after the other (pairwise above)
 
 
 @dataclass(frozen=True)
@@ -62,7 +65,9 @@ def episode_blocks(offsets: NDArray[np.int64], n_dims: int) -> list[Block]:
     blocks = []
     start = 0
     while start < n_episodes:
-        window = lengths[start : start + max_rows]
+        # a run never holds more steps than a block: look no further than that
+        reach = int(np.searchsorted(offsets, offsets[start] + max_rows, side="right")) - 1
+        window = lengths[start : max(reach, start + 1)]
         count = np.arange(1, window.size + 1)
         padded = count * np.maximum.accumulate(window)
         ok = (padded <= max_rows) & (padded <= MAX_PAD_RATIO * np.cumsum(window))
@@ -109,20 +114,19 @@ class OrderStats:
 
 
 def block_order_stats(values: NDArray[np.float64], block: Block, out: OrderStats) -> None:
-    """Add the order statistics of ``values`` (the block's rows, (n_rows, d)) to ``out``.
+    """Add the order statistics of ``values`` (the block's rows, (d, n_rows)) to ``out``.
 
     Non-finite values are missing. One sort of the padded (d, episodes, width) layout, NaN
     last; every quantile of ``out`` is read from it.
     """
-    n_rows, n_dims = values.shape
+    n_dims, n_rows = values.shape
     n_block = block.lengths.size
-    pad = np.empty((n_dims, n_block, block.width))
-    if block.width * n_block == n_rows:  # equal lengths: a transposed copy, no padding
-        pad[...] = values.reshape(n_block, block.width, n_dims).transpose(2, 0, 1)
+    if block.width * n_block == n_rows:  # equal lengths: no padding
+        pad = values.reshape(n_dims, n_block, block.width).copy()
     else:
-        pad.fill(np.nan)
+        pad = np.full((n_dims, n_block, block.width), np.nan)
         slot = np.repeat(np.arange(n_block) * block.width - block.offsets[:-1], block.lengths)
-        pad.reshape(n_dims, -1)[:, slot + np.arange(n_rows)] = values.T
+        pad.reshape(n_dims, -1)[:, slot + np.arange(n_rows)] = values
     finite = np.isfinite(pad)
     if not finite.all():
         pad[~finite] = np.nan
@@ -133,9 +137,13 @@ def block_order_stats(values: NDArray[np.float64], block: Block, out: OrderStats
         out.high = np.fmax(out.high, np.fmax.reduce(flat, axis=1))
     pad.sort(axis=2)
     out.counts[block.episodes] = counts.T
+    # flat index of (dim, episode, pick) into the sorted pad; a pick of an empty row is
+    # clipped to its first slot and masked by its count later
+    base = np.arange(n_dims * n_block).reshape(n_dims, n_block) * block.width
     for q, chosen in out.values.items():
-        pick = np.clip(np.floor(q * (counts - 1)).astype(np.int64), 0, block.width - 1)
-        chosen[block.episodes] = np.take_along_axis(pad, pick[:, :, None], axis=2)[:, :, 0].T
+        pick = np.floor(q * (counts - 1)).astype(np.int64)
+        np.maximum(pick, 0, out=pick)
+        chosen[block.episodes] = flat.reshape(-1)[base + pick].T
 
 
 def finish_quantile(stats: OrderStats, quantile: float) -> NDArray[np.float64]:
@@ -152,30 +160,28 @@ def finish_quantile(stats: OrderStats, quantile: float) -> NDArray[np.float64]:
         return np.where(stats.counts > 0, low + 2.0 * chosen * span, np.nan)
 
 
-def row_sum_of_squares(values: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``np.sum(values**2, axis=1)`` bit for bit, shape (n,).
+def step_diff_rows(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``_segments.step_diff`` of a column held as (d, n_rows): NaN on each segment's first step."""
+    out = np.empty(values.shape, dtype=np.float64)
+    np.subtract(values[:, 1:], values[:, :-1], out=out[:, 1:], dtype=np.float64)
+    out[:, offsets[:-1]] = np.nan  # never difference across an episode boundary
+    return out
 
-    Below ``SMALL_DIMS`` columns numpy adds a row's terms one after the other, so adding
-    whole columns gives the same sums without the slow short-row reduction.
+
+def sum_of_squares(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Σ_d values[d]² per row of a (d, n_rows) block, as ``np.sum(x**2, axis=1)`` of (n_rows, d).
+
+    Bit for bit: below ``SMALL_DIMS`` terms numpy adds a row's terms one after the other, so
+    adding whole rows is the same sum; from ``SMALL_DIMS`` on it sums pairwise, so the
+    squares go back to (n_rows, d) for ``np.sum``.
     """
-    n_dims = values.shape[1]
+    n_dims = values.shape[0]
     if n_dims >= SMALL_DIMS or n_dims == 0:
-        return np.sum(values**2, axis=1)
-    total = values[:, 0] ** 2
+        return np.sum(np.ascontiguousarray((values**2).T), axis=1)
+    total = values[0] ** 2
     if n_dims > 1:
         term = np.empty_like(total)
         for dim in range(1, n_dims):
-            np.multiply(values[:, dim], values[:, dim], out=term)
+            np.multiply(values[dim], values[dim], out=term)
             total += term
     return total
-
-
-def row_fmax(values: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``np.fmax.reduce(values, axis=1)`` (order-free, so column-wise for few dims), (n,)."""
-    n_dims = values.shape[1]
-    if n_dims >= 2 * SMALL_DIMS or n_dims == 0:
-        return np.fmax.reduce(values, axis=1)
-    out = values[:, 0].copy()
-    for dim in range(1, n_dims):
-        np.fmax(out, values[:, dim], out=out)
-    return out

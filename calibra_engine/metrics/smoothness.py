@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,8 +17,8 @@ from calibra_engine.metrics._blocks import (
     block_order_stats,
     episode_blocks,
     finish_quantile,
-    row_fmax,
-    row_sum_of_squares,
+    step_diff_rows,
+    sum_of_squares,
 )
 from calibra_engine.metrics._segments import (
     StepRanges,
@@ -97,8 +98,7 @@ def _stored(batch: EpisodeBatch, column: str) -> NDArray:
 class _Column:
     """One per-step column, read in cache-sized blocks of whole episodes.
 
-    A block's values are the stored float32 rows when every value is finite (each
-    difference and division casts them to float64 exactly), else a float64 copy with
+    A block's values are a transposed float64 copy of its rows, (d, n_rows), with
     non-finite values as NaN (inf - inf would make NaN anyway; keep it uniform).
     """
 
@@ -107,31 +107,33 @@ class _Column:
         if stored.dtype not in (np.float32, np.float64):
             stored = stored.astype(np.float64)
         self.stored = stored
-        self.finite = bool(np.isfinite(stored).all())
-        self.blocks = episode_blocks(batch.offsets, stored.shape[1])
+        shared = _shared(batch)
+        if ("finite", column) not in shared:
+            shared[("finite", column)] = bool(np.isfinite(stored).all())
+            shared[("blocks", column)] = episode_blocks(batch.offsets, stored.shape[1])
+        self.finite = shared[("finite", column)]
+        self.blocks = shared[("blocks", column)]
 
     @property
     def n_dims(self) -> int:
         """Dimensions of the column."""
         return int(self.stored.shape[1])
 
-    def values(self, block: Block) -> NDArray:
-        """The block's rows, (n_rows, d); NaN where not finite."""
-        values = self.stored[block.rows]
-        if self.finite:
-            return values
-        values = values.astype(np.float64)
-        values[~np.isfinite(values)] = np.nan
+    def values(self, block: Block) -> NDArray[np.float64]:
+        """The block's rows transposed, (d, n_rows) float64; NaN where not finite."""
+        values = np.array(self.stored[block.rows].T, dtype=np.float64, order="C")
+        if not self.finite:
+            values[~np.isfinite(values)] = np.nan
         return values
 
 
 # Per-episode statistics shared by smoothness_scales and the kernels scoring the same batch
 # (the audit measures the reference, then scores that batch): keyed by the batch object, which
-# is immutable, and dropped with it. Only (n_episodes, d) arrays are kept.
-_SHARED: weakref.WeakKeyDictionary[EpisodeBatch, dict[tuple, NDArray]] = weakref.WeakKeyDictionary()
+# is immutable, and dropped with it. Only (n_episodes, d) arrays and block lists are kept.
+_SHARED: weakref.WeakKeyDictionary[EpisodeBatch, dict[tuple, Any]] = weakref.WeakKeyDictionary()
 
 
-def _shared(batch: EpisodeBatch) -> dict[tuple, NDArray]:
+def _shared(batch: EpisodeBatch) -> dict[tuple, Any]:
     return _SHARED.setdefault(batch, {})
 
 
@@ -148,14 +150,14 @@ def _column_scales(
 
 
 def _abs_third(first: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
-    """|Δ³x| from Δx (the step difference of the step difference of Δx), (n_rows, d)."""
-    third = step_diff(step_diff(first, offsets), offsets)
+    """|Δ³x| from Δx (the step difference of the step difference of Δx), (d, n_rows)."""
+    third = step_diff_rows(step_diff_rows(first, offsets), offsets)
     return np.abs(third, out=third)
 
 
 def _speed(first: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
-    """‖Δx / step‖ per row, (n_rows,)."""
-    return np.sqrt(row_sum_of_squares(first / step))
+    """‖Δx / step‖ per row of a (d, n_rows) block, (n_rows,)."""
+    return np.sqrt(sum_of_squares(first / step[:, None]))
 
 
 def _speed_key(column: str, step: NDArray[np.float64]) -> tuple:
@@ -181,9 +183,9 @@ def smoothness_scales(
     speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
     with np.errstate(all="ignore"):
         for block in values.blocks:
-            first = step_diff(values.values(block), block.offsets)
+            first = step_diff_rows(values.values(block), block.offsets)
             block_order_stats(_abs_third(first, block.offsets), block, jerk_stats)
-            block_order_stats(_speed(first, step)[:, None], block, speed_stats)
+            block_order_stats(_speed(first, step)[None, :], block, speed_stats)
         jerk = nan_median_rows(finish_quantile(jerk_stats, JERK_QUANTILE))
         per_episode_speed = finish_quantile(speed_stats, SPEED_QUANTILE)
         speed_scale = float(nan_median_rows(per_episode_speed)[0])
@@ -203,11 +205,11 @@ def smoothness_scales(
 def _derivative(
     values: NDArray[np.float64], time_s: NDArray[np.float64], offsets: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Backward difference quotient placed at interval midpoints: (d/dt, midpoint_s, Δt_s)."""
+    """Backward difference quotient at interval midpoints of (d, n) rows: (d/dt, midpoint_s, Δt_s)."""
     dt_s = step_diff(time_s, offsets)
     with np.errstate(invalid="ignore", divide="ignore"):
         dt_s = np.where(dt_s > 0, dt_s, np.nan)  # repeated/backwards stamps: missing
-        rate = step_diff(values, offsets) / dt_s[:, None]
+        rate = step_diff_rows(values, offsets) / dt_s[None, :]
     return rate, time_s - 0.5 * dt_s, dt_s
 
 
@@ -233,12 +235,19 @@ def ldlj_segments(
     third difference of a smooth motion sampled at ≳ 500 Hz; call this on float64 data for
     such rates. At robot control rates (10–100 Hz) float32 is harmless.
     """
-    time_s = timestamp_s
+    rows = np.array(np.asarray(values).T, dtype=np.float64, order="C")
+    return _ldlj_rows(rows, np.asarray(timestamp_s, np.float64), offsets)
+
+
+def _ldlj_rows(
+    values: NDArray[np.float64], time_s: NDArray[np.float64], offsets: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """:func:`ldlj_segments` of a (d, n_steps) float64 column."""
     velocity, velocity_s, dt_s = _derivative(values, time_s, offsets)
     acceleration, acceleration_s, _ = _derivative(velocity, velocity_s, offsets)
     jerk, _, jerk_dt_s = _derivative(acceleration, acceleration_s, offsets)
-    speed = np.sqrt(row_sum_of_squares(velocity))
-    jerk_sq = row_sum_of_squares(jerk) * jerk_dt_s  # rectangle rule, NaN rows skipped
+    speed = np.sqrt(sum_of_squares(velocity))
+    jerk_sq = sum_of_squares(jerk) * jerk_dt_s  # rectangle rule, NaN rows skipped
     peak_speed = segment_max(speed, offsets)
     integral = segment_sum(jerk_sq, offsets)
     n_jerk = segment_count(np.isfinite(jerk_sq), offsets)
@@ -301,8 +310,10 @@ def ldlj(
     values = _Column(batch, column)
     out = np.empty(batch.n_episodes)
     for block in values.blocks:  # segments are independent: each block gives the same values
-        out[block.episodes] = ldlj_segments(
-            values.values(block) / range_scale, batch.timestamp_s[block.rows], block.offsets
+        out[block.episodes] = _ldlj_rows(
+            values.values(block) / range_scale[:, None],
+            batch.timestamp_s[block.rows],
+            block.offsets,
         )
     return out
 
@@ -362,8 +373,8 @@ def ldlj_windowed(
         windows = slice(
             int(window_offsets[block.episodes.start]), int(window_offsets[block.episodes.stop])
         )
-        per_window[windows] = ldlj_segments(
-            values.values(block) / range_scale,
+        per_window[windows] = _ldlj_rows(
+            values.values(block) / range_scale[:, None],
             batch.timestamp_s[block.rows],
             offsets_from_lengths(window_lengths[windows]),
         )
@@ -442,22 +453,39 @@ def impulse_heights(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> 
     ``min(|x_t − x_{t−1}|, |x_t − x_{t+1}|)`` where x_t lies on the same side of both
     neighbours, else 0; NaN at episode edges. A level change (a gripper closing) is 0.
     """
-    return _heights(step_diff(values, offsets))
+    return np.ascontiguousarray(_heights(step_diff(values, offsets).T).T)
 
 
 def _heights(back: NDArray[np.float64]) -> NDArray[np.float64]:
-    """:func:`impulse_heights` from ``back`` = Δx (row t: x_t − x_{t−1}, NaN on first rows)."""
+    """:func:`impulse_heights` of (d, n) rows from ``back`` = Δx (NaN on first steps)."""
     height = np.empty_like(back)
-    height[-1:] = np.nan
-    if back.shape[0] > 1:
-        inner = height[:-1]
+    height[:, -1:] = np.nan
+    if back.shape[1] > 1:
+        inner = height[:, :-1]
         size = np.abs(back)
-        np.minimum(size[:-1], size[1:], out=inner)  # NaN where a neighbouring step is missing
+        np.minimum(size[:, :-1], size[:, 1:], out=inner)  # NaN where a neighbour is missing
         with np.errstate(invalid="ignore"):
             # x_t lies beyond both neighbours when the step in and the step out reverse
-            same_side = back[:-1] * back[1:] >= 0  # False where missing: those stay NaN
+            same_side = back[:, :-1] * back[:, 1:] >= 0  # False where missing: stays NaN
         np.copyto(inner, 0.0, where=same_side)
     return height
+
+
+def _impulses(back: NDArray[np.float64], limit: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Steps whose out-and-back height exceeds ``limit`` on some dim, from (d, n) Δx rows.
+
+    ``impulse_heights(...) > limit`` without the heights: min(|a|, |b|) > limit is
+    |a| > limit and |b| > limit, and a zero height (no reversal) never exceeds a limit >= 0.
+    """
+    out = np.zeros(back.shape[1], dtype=bool)
+    if back.shape[1] > 1:
+        with np.errstate(invalid="ignore"):
+            big = np.abs(back) > limit  # False where missing, as a NaN height
+            hit = back[:, :-1] * back[:, 1:] < 0  # the step in and the step out reverse
+        hit &= big[:, :-1]
+        hit &= big[:, 1:]
+        out[:-1] = hit.any(axis=0)
+    return out
 
 
 def _impulse_limits(
@@ -476,16 +504,6 @@ def _impulse_limits(
     return own_steps * own
 
 
-def _any_row(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """``mask.any(axis=1)``, column by column for few dims."""
-    if mask.shape[1] >= 16:
-        return mask.any(axis=1)
-    out = mask[:, 0].copy()
-    for dim in range(1, mask.shape[1]):
-        out |= mask[:, dim]
-    return out
-
-
 def _own_scales(
     batch: EpisodeBatch, values: _Column, column: str, noise: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -501,11 +519,11 @@ def _own_scales(
     step_stats = OrderStats.empty(batch.n_episodes, values.n_dims, (OWN_STEP_QUANTILE,))
     with np.errstate(invalid="ignore"):
         for block in values.blocks:
-            first = step_diff(values.values(block), block.offsets)
+            first = step_diff_rows(values.values(block), block.offsets)
             if jerk_stats is not None:
                 block_order_stats(_abs_third(first, block.offsets), block, jerk_stats)
             moving = np.abs(first, out=first)
-            moving[~(moving > noise)] = np.nan  # as scales.moving_steps
+            moving[~(moving > noise[:, None])] = np.nan  # as scales.moving_steps
             block_order_stats(moving, block, step_stats)
     if jerk_stats is not None:
         own_jerk = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
@@ -590,22 +608,22 @@ def jerk_spikes(
     with np.errstate(invalid="ignore", divide="ignore"):
         own = np.fmax(own_jerk, LEVEL_CHANGE_JERK_STEPS * np.nan_to_num(own_step) / spike_magnitude)
         dataset_scale = (
-            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[None, :] / spike_magnitude
+            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[:, None] / spike_magnitude
         )
     impulse_limit = _impulse_limits(pooled, own_steps, own_step)
     magnitude = np.empty(batch.n_steps)
     impulse = np.empty(batch.n_steps, dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore"):
         for block in values.blocks:
-            first = step_diff(values.values(block), block.offsets)
+            first = step_diff_rows(values.values(block), block.offsets)
             third = _abs_third(first, block.offsets)
             jerk_scale = np.fmax(
-                dataset_scale, np.repeat(own[block.episodes], block.lengths, axis=0)
+                dataset_scale, np.repeat(own[block.episodes].T, block.lengths, axis=1)
             )
-            # NaN only when every dim is NaN
-            magnitude[block.rows] = row_fmax(np.divide(third, jerk_scale, out=third))
-            limit = np.repeat(impulse_limit[block.episodes], block.lengths, axis=0)
-            impulse[block.rows] = _any_row(_heights(first) > limit)
+            np.divide(third, jerk_scale, out=third)
+            magnitude[block.rows] = np.fmax.reduce(third, axis=0)  # NaN only if every dim is
+            limit = np.repeat(impulse_limit[block.episodes].T, block.lengths, axis=1)
+            impulse[block.rows] = _impulses(first, limit)
         mask = (magnitude > spike_magnitude) | _shifted_or(impulse, batch.step_in_episode, 3)
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
     lengths = batch.lengths
@@ -701,15 +719,15 @@ def velocity_discontinuities(
         if own_speed is None:
             speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
             for block in values.blocks:
-                first = step_diff(values.values(block), block.offsets)
-                block_order_stats(_speed(first, pooled.step)[:, None], block, speed_stats)
+                first = step_diff_rows(values.values(block), block.offsets)
+                block_order_stats(_speed(first, pooled.step)[None, :], block, speed_stats)
             own_speed = finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
         scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
         jump = np.empty(batch.n_steps)
         for block in values.blocks:
-            velocity = step_diff(values.values(block), block.offsets) / pooled.step
+            velocity = step_diff_rows(values.values(block), block.offsets) / pooled.step[:, None]
             jump[block.rows] = np.sqrt(
-                row_sum_of_squares(step_diff(velocity, block.offsets))
+                sum_of_squares(step_diff_rows(velocity, block.offsets))
             ) / np.repeat(scale[block.episodes], block.lengths)
     with np.errstate(invalid="ignore"):
         mask = jump > threshold

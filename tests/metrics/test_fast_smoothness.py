@@ -20,6 +20,7 @@ from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.formats import load_dataset
 from calibra_engine.metrics import _blocks
 from calibra_engine.metrics import smoothness as new
+from calibra_engine.metrics._segments import step_diff
 from calibra_engine.metrics.scales import dataset_scales, episode_quantile
 from calibra_engine.package_data import demo_dir
 from tests.conftest import shared_dataset
@@ -191,7 +192,7 @@ def test_block_order_stats_equal_episode_quantile(lengths, n_dims, seed, block_e
     stats = _blocks.OrderStats.empty(len(lengths), n_dims, quantiles)
     with _block_elements(block_elements):
         for block in _blocks.episode_blocks(offsets, n_dims):
-            _blocks.block_order_stats(values[block.rows], block, stats)
+            _blocks.block_order_stats(np.ascontiguousarray(values[block.rows].T), block, stats)
     for q, expected in zip(quantiles, episode_quantile(values, offsets, quantiles), strict=True):
         _same(expected, _blocks.finish_quantile(stats, q), f"quantile {q}")
 
@@ -211,9 +212,11 @@ def test_blocks_cover_every_episode_once_and_bound_padding():
 
 
 @pytest.mark.parametrize("n_dims", [1, 2, 7, 8, 9, 15, 16, 100])
-def test_row_reductions_equal_numpy(n_dims):
+def test_row_sums_equal_numpy(n_dims):
     rng = np.random.default_rng(n_dims)
     values = rng.normal(size=(1000, n_dims)) * 10.0 ** rng.integers(-8, 8, (1000, n_dims))
     values[rng.random(values.shape) < 0.05] = np.nan
-    _same(np.sum(values**2, axis=1), _blocks.row_sum_of_squares(values), "sum of squares")
-    _same(np.fmax.reduce(values, axis=1), _blocks.row_fmax(values), "fmax")
+    rows = np.ascontiguousarray(values.T)
+    _same(np.sum(values**2, axis=1), _blocks.sum_of_squares(rows), "sum of squares")
+    offsets = offsets_from_lengths([400, 1, 599])
+    _same(step_diff(values, offsets).T, _blocks.step_diff_rows(rows, offsets), "step_diff")
