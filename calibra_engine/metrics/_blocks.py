@@ -1,7 +1,7 @@
 """Cache-sized blocks of whole episodes and exact per-episode order statistics over them.
 
 A per-step kernel that streams a 1M x 7 float64 column through ten numpy passes is bound by
-memory bandwidth; run over blocks of whole episodes of ~512 KiB, its temporaries stay in
+memory bandwidth; run over blocks of whole episodes of ~1 MiB, its temporaries stay in
 cache and each pass costs about a third. Within a block a column is held transposed,
 (d, n_rows), so every pass over a dimension and every reduction over dimensions runs over
 contiguous memory. Every value is computed exactly as on the whole (n_steps, d) column: a
@@ -33,7 +33,7 @@ __all__ = [
     "sum_of_squares",
 ]
 
-BLOCK_ELEMENTS = 1 << 16  # values per block (512 KiB of float64): the temporaries fit in cache
+BLOCK_ELEMENTS = 1 << 17  # values per block (1 MiB of float64): the temporaries fit in cache
 MAX_PAD_RATIO = 2  # a block's padded (episodes x longest) layout is at most twice its steps
 SMALL_DIMS = 8  # below this numpy sums a row's terms one after the other (pairwise above)
 
@@ -113,11 +113,17 @@ class OrderStats:
         )
 
 
-def block_order_stats(values: NDArray[np.float64], block: Block, out: OrderStats) -> None:
+def block_order_stats(
+    values: NDArray[np.float64],
+    block: Block,
+    out: OrderStats,
+    counts: NDArray[np.int64] | None = None,
+) -> None:
     """Add the order statistics of ``values`` (the block's rows, (d, n_rows)) to ``out``.
 
     Non-finite values are missing. One sort of the padded (d, episodes, width) layout, NaN
-    last; every quantile of ``out`` is read from it.
+    last; every quantile and both extremes are read from it. ``counts`` (d, episodes), when
+    the caller knows them, are the finite values per row; ``values`` then holds no ±inf.
     """
     n_dims, n_rows = values.shape
     n_block = block.lengths.size
@@ -127,23 +133,27 @@ def block_order_stats(values: NDArray[np.float64], block: Block, out: OrderStats
         pad = np.full((n_dims, n_block, block.width), np.nan)
         slot = np.repeat(np.arange(n_block) * block.width - block.offsets[:-1], block.lengths)
         pad.reshape(n_dims, -1)[:, slot + np.arange(n_rows)] = values
-    finite = np.isfinite(pad)
-    if not finite.all():
-        pad[~finite] = np.nan
-    counts = finite.sum(axis=2)  # (d, n_block)
-    flat = pad.reshape(n_dims, -1)
-    with np.errstate(invalid="ignore"):
-        out.low = np.fmin(out.low, np.fmin.reduce(flat, axis=1))
-        out.high = np.fmax(out.high, np.fmax.reduce(flat, axis=1))
+    if counts is None:
+        finite = np.isfinite(pad)
+        counts = finite.sum(axis=2)  # (d, n_block)
+        if not finite.all():
+            pad[~finite] = np.nan
     pad.sort(axis=2)
     out.counts[block.episodes] = counts.T
     # flat index of (dim, episode, pick) into the sorted pad; a pick of an empty row is
-    # clipped to its first slot and masked by its count later
+    # clipped to its first slot and masked by its count
+    flat = pad.reshape(-1)
     base = np.arange(n_dims * n_block).reshape(n_dims, n_block) * block.width
+    last = np.maximum(counts - 1, 0)
+    has = counts > 0
+    with np.errstate(invalid="ignore"):
+        out.low = np.fmin(out.low, np.fmin.reduce(np.where(has, flat[base], np.nan), axis=1))
+        high = np.where(has, flat[base + last], np.nan)
+        out.high = np.fmax(out.high, np.fmax.reduce(high, axis=1))
     for q, chosen in out.values.items():
         pick = np.floor(q * (counts - 1)).astype(np.int64)
         np.maximum(pick, 0, out=pick)
-        chosen[block.episodes] = flat.reshape(-1)[base + pick].T
+        chosen[block.episodes] = flat[base + pick].T
 
 
 def finish_quantile(stats: OrderStats, quantile: float) -> NDArray[np.float64]:

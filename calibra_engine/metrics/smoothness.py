@@ -119,6 +119,14 @@ class _Column:
         """Dimensions of the column."""
         return int(self.stored.shape[1])
 
+    def third_counts(self, block: Block) -> NDArray[np.int64] | None:
+        """(d, episodes) finite |Δ³x| per episode when known without looking: every value
+        finite and float32 (no difference can overflow), so all but the first 3 steps."""
+        if not (self.finite and self.stored.dtype == np.float32):
+            return None
+        per_episode = np.maximum(block.lengths - 3, 0)
+        return np.broadcast_to(per_episode, (self.n_dims, per_episode.size))
+
     def values(self, block: Block) -> NDArray[np.float64]:
         """The block's rows transposed, (d, n_rows) float64; NaN where not finite."""
         values = np.array(self.stored[block.rows].T, dtype=np.float64, order="C")
@@ -184,7 +192,8 @@ def smoothness_scales(
     with np.errstate(all="ignore"):
         for block in values.blocks:
             first = step_diff_rows(values.values(block), block.offsets)
-            block_order_stats(_abs_third(first, block.offsets), block, jerk_stats)
+            third = _abs_third(first, block.offsets)
+            block_order_stats(third, block, jerk_stats, values.third_counts(block))
             block_order_stats(_speed(first, step)[None, :], block, speed_stats)
         jerk = nan_median_rows(finish_quantile(jerk_stats, JERK_QUANTILE))
         per_episode_speed = finish_quantile(speed_stats, SPEED_QUANTILE)
@@ -310,8 +319,10 @@ def ldlj(
     values = _Column(batch, column)
     out = np.empty(batch.n_episodes)
     for block in values.blocks:  # segments are independent: each block gives the same values
+        block_values = values.values(block)
+        block_values /= range_scale[:, None]
         out[block.episodes] = _ldlj_rows(
-            values.values(block) / range_scale[:, None],
+            block_values,
             batch.timestamp_s[block.rows],
             block.offsets,
         )
@@ -373,8 +384,10 @@ def ldlj_windowed(
         windows = slice(
             int(window_offsets[block.episodes.start]), int(window_offsets[block.episodes.stop])
         )
+        block_values = values.values(block)
+        block_values /= range_scale[:, None]
         per_window[windows] = _ldlj_rows(
-            values.values(block) / range_scale[:, None],
+            block_values,
             batch.timestamp_s[block.rows],
             offsets_from_lengths(window_lengths[windows]),
         )
@@ -521,7 +534,8 @@ def _own_scales(
         for block in values.blocks:
             first = step_diff_rows(values.values(block), block.offsets)
             if jerk_stats is not None:
-                block_order_stats(_abs_third(first, block.offsets), block, jerk_stats)
+                third = _abs_third(first, block.offsets)
+                block_order_stats(third, block, jerk_stats, values.third_counts(block))
             moving = np.abs(first, out=first)
             moving[~(moving > noise[:, None])] = np.nan  # as scales.moving_steps
             block_order_stats(moving, block, step_stats)
@@ -608,21 +622,21 @@ def jerk_spikes(
     with np.errstate(invalid="ignore", divide="ignore"):
         own = np.fmax(own_jerk, LEVEL_CHANGE_JERK_STEPS * np.nan_to_num(own_step) / spike_magnitude)
         dataset_scale = (
-            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[:, None] / spike_magnitude
+            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[None, :] / spike_magnitude
         )
-    impulse_limit = _impulse_limits(pooled, own_steps, own_step)
+        jerk_scale = np.fmax(dataset_scale, own).T  # (d, N): per step, its episode's column
+    impulse_limit = _impulse_limits(pooled, own_steps, own_step).T
     magnitude = np.empty(batch.n_steps)
     impulse = np.empty(batch.n_steps, dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore"):
         for block in values.blocks:
             first = step_diff_rows(values.values(block), block.offsets)
             third = _abs_third(first, block.offsets)
-            jerk_scale = np.fmax(
-                dataset_scale, np.repeat(own[block.episodes].T, block.lengths, axis=1)
+            np.divide(
+                third, np.repeat(jerk_scale[:, block.episodes], block.lengths, axis=1), out=third
             )
-            np.divide(third, jerk_scale, out=third)
             magnitude[block.rows] = np.fmax.reduce(third, axis=0)  # NaN only if every dim is
-            limit = np.repeat(impulse_limit[block.episodes].T, block.lengths, axis=1)
+            limit = np.repeat(impulse_limit[:, block.episodes], block.lengths, axis=1)
             impulse[block.rows] = _impulses(first, limit)
         mask = (magnitude > spike_magnitude) | _shifted_or(impulse, batch.step_in_episode, 3)
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
