@@ -13,7 +13,7 @@ from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
     segment_count,
-    step_diff,
+    step_speed,
 )
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 
@@ -223,6 +223,10 @@ def episode_length_flags(
 ) -> tuple[NDArray[np.bool_], float]:
     """Short episodes: length < Q1 − 1.5·IQR of the lengths (Tukey's lower fence).
 
+    The IQR is floored at one step: lengths are integers, so a quartile spread below one
+    step is below the measurement's resolution (fixed-horizon data would otherwise call a
+    one-step-shorter episode short).
+
     Parameters
     ----------
     lengths : ndarray of shape (n_episodes,)
@@ -240,7 +244,7 @@ def episode_length_flags(
     """
     lengths = np.asarray(lengths, dtype=np.float64)
     q1, q3 = np.percentile(lengths, [25, 75])
-    threshold = float(q1 - 1.5 * (q3 - q1))
+    threshold = float(q1 - 1.5 * max(q3 - q1, 1.0))
     return lengths < threshold, threshold
 
 
@@ -347,10 +351,7 @@ def final_speed(
     if n_steps < 1:
         raise OptionError(f"n_steps must be at least 1; found {n_steps}")
     scales = dataset_scales(batch) if scales is None else scales
-    with np.errstate(invalid="ignore"):
-        speed = np.sqrt(
-            np.sum((step_diff(batch.action, batch.offsets) / scales.action_step) ** 2, 1)
-        )
+    speed = step_speed(batch.action, batch.offsets, scales.action_step)
     finite = np.isfinite(speed)
     cumulative = np.concatenate([[0.0], np.cumsum(np.where(finite, speed, 0.0))])
     counted = np.concatenate([[0], np.cumsum(finite)])
@@ -443,8 +444,7 @@ def idle_segments(
         raise OptionError(f"speed_threshold must be ≥ 0; found {speed_threshold}")
     scales = dataset_scales(batch) if scales is None else scales
     offsets, lengths = batch.offsets, batch.lengths
-    step = step_diff(_finite(batch.action), offsets) / scales.action_step
-    speed = np.sqrt(np.sum(step**2, axis=1))
+    speed = step_speed(batch.action, offsets, scales.action_step)
     with np.errstate(invalid="ignore"):
         moving = speed >= speed_threshold
     step = batch.step_in_episode
