@@ -23,6 +23,8 @@ from calibra_engine.metrics._blocks import (
 from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
+    memo,
+    offsets_key,
     segment_count,
     segment_max,
     segment_median,
@@ -172,6 +174,18 @@ def _speed_key(column: str, step: NDArray[np.float64]) -> tuple:
     return ("speed", column, np.asarray(step, np.float64).tobytes())
 
 
+def _share_step_speed(
+    stored: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64], speed: NDArray
+) -> None:
+    """Remember ``speed`` as ``_segments.step_speed(stored, offsets, step)`` (same bits).
+
+    Final speed and idle spans read that; the blocks computed it here already.
+    """
+    speed.flags.writeable = False
+    key = ("step_speed", offsets_key(offsets), np.asarray(step, np.float64).tobytes())
+    memo(stored, key, lambda: speed)
+
+
 def smoothness_scales(
     batch: EpisodeBatch, *, column: str = "action", scales: DatasetScales | None = None
 ) -> SmoothnessScales:
@@ -189,12 +203,15 @@ def smoothness_scales(
     n_dims = values.n_dims
     jerk_stats = OrderStats.empty(batch.n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
     speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
+    speed = np.empty(batch.n_steps)
     with np.errstate(all="ignore"):
         for block in values.blocks:
             first = step_diff_rows(values.values(block), block.offsets)
             third = _abs_third(first, block.offsets)
             block_order_stats(third, block, jerk_stats, values.third_counts(block))
-            block_order_stats(_speed(first, step)[None, :], block, speed_stats)
+            speed[block.rows] = _speed(first, step)
+            block_order_stats(speed[None, block.rows], block, speed_stats)
+        _share_step_speed(values.stored, batch.offsets, step, speed)
         jerk = nan_median_rows(finish_quantile(jerk_stats, JERK_QUANTILE))
         per_episode_speed = finish_quantile(speed_stats, SPEED_QUANTILE)
         speed_scale = float(nan_median_rows(per_episode_speed)[0])

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.formats import load_dataset
-from calibra_engine.metrics import _blocks
+from calibra_engine.metrics import _blocks, _segments
 from calibra_engine.metrics import smoothness as new
 from calibra_engine.metrics._segments import step_diff
 from calibra_engine.metrics.scales import dataset_scales, episode_quantile
@@ -79,6 +79,10 @@ def _check(out_old: dict, out_new: dict) -> None:
     _same(out_old["ldlj"], out_new["ldlj"], "ldlj")
 
 
+def _not_computed(*_: object) -> None:
+    raise AssertionError("step_speed recomputed: smoothness_scales did not share its speeds")
+
+
 def assert_same_as_before(batch: EpisodeBatch, column: str = "action") -> None:
     """Every public smoothness kernel equals the pre-#13 one on ``batch``, bit for bit."""
     scales = dataset_scales(batch)
@@ -91,6 +95,14 @@ def assert_same_as_before(batch: EpisodeBatch, column: str = "action") -> None:
     for field in ("step", "jerk", "resolution", "noise"):
         _same(getattr(pooled_old, field), getattr(pooled_new, field), f"pooled.{field}")
     assert pooled_old.speed == pooled_new.speed
+    # the blocks' speeds are what step_speed computes, and it now reads them without computing
+    stored = getattr(batch, column)
+    compute, _segments._step_speed = _segments._step_speed, _not_computed
+    try:
+        shared = _segments.step_speed(stored, batch.offsets, pooled_new.step)
+    finally:
+        _segments._step_speed = compute
+    _same(compute(stored, batch.offsets, pooled_new.step), shared, "step_speed")
     _check(expected, _kernels(new, batch, scales, pooled_new, column))
     values = np.asarray(batch.action, np.float64)
     values[~np.isfinite(values)] = np.nan  # as the kernels pass it
