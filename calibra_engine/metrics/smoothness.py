@@ -534,32 +534,68 @@ def _impulse_limits(
     return own_steps * own
 
 
+def _moving_step_key(
+    offsets: NDArray[np.int64], noise: NDArray[np.float64], quantile: float
+) -> tuple:
+    """``_segments.memo`` key of ``moving_step_quantile(column, offsets, noise, quantile)``.
+
+    The reference scales sort the same moving steps; whoever measures this quantile of a
+    read-only column first remembers it under this key and the other reads it.
+    """
+    noise = np.asarray(noise, np.float64).tobytes()
+    return ("moving_step_quantile", offsets_key(offsets), noise, float(quantile))
+
+
 def _own_scales(
     batch: EpisodeBatch, values: _Column, column: str, noise: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(N, d) each episode's median |Δ³x| (NaN as 0) and 95th percentile moving |Δx|.
 
-    The median comes from :func:`smoothness_scales` when it measured this batch.
+    The median comes from :func:`smoothness_scales` when it measured this batch, the
+    percentile from whoever measured it first (:func:`_moving_step_key`); what is missing is
+    measured in one pass over the blocks.
     """
     own_jerk = _shared(batch).get(("own_jerk", column))
-    jerk_stats = None
+    measured: dict[str, NDArray[np.float64]] = {}
+
+    def measure() -> NDArray[np.float64]:
+        measured.update(_measure_own(batch, values, noise, jerk=own_jerk is None, step=True))
+        return measured["step"]
+
+    key = _moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE)
+    own_step = memo(values.stored, key, measure)
     if own_jerk is None:
-        quantiles = (JERK_QUANTILE, OWN_JERK_QUANTILE)
-        jerk_stats = OrderStats.empty(batch.n_episodes, values.n_dims, quantiles)
-    step_stats = OrderStats.empty(batch.n_episodes, values.n_dims, (OWN_STEP_QUANTILE,))
+        if "jerk" not in measured:
+            measured.update(_measure_own(batch, values, noise, jerk=True, step=False))
+        own_jerk = measured["jerk"]
+        _shared(batch)[("own_jerk", column)] = own_jerk
+    return np.nan_to_num(own_jerk, nan=0.0), own_step
+
+
+def _measure_own(
+    batch: EpisodeBatch, values: _Column, noise: NDArray[np.float64], *, jerk: bool, step: bool
+) -> dict[str, NDArray[np.float64]]:
+    """The median |Δ³x| (``jerk``) and p95 moving |Δx| (``step``) per episode, (N, d)."""
+    n_episodes, n_dims = batch.n_episodes, values.n_dims
+    jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
+    step_stats = OrderStats.empty(n_episodes, n_dims, (OWN_STEP_QUANTILE,))
     with np.errstate(invalid="ignore"):
         for block in values.blocks:
             first = step_diff_rows(values.values(block), block.offsets)
-            if jerk_stats is not None:
+            if jerk:
                 third = _abs_third(first, block.offsets)
                 block_order_stats(third, block, jerk_stats, values.third_counts(block))
-            moving = np.abs(first, out=first)
-            moving[~(moving > noise[:, None])] = np.nan  # as scales.moving_steps
-            block_order_stats(moving, block, step_stats)
-    if jerk_stats is not None:
-        own_jerk = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
-        _shared(batch)[("own_jerk", column)] = own_jerk
-    return np.nan_to_num(own_jerk, nan=0.0), finish_quantile(step_stats, OWN_STEP_QUANTILE)
+            if step:
+                moving = np.abs(first, out=first)
+                moving[~(moving > noise[:, None])] = np.nan  # as scales.moving_steps
+                block_order_stats(moving, block, step_stats)
+    out = {}
+    if jerk:
+        out["jerk"] = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
+    if step:
+        out["step"] = finish_quantile(step_stats, OWN_STEP_QUANTILE)
+        out["step"].flags.writeable = False  # shared
+    return out
 
 
 def jerk_spikes(
