@@ -42,7 +42,9 @@ SMALL_DIMS = 8  # below this numpy sums a row's terms one after the other (pairw
 class Block:
     """A run of whole episodes: global ``rows`` and ``episodes``, block-local ``offsets``.
 
-    ``width`` is the longest episode of the block (its padded layout's row length).
+    ``width`` is the longest episode of the block (its padded layout's row length);
+    ``gather`` (episodes, width) is the block row of each padded slot, 0 (the block's first
+    step) past an episode's end, or None when every episode is ``width`` long.
     """
 
     rows: slice
@@ -50,6 +52,7 @@ class Block:
     offsets: NDArray[np.int64]
     lengths: NDArray[np.int64]
     width: int
+    gather: NDArray[np.int64] | None = None
 
 
 def episode_blocks(offsets: NDArray[np.int64], n_dims: int) -> list[Block]:
@@ -75,13 +78,20 @@ def episode_blocks(offsets: NDArray[np.int64], n_dims: int) -> list[Block]:
         stop = start + n_taken
         block_lengths = lengths[start:stop]
         local = offsets[start : stop + 1] - offsets[start]
+        width = int(block_lengths.max())
+        gather = None
+        if (block_lengths != width).any():
+            step = np.arange(width)[None, :]
+            inside = step < block_lengths[:, None]
+            gather = np.where(inside, local[:-1, None] + step, 0)
         blocks.append(
             Block(
                 rows=slice(int(offsets[start]), int(offsets[stop])),
                 episodes=slice(start, stop),
                 offsets=local,
                 lengths=block_lengths,
-                width=int(block_lengths.max()),
+                width=width,
+                gather=gather,
             )
         )
         start = stop
@@ -122,20 +132,23 @@ def block_order_stats(
     """Add the order statistics of ``values`` (the block's rows, (d, n_rows)) to ``out``.
 
     Non-finite values are missing. One sort of the padded (d, episodes, width) layout, NaN
-    last; every quantile and both extremes are read from it. ``counts`` (d, episodes), when
+    last; every quantile and both extremes are read from it. The padding is gathered from
+    the block's first step when that is NaN (a step difference's first step always is). ``counts`` (d, episodes), when
     the caller knows them, are the finite values per row; ``values`` then holds no ±inf.
     """
     n_dims, n_rows = values.shape
     n_block = block.lengths.size
     if block.width * n_block == n_rows:  # equal lengths: no padding
         pad = values.reshape(n_dims, n_block, block.width).copy()
+    elif np.isnan(values[:, 0]).all():  # slots past an episode's end read this NaN step
+        pad = np.take(values, block.gather, axis=1)
     else:
         pad = np.full((n_dims, n_block, block.width), np.nan)
         slot = np.repeat(np.arange(n_block) * block.width - block.offsets[:-1], block.lengths)
         pad.reshape(n_dims, -1)[:, slot + np.arange(n_rows)] = values
     if counts is None:
         finite = np.isfinite(pad)
-        counts = finite.sum(axis=2)  # (d, n_block)
+        counts = _row_counts(finite)  # (d, n_block)
         if not finite.all():
             pad[~finite] = np.nan
     pad.sort(axis=2)
@@ -154,6 +167,18 @@ def block_order_stats(
         pick = np.floor(q * (counts - 1)).astype(np.int64)
         np.maximum(pick, 0, out=pick)
         chosen[block.episodes] = flat[base + pick].T
+
+
+def _row_counts(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """True values along the last axis of a (d, episodes, width) mask, (d, episodes).
+
+    A matrix-vector product: exact (counts < 2**24 in float32) and, for short rows, ~5x
+    faster than a sum over the short axis.
+    """
+    width = mask.shape[-1]
+    ones = np.ones(width, dtype=np.float32)
+    counts = mask.reshape(-1, width).astype(np.float32) @ ones
+    return counts.astype(np.int64).reshape(mask.shape[:-1])
 
 
 def finish_quantile(stats: OrderStats, quantile: float) -> NDArray[np.float64]:
