@@ -36,6 +36,7 @@ __all__ = [
 BLOCK_ELEMENTS = 1 << 17  # values per block (1 MiB of float64): the temporaries fit in cache
 MAX_PAD_RATIO = 2  # a block's padded (episodes x longest) layout is at most twice its steps
 SMALL_DIMS = 8  # below this numpy sums a row's terms one after the other (pairwise above)
+PAIRWISE_BLOCK = 128  # numpy's pairwise sum splits a row of more terms in halves
 
 
 @dataclass(frozen=True)
@@ -206,17 +207,26 @@ def step_diff_rows(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.fl
 def sum_of_squares(values: NDArray[np.float64]) -> NDArray[np.float64]:
     """Σ_d values[d]² per row of a (d, n_rows) block, as ``np.sum(x**2, axis=1)`` of (n_rows, d).
 
-    Bit for bit: below ``SMALL_DIMS`` terms numpy adds a row's terms one after the other, so
-    adding whole rows is the same sum; from ``SMALL_DIMS`` on it sums pairwise, so the
-    squares go back to (n_rows, d) for ``np.sum``.
+    Bit for bit: numpy sums a row's d terms pairwise (``pairwise_sum``: one after the other
+    below 8 terms; up to ``PAIRWISE_BLOCK`` terms in 8 running sums combined as a tree, the
+    rest added after), so whole rows are added in that order. Above ``PAIRWISE_BLOCK``
+    terms (numpy then splits the row in halves) the squares go back to (n_rows, d).
     """
     n_dims = values.shape[0]
-    if n_dims >= SMALL_DIMS or n_dims == 0:
+    if n_dims == 0 or n_dims > PAIRWISE_BLOCK:
         return np.sum(np.ascontiguousarray((values**2).T), axis=1)
-    total = values[0] ** 2
-    if n_dims > 1:
-        term = np.empty_like(total)
+    squares = values**2
+    if n_dims < SMALL_DIMS:
+        total = squares[0].copy()
         for dim in range(1, n_dims):
-            np.multiply(values[dim], values[dim], out=term)
-            total += term
+            total += squares[dim]
+        return total
+    partial = squares[:SMALL_DIMS].copy()  # numpy's r[0..7]
+    stop = n_dims - n_dims % SMALL_DIMS
+    for first in range(SMALL_DIMS, stop, SMALL_DIMS):
+        partial += squares[first : first + SMALL_DIMS]
+    r = partial
+    total = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for dim in range(stop, n_dims):
+        total += squares[dim]
     return total

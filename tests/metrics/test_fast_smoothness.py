@@ -230,7 +230,7 @@ def test_blocks_cover_every_episode_once_and_bound_padding():
         assert block.lengths.size == 1 or padded <= _blocks.MAX_PAD_RATIO * block.lengths.sum()
 
 
-@pytest.mark.parametrize("n_dims", [1, 2, 7, 8, 9, 15, 16, 100])
+@pytest.mark.parametrize("n_dims", [1, 2, 7, 8, 9, 15, 16, 17, 100, 127, 128, 129, 300])
 def test_row_sums_equal_numpy(n_dims):
     rng = np.random.default_rng(n_dims)
     values = rng.normal(size=(1000, n_dims)) * 10.0 ** rng.integers(-8, 8, (1000, n_dims))
