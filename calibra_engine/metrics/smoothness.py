@@ -2,29 +2,34 @@
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.errors import OptionError, SchemaError
+from calibra_engine.errors import OptionError
 from calibra_engine.metrics._blocks import (
-    Block,
     OrderStats,
     block_order_stats,
-    episode_blocks,
     finish_quantile,
     step_diff_rows,
     sum_of_squares,
+)
+from calibra_engine.metrics._columns import (
+    Column,
+    abs_third,
+    batch_shared,
+    moving_step_key,
+    share_step_speed,
+    speed_key,
+    speed_rows,
+    stored_column,
 )
 from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
     memo,
-    offsets_key,
     segment_count,
     segment_max,
     segment_median,
@@ -85,68 +90,6 @@ class SmoothnessScales:
     noise: NDArray[np.float64] | None = None
 
 
-def _stored(batch: EpisodeBatch, column: str) -> NDArray:
-    """The stored per-step column of ``batch`` (no copy)."""
-    if column == "action":
-        return batch.action
-    if column == "state" and batch.state is not None:
-        return batch.state
-    if column in batch.extras:
-        return batch.extras[column]
-    found = ["action", *(["state"] if batch.state is not None else []), *batch.extras]
-    raise SchemaError(f"expected a per-step column '{column}'; found {found}")
-
-
-class _Column:
-    """One per-step column, read in cache-sized blocks of whole episodes.
-
-    A block's values are a transposed float64 copy of its rows, (d, n_rows), with
-    non-finite values as NaN (inf - inf would make NaN anyway; keep it uniform).
-    """
-
-    def __init__(self, batch: EpisodeBatch, column: str) -> None:
-        stored = _stored(batch, column)
-        if stored.dtype not in (np.float32, np.float64):
-            stored = stored.astype(np.float64)
-        self.stored = stored
-        shared = _shared(batch)
-        if ("finite", column) not in shared:
-            shared[("finite", column)] = bool(np.isfinite(stored).all())
-            shared[("blocks", column)] = episode_blocks(batch.offsets, stored.shape[1])
-        self.finite = shared[("finite", column)]
-        self.blocks = shared[("blocks", column)]
-
-    @property
-    def n_dims(self) -> int:
-        """Dimensions of the column."""
-        return int(self.stored.shape[1])
-
-    def third_counts(self, block: Block) -> NDArray[np.int64] | None:
-        """(d, episodes) finite |Δ³x| per episode when known without looking: every value
-        finite and float32 (no difference can overflow), so all but the first 3 steps."""
-        if not (self.finite and self.stored.dtype == np.float32):
-            return None
-        per_episode = np.maximum(block.lengths - 3, 0)
-        return np.broadcast_to(per_episode, (self.n_dims, per_episode.size))
-
-    def values(self, block: Block) -> NDArray[np.float64]:
-        """The block's rows transposed, (d, n_rows) float64; NaN where not finite."""
-        values = np.array(self.stored[block.rows].T, dtype=np.float64, order="C")
-        if not self.finite:
-            values[~np.isfinite(values)] = np.nan
-        return values
-
-
-# Per-episode statistics shared by smoothness_scales and the kernels scoring the same batch
-# (the audit measures the reference, then scores that batch): keyed by the batch object, which
-# is immutable, and dropped with it. Only (n_episodes, d) arrays and block lists are kept.
-_SHARED: weakref.WeakKeyDictionary[EpisodeBatch, dict[tuple, Any]] = weakref.WeakKeyDictionary()
-
-
-def _shared(batch: EpisodeBatch) -> dict[tuple, Any]:
-    return _SHARED.setdefault(batch, {})
-
-
 def _column_scales(
     batch: EpisodeBatch, column: str, scales: DatasetScales
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -155,35 +98,8 @@ def _column_scales(
         return scales.action_step, scales.action_range
     if column == "state" and scales.state_step is not None and scales.state_range is not None:
         return scales.state_step, scales.state_range
-    n_dims = _stored(batch, column).shape[1]
+    n_dims = stored_column(batch, column).shape[1]
     return np.ones(n_dims), np.ones(n_dims)
-
-
-def _abs_third(first: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
-    """|Δ³x| from Δx (the step difference of the step difference of Δx), (d, n_rows)."""
-    third = step_diff_rows(step_diff_rows(first, offsets), offsets)
-    return np.abs(third, out=third)
-
-
-def _speed(first: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
-    """‖Δx / step‖ per row of a (d, n_rows) block, (n_rows,)."""
-    return np.sqrt(sum_of_squares(first / step[:, None]))
-
-
-def _speed_key(column: str, step: NDArray[np.float64]) -> tuple:
-    return ("speed", column, np.asarray(step, np.float64).tobytes())
-
-
-def _share_step_speed(
-    stored: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64], speed: NDArray
-) -> None:
-    """Remember ``speed`` as ``_segments.step_speed(stored, offsets, step)`` (same bits).
-
-    Final speed and idle spans read that; the blocks computed it here already.
-    """
-    speed.flags.writeable = False
-    key = ("step_speed", offsets_key(offsets), np.asarray(step, np.float64).tobytes())
-    memo(stored, key, lambda: speed)
 
 
 def smoothness_scales(
@@ -199,7 +115,7 @@ def smoothness_scales(
     """
     scales = dataset_scales(batch) if scales is None else scales
     step, _ = _column_scales(batch, column, scales)
-    values = _Column(batch, column)
+    values = Column(batch, column)
     n_dims = values.n_dims
     jerk_stats = OrderStats.empty(batch.n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
     speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
@@ -207,17 +123,17 @@ def smoothness_scales(
     with np.errstate(all="ignore"):
         for block in values.blocks:
             first = step_diff_rows(values.values(block), block.offsets)
-            third = _abs_third(first, block.offsets)
+            third = abs_third(first, block.offsets)
             block_order_stats(third, block, jerk_stats, values.third_counts(block))
-            speed[block.rows] = _speed(first, step)
+            speed[block.rows] = speed_rows(first, step)
             block_order_stats(speed[None, block.rows], block, speed_stats)
-        _share_step_speed(values.stored, batch.offsets, step, speed)
+        share_step_speed(values.stored, batch.offsets, step, speed)
         jerk = nan_median_rows(finish_quantile(jerk_stats, JERK_QUANTILE))
         per_episode_speed = finish_quantile(speed_stats, SPEED_QUANTILE)
         speed_scale = float(nan_median_rows(per_episode_speed)[0])
-    shared = _shared(batch)
+    shared = batch_shared(batch)
     shared[("own_jerk", column)] = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
-    shared[_speed_key(column, step)] = per_episode_speed[:, 0]
+    shared[speed_key(column, step)] = per_episode_speed[:, 0]
     return SmoothnessScales(
         step=np.asarray(step, np.float64),
         jerk=np.nan_to_num(jerk, nan=0.0),
@@ -333,7 +249,7 @@ def ldlj(
         return ldlj_windowed(batch, column=column, scales=scales, window_s=window_s)
     scales = dataset_scales(batch) if scales is None else scales
     _, range_scale = _column_scales(batch, column, scales)
-    values = _Column(batch, column)
+    values = Column(batch, column)
     out = np.empty(batch.n_episodes)
     for block in values.blocks:  # segments are independent: each block gives the same values
         block_values = values.values(block)
@@ -395,7 +311,7 @@ def ldlj_windowed(
     window_offsets = offsets_from_lengths(n_windows)  # episode e: windows w_e .. w_{e+1} - 1
     window_lengths = np.full(int(window_offsets[-1]), window_steps, dtype=np.int64)
     window_lengths[window_offsets[1:] - 1] = lengths - (n_windows - 1) * window_steps
-    values = _Column(batch, column)
+    values = Column(batch, column)
     per_window = np.empty(window_lengths.size)
     for block in values.blocks:  # windows are independent: each block gives the same values
         windows = slice(
@@ -534,46 +450,34 @@ def _impulse_limits(
     return own_steps * own
 
 
-def _moving_step_key(
-    offsets: NDArray[np.int64], noise: NDArray[np.float64], quantile: float
-) -> tuple:
-    """``_segments.memo`` key of ``moving_step_quantile(column, offsets, noise, quantile)``.
-
-    The reference scales sort the same moving steps; whoever measures this quantile of a
-    read-only column first remembers it under this key and the other reads it.
-    """
-    noise = np.asarray(noise, np.float64).tobytes()
-    return ("moving_step_quantile", offsets_key(offsets), noise, float(quantile))
-
-
 def _own_scales(
-    batch: EpisodeBatch, values: _Column, column: str, noise: NDArray[np.float64]
+    batch: EpisodeBatch, values: Column, column: str, noise: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(N, d) each episode's median |Δ³x| (NaN as 0) and 95th percentile moving |Δx|.
 
     The median comes from :func:`smoothness_scales` when it measured this batch, the
-    percentile from whoever measured it first (:func:`_moving_step_key`); what is missing is
+    percentile from whoever measured it first (:func:`moving_step_key`); what is missing is
     measured in one pass over the blocks.
     """
-    own_jerk = _shared(batch).get(("own_jerk", column))
+    own_jerk = batch_shared(batch).get(("own_jerk", column))
     measured: dict[str, NDArray[np.float64]] = {}
 
     def measure() -> NDArray[np.float64]:
         measured.update(_measure_own(batch, values, noise, jerk=own_jerk is None, step=True))
         return measured["step"]
 
-    key = _moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE)
+    key = moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE)
     own_step = memo(values.stored, key, measure)
     if own_jerk is None:
         if "jerk" not in measured:
             measured.update(_measure_own(batch, values, noise, jerk=True, step=False))
         own_jerk = measured["jerk"]
-        _shared(batch)[("own_jerk", column)] = own_jerk
+        batch_shared(batch)[("own_jerk", column)] = own_jerk
     return np.nan_to_num(own_jerk, nan=0.0), own_step
 
 
 def _measure_own(
-    batch: EpisodeBatch, values: _Column, noise: NDArray[np.float64], *, jerk: bool, step: bool
+    batch: EpisodeBatch, values: Column, noise: NDArray[np.float64], *, jerk: bool, step: bool
 ) -> dict[str, NDArray[np.float64]]:
     """The median |Δ³x| (``jerk``) and p95 moving |Δx| (``step``) per episode, (N, d)."""
     n_episodes, n_dims = batch.n_episodes, values.n_dims
@@ -583,7 +487,7 @@ def _measure_own(
         for block in values.blocks:
             first = step_diff_rows(values.values(block), block.offsets)
             if jerk:
-                third = _abs_third(first, block.offsets)
+                third = abs_third(first, block.offsets)
                 block_order_stats(third, block, jerk_stats, values.third_counts(block))
             if step:
                 moving = np.abs(first, out=first)
@@ -669,7 +573,7 @@ def jerk_spikes(
         )
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
-    values = _Column(batch, column)
+    values = Column(batch, column)
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
     own_jerk, own_step = _own_scales(batch, values, column, noise)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -684,7 +588,7 @@ def jerk_spikes(
     with np.errstate(invalid="ignore", divide="ignore"):
         for block in values.blocks:
             first = step_diff_rows(values.values(block), block.offsets)
-            third = _abs_third(first, block.offsets)
+            third = abs_third(first, block.offsets)
             np.divide(
                 third, np.repeat(jerk_scale[:, block.episodes], block.lengths, axis=1), out=third
             )
@@ -780,14 +684,14 @@ def velocity_discontinuities(
     threshold = jump_speed
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
-    values = _Column(batch, column)
-    own_speed = _shared(batch).get(_speed_key(column, pooled.step))
+    values = Column(batch, column)
+    own_speed = batch_shared(batch).get(speed_key(column, pooled.step))
     with np.errstate(invalid="ignore"):
         if own_speed is None:
             speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
             for block in values.blocks:
                 first = step_diff_rows(values.values(block), block.offsets)
-                block_order_stats(_speed(first, pooled.step)[None, :], block, speed_stats)
+                block_order_stats(speed_rows(first, pooled.step)[None, :], block, speed_stats)
             own_speed = finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
         scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
         jump = np.empty(batch.n_steps)

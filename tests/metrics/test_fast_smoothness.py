@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.formats import load_dataset
-from calibra_engine.metrics import _blocks, _segments
+from calibra_engine.metrics import _blocks, _columns, _segments
 from calibra_engine.metrics import smoothness as new
 from calibra_engine.metrics._segments import step_diff
 from calibra_engine.metrics.scales import dataset_scales, episode_quantile, moving_steps
@@ -105,7 +105,7 @@ def assert_same_as_before(batch: EpisodeBatch, column: str = "action") -> None:
     _same(compute(stored, batch.offsets, pooled_new.step), shared, "step_speed")
     _check(expected, _kernels(new, batch, scales, pooled_new, column))
     # jerk_spikes remembered each episode's p95 moving step, as the scales' quantile would be
-    key = new._moving_step_key(batch.offsets, pooled_new.noise, new.OWN_STEP_QUANTILE)
+    key = _columns.moving_step_key(batch.offsets, pooled_new.noise, new.OWN_STEP_QUANTILE)
     remembered = _segments.memo(stored, key, _not_computed)
     cleaned = np.where(np.isfinite(stored), stored, np.nan)
     moving = moving_steps(cleaned, batch.offsets, pooled_new.noise)
