@@ -151,7 +151,8 @@ def _derivative(
     dt_s = step_diff(time_s, offsets)
     with np.errstate(invalid="ignore", divide="ignore"):
         dt_s = np.where(dt_s > 0, dt_s, np.nan)  # repeated/backwards stamps: missing
-        rate = step_diff_rows(values, offsets) / dt_s[None, :]
+        rate = step_diff_rows(values, offsets)
+        rate /= dt_s[None, :]
     return rate, time_s - 0.5 * dt_s, dt_s
 
 
