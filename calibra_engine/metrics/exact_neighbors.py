@@ -26,7 +26,7 @@ _PAIR_VALUES = 1 << 23  # float64 values per chunk of pair differences: 64 MB
 _FULL_MAX_ROWS = 512  # up to here the bounds come from the full rows (n² F <= 512 n F)
 _N_COMPONENTS = 32  # projection width (fewer surviving pairs than 16 or 24)
 _MAX_PAIRS_PER_ROW = 512  # past this the search gives up (degenerate data: use the tree)
-_SLACK = 1e-5  # relative margin for float32 rounding of the projected squared distances
+_SLACK = {np.float32: 1e-5, np.float64: 1e-9}  # relative margins for the score's rounding
 
 
 def pair_distances(
@@ -75,15 +75,17 @@ def _nearest_pairs(
     ``radius``. Per block of rows, ``score[i, j] = |r_j|² (1 - slack) - 2 r_i·r_j`` (float32
     for a projection, the rows' float64 otherwise; the row-constant ``|r_i|²`` moves to
     the threshold), so ``score + |r_i|² (1 - slack)`` is below the projected squared
-    distance by more than rounding (relative slack 1e-5, against ~1e-7 in float32). A block's candidates are measured
+    distance by more than rounding (relative slack 1e-5 against ~1e-7 in float32, 1e-9
+    against ~F·1e-16 for float64 rows). A block's candidates are measured
     and cut to ``n_keep`` per row before the next block, so memory stays at one block's
     pairs (at most 2^20) even when thousands of rows lie within ``radius`` of each other.
     """
     n_rows = reduced.shape[0]
     norms = np.einsum("ij,ij->i", reduced, reduced)
     # a projection (n x 32) is scored in float32; full rows (n <= 512) as they are, no copy
-    dtype = np.float32 if reduced.shape[1] <= _N_COMPONENTS else reduced.dtype
-    scaled = (norms * (1 - _SLACK)).astype(dtype)
+    dtype = np.float32 if reduced.shape[1] <= _N_COMPONENTS else np.float64
+    slack = _SLACK[dtype]  # float64 rows (uncentred): ~F·1e-16 of rounding, F up to ~1e6
+    scaled = (norms * (1 - slack)).astype(dtype)
     points = reduced.astype(dtype, copy=False)
     block = max(1, _BLOCK_VALUES // n_rows)
     firsts, seconds, distances = [], [], []
@@ -97,7 +99,7 @@ def _nearest_pairs(
         bound = pair_distances(clean, rows, projected) ** 2  # distance to a real row
         if radius > 0:
             np.maximum(bound, radius * radius, out=bound)
-        threshold = (bound - norms[rows] * (1 - _SLACK)).astype(dtype)
+        threshold = (bound - norms[rows] * (1 - slack)).astype(dtype)
         flat = np.flatnonzero(score <= threshold[:, None])
         if flat.size > _MAX_PAIRS_PER_ROW * rows.size:  # the bounds rule out too little
             return None
