@@ -16,6 +16,7 @@ from calibra_engine.metrics.scales import (
     DatasetScales,
     dataset_scales,
     nan_median_rows,
+    reference_episodes,
 )
 
 __all__ = ["AuditReference", "EpisodeMetrics", "compute_episode_metrics", "measure_reference"]
@@ -75,7 +76,12 @@ def _ranges_for(batch: EpisodeBatch, ref: AuditReference) -> NDArray[np.float64]
 
 
 def measure_reference(batch: EpisodeBatch) -> AuditReference:
-    """Measure the :class:`AuditReference` of ``batch`` (all episodes).
+    """Measure the :class:`AuditReference` of ``batch``.
+
+    Scales that are medians of per-episode statistics (step, quantum, jerk, speed) read the
+    evenly spaced :func:`~calibra_engine.metrics.scales.reference_episodes` (every episode up
+    to 2,000); everything else (noise floors, static dims, ranges, fences, dead dims) reads
+    every episode.
 
     Every scale is a median over per-episode statistics or a quartile fence (bounded
     influence of any one episode); see docs/metrics.md, "Scales".
@@ -92,9 +98,11 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
     moves = _moves(ranges, scales)
     n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
     typical = nan_median_rows(np.where(moves, ranges, np.nan))
+    picks = reference_episodes(batch.n_episodes)  # the median scales' episodes (all <= 2,000)
+    sample = batch if picks is None else batch.select(picks)
     return AuditReference(
         scales=scales,
-        smoothness=smoothness.smoothness_scales(batch, scales=scales),
+        smoothness=smoothness.smoothness_scales(sample, scales=scales),
         gripper=None if gripper_values is None else task.gripper_scale(gripper_values),
         length_fence_steps=fence,
         reference_final=truncation.reference_final,

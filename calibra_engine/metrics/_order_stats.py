@@ -55,7 +55,12 @@ def episode_quantile(
 
 
 def moving_step_quantile(
-    values: NDArray, offsets: NDArray[np.int64], noise: NDArray[np.float64], quantile: Quantiles
+    values: NDArray,
+    offsets: NDArray[np.int64],
+    noise: NDArray[np.float64],
+    quantile: Quantiles,
+    *,
+    episodes: NDArray[np.int64] | None = None,
 ) -> Result:
     """``episode_quantile(moving_steps(values, offsets, noise), offsets, quantile)``, bit for bit.
 
@@ -69,6 +74,9 @@ def moving_step_quantile(
     offsets : ndarray of shape (n_episodes + 1,)
     noise : ndarray of shape (d,)
     quantile : float in [0, 1], or a tuple of them
+    episodes : ndarray of int64 or None, default=None
+        Only these episode positions (sorted, unique; the others' rows are NaN), as if the
+        batch held only them: the rows equal those of ``batch.select(episodes)``.
     """
     values = np.asarray(values)
     values = values.reshape(values.shape[0], -1)
@@ -82,7 +90,7 @@ def moving_step_quantile(
         np.copyto(steps, np.nan, where=outside)
         return steps
 
-    return _bucket_quantiles(offsets, values.shape[1], quantile, block, 1)
+    return _bucket_quantiles(offsets, values.shape[1], quantile, block, 1, episodes)
 
 
 def _bucket_quantiles(
@@ -91,6 +99,7 @@ def _bucket_quantiles(
     quantile: Quantiles,
     make_block: Callable[[NDArray[np.int64], int], NDArray],
     shrink: int,
+    episodes: NDArray[np.int64] | None = None,
 ) -> Result:
     """Sort each length bucket's ``make_block(group, width - shrink)`` and pick the quantiles."""
     n_episodes = offsets.size - 1
@@ -98,7 +107,7 @@ def _bucket_quantiles(
     picked = [np.full((n_episodes, n_dims), np.nan) for _ in quantiles]
     low, high = np.full(n_dims, np.nan), np.full(n_dims, np.nan)
     with np.errstate(all="ignore"):
-        for group in _length_buckets(np.diff(offsets)):
+        for group in _length_buckets(np.diff(offsets), episodes):
             width = int(offsets[group[-1] + 1] - offsets[group[-1]]) - shrink
             if width <= 0:
                 continue
@@ -111,20 +120,30 @@ def _bucket_quantiles(
             for q, out in zip(quantiles, picked, strict=True):
                 out[group] = block.at(start + np.floor(q * (counts - 1)).astype(np.int64), has)
         span = high - low
-    rounded = [_key_round_trip(value, low, span) for value in picked]
+    if episodes is None:
+        rounded = [_key_round_trip(value, low, span) for value in picked]
+    else:  # keys numbered as in the selected batch, so results equal its own
+        rounded = [np.full_like(value, np.nan) for value in picked]
+        for value, out in zip(picked, rounded, strict=True):
+            out[episodes] = _key_round_trip(value[episodes], low, span)
     return tuple(rounded) if isinstance(quantile, tuple) else rounded[0]
 
 
 PAD_RATIO = 1.25  # a length bucket pads its episodes by at most 25% (NaN, sorted last)
 
 
-def _length_buckets(lengths: NDArray[np.int64]) -> list[NDArray[np.int64]]:
+def _length_buckets(
+    lengths: NDArray[np.int64], episodes: NDArray[np.int64] | None = None
+) -> list[NDArray[np.int64]]:
     """Episode positions grouped so each group's longest is <= PAD_RATIO x its shortest.
 
     Greedy from the shortest episode: O(log(L_max / L_min)) groups, whatever the lengths.
-    Empty episodes are in no group (their quantile is NaN).
+    Empty episodes are in no group (their quantile is NaN); so are episodes not in
+    ``episodes`` when it is given.
     """
     order = np.argsort(lengths, kind="stable")
+    if episodes is not None:
+        order = order[np.isin(order, episodes)]
     order = order[lengths[order] > 0]
     sorted_lengths = lengths[order]
     groups, i = [], 0

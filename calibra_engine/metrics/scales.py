@@ -33,6 +33,7 @@ __all__ = [
     "DEAD_MIN_RANGE_QUANTA",
     "NOISE_ULPS",
     "RANGE_FLOOR_QUANTA",
+    "REFERENCE_EPISODES",
     "RESOLUTION_QUANTILE",
     "DatasetScales",
     "dataset_scales",
@@ -43,9 +44,11 @@ __all__ = [
     "noise_floor",
     "nominal_dt_s",
     "quantile_sample",
+    "reference_episodes",
     "sorted_percentiles",
 ]
 
+REFERENCE_EPISODES = 2000  # median scales: over at most this many evenly spaced episodes
 NOISE_ULPS = 4.0  # changes up to 4 float32 ULPs at the dimension's magnitude are rounding
 RESOLUTION_QUANTILE = 0.05  # low quantile of moving step sizes = the quantum of quantized data
 RANGE_FLOOR_QUANTA = 10.0  # a range scale spans at least 10 quanta (one tick is <= 10% of it)
@@ -158,15 +161,40 @@ def moving_steps(
     return steps
 
 
-def _column_scales(values: NDArray, offsets: NDArray[np.int64]) -> dict[str, NDArray]:
-    noise = noise_floor(values)
+def reference_episodes(n_episodes: int) -> NDArray[np.int64] | None:
+    """The evenly spaced episodes that the median scales are taken over; None for all.
+
+    Above ``REFERENCE_EPISODES`` episodes: ``unique(round(linspace(0, N - 1, 2000)))``, the
+    sample the streamed audit and ``calibra watch`` measure their reference on. See
+    docs/metrics.md, "Scales", for why 2,000 per-episode statistics fix a median.
+    """
+    if n_episodes <= REFERENCE_EPISODES:
+        return None
+    picks = np.linspace(0, n_episodes - 1, REFERENCE_EPISODES).round().astype(np.int64)
+    return np.unique(picks)
+
+
+def _column_scales(
+    values: NDArray, offsets: NDArray[np.int64], episodes: NDArray[np.int64] | None
+) -> dict[str, NDArray]:
+    noise = noise_floor(values)  # every step: a max, cheap and exact
+    quantiles = (RESOLUTION_QUANTILE, 0.5)
     with np.errstate(all="ignore"):
         # medians over per-episode statistics: one episode (a noisy copy in a quantized
         # dataset) moves neither the quantum nor the step by more than one rank
-        low_q, median_q = moving_step_quantile(values, offsets, noise, (RESOLUTION_QUANTILE, 0.5))
+        low_q, median_q = moving_step_quantile(values, offsets, noise, quantiles, episodes=episodes)
+        if episodes is not None:
+            low_q, median_q = low_q[episodes], median_q[episodes]
+        # no finite moving step <=> no episode has a quantile of its moving steps
+        static = np.isnan(low_q).all(axis=0)
         resolution, step = nan_median_rows(low_q), nan_median_rows(median_q)
-    # no finite moving step anywhere <=> no episode has a quantile of its moving steps
-    static = np.isnan(low_q).all(axis=0)
+        if episodes is not None and static.any():  # still in the sample: ask every episode
+            dims = np.flatnonzero(static)
+            every = moving_step_quantile(values[:, dims], offsets, noise[dims], quantiles)
+            moves = ~np.isnan(every[0]).all(axis=0)
+            resolution[dims[moves]] = nan_median_rows(every[0][:, moves])
+            step[dims[moves]] = nan_median_rows(every[1][:, moves])
+            static[dims[moves]] = False
     step = np.where(static, np.inf, np.fmax(step, resolution))
     return {
         "step": step,
@@ -267,9 +295,16 @@ def nominal_dt_s(batch: EpisodeBatch) -> float:
 
 
 def dataset_scales(batch: EpisodeBatch) -> DatasetScales:
-    """Measure :class:`DatasetScales` over every episode of ``batch``."""
-    action = _column_scales(batch.action, batch.offsets)
-    state = _column_scales(batch.state, batch.offsets) if batch.state is not None else None
+    """Measure :class:`DatasetScales` over the episodes of ``batch``.
+
+    Noise floors, static dims and ranges read every step; step and quantum are medians of
+    per-episode statistics over :func:`reference_episodes` (every episode up to 2,000).
+    """
+    picks = reference_episodes(batch.n_episodes)
+    action = _column_scales(batch.action, batch.offsets, picks)
+    state = None
+    if batch.state is not None:
+        state = _column_scales(batch.state, batch.offsets, picks)
     return DatasetScales(
         nominal_dt_s=nominal_dt_s(batch),
         action_step=action["step"],

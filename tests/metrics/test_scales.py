@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from calibra_engine.audit.episode_metrics import measure_reference
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.metrics import _segments
 from calibra_engine.metrics._segments import (
     column_reduce,
@@ -15,12 +17,17 @@ from calibra_engine.metrics._segments import (
 )
 from calibra_engine.metrics.scales import (
     NOISE_ULPS,
+    REFERENCE_EPISODES,
+    _column_scales,
     episode_quantile,
     moving_step_quantile,
     moving_steps,
+    nan_median_rows,
     noise_floor,
+    reference_episodes,
     sorted_percentiles,
 )
+from calibra_engine.metrics.smoothness import smoothness_scales
 
 
 def _naive(values: np.ndarray, offsets: np.ndarray, q: float) -> np.ndarray:
@@ -170,3 +177,49 @@ def test_dtype_limit_compares_float32_exactly_like_float64() -> None:
     for limit in limits:
         fast = values <= dtype_limit(np.array([limit]), values.dtype)[0]
         np.testing.assert_array_equal(fast, values.astype(np.float64) <= limit)
+
+
+def _many_episodes(n_episodes: int, seed: int = 0) -> EpisodeBatch:
+    rng = np.random.default_rng(seed)
+    lengths = rng.integers(8, 14, n_episodes)
+    offsets = offsets_from_lengths(lengths)
+    action = np.cumsum(rng.normal(size=(int(offsets[-1]), 3)), axis=0).astype(np.float32)
+    action[:, 2] = 1.0
+    moving = int(offsets[1001])  # dim 2 moves only in episode 1001, never in the sample
+    action[moving + 3 : moving + 6, 2] = [2.0, 3.0, 2.5]
+    return EpisodeBatch(
+        action=action,
+        state=None,
+        timestamp_s=np.zeros(int(offsets[-1])),
+        offsets=offsets,
+        episode_index=np.arange(n_episodes),
+        fps_hz=10.0,
+    )
+
+
+def test_median_scales_read_the_reference_episodes_above_2000() -> None:
+    assert reference_episodes(REFERENCE_EPISODES) is None
+    batch = _many_episodes(2_999)
+    picks = reference_episodes(batch.n_episodes)
+    assert picks.size == REFERENCE_EPISODES and 1001 not in picks
+    assert picks[0] == 0 and picks[-1] == batch.n_episodes - 1
+    ref = measure_reference(batch)
+    noise = noise_floor(batch.action)  # every step, not the sample's
+    np.testing.assert_array_equal(ref.scales.action_noise, noise)
+    sample = batch.select(picks)
+    with np.errstate(invalid="ignore"):
+        moving = moving_steps(sample.action, sample.offsets, noise)
+    low, median = episode_quantile(moving, sample.offsets, (0.05, 0.5))
+    resolution, step = nan_median_rows(low), nan_median_rows(median)
+    np.testing.assert_array_equal(ref.scales.action_resolution[:2], resolution[:2])
+    np.testing.assert_array_equal(ref.scales.action_step[:2], np.fmax(step, resolution)[:2])
+    # dim 2 is static in the sample but moves in episode 1001: not static, scales from all
+    assert not ref.scales.action_static.any()
+    everything = _column_scales(batch.action, batch.offsets, None)
+    np.testing.assert_array_equal(ref.scales.action_step[2], everything["step"][2])
+    pooled = smoothness_scales(sample, scales=ref.scales)
+    np.testing.assert_array_equal(ref.smoothness.jerk, pooled.jerk)
+    assert ref.smoothness.speed == pooled.speed
+    # the fences and dead-dimension tables read every episode
+    assert ref.n_episodes == batch.n_episodes
+    assert ref.episode_ranges.shape == (batch.n_episodes, 3)
