@@ -1,6 +1,6 @@
 """Where an audit spends its time and memory: one table per dataset, stage by stage.
 
-    python -m benchmarks.audit_stages [--quick] [--only NAME]
+    python -m benchmarks.audit_stages [--quick] [--only NAME] [--path DATASET ...]
 
 Each dataset (the cases of ``bench_audit``: 1M steps, 100,000 x 20, 200 x 1,000 x 100-D,
 wide 4 x 60 at 1,000-D and 10,000-D) is written once and profiled in a fresh process that
@@ -9,7 +9,8 @@ scales (``measure_reference``), the per-episode kernels (``compute_episode_metri
 duplicate search (``batch_links``), verdicts and flags, the bootstrap of the episode means,
 the coverage summaries (entropy, PCA) and the JSON report. Every row gives
 the stage's wall seconds and the process's peak RSS after it (``ru_maxrss``), so the
-growth from one row to the next is what that stage added.
+growth from one row to the next is what that stage added. ``--path`` profiles datasets
+already on disk instead (e.g. the same files from two checkouts, for a before/after table).
 """
 
 from __future__ import annotations
@@ -102,7 +103,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10x smaller size cases")
     parser.add_argument("--only", help="profile only the case whose name contains this")
+    parser.add_argument(
+        "--path", nargs="+", type=Path, help="profile these datasets instead (nothing written)"
+    )
     args = parser.parse_args()
+    if args.path:
+        for path in args.path:
+            table = _python(STAGES, path.resolve())
+            print(f"\n{path}\n\n| stage | s | peak RSS MB |\n|---|---|---|\n{table}", flush=True)
+        return
     scale = 10 if args.quick else 1
     cases = [
         ("1M steps (5,000 x 200 x 7-D)", 5_000 // scale, 200, 7, 0.05),
