@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Iterator
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -100,13 +100,58 @@ def _step_speed(
     if not np.isfinite(values).all():
         values = values.astype(np.float64)
         values[~np.isfinite(values)] = np.nan
-    with np.errstate(invalid="ignore", divide="ignore"):
-        diff = step_diff(values, offsets)
-        diff /= step
-        diff *= diff
-        speed = np.sqrt(np.sum(diff, axis=1))
+    n_steps, n_dims = values.shape
+    by_dim = np.ascontiguousarray(values.T)  # (d, n): each dim's difference is one run
+    starts = offsets[:-1]
+
+    def squares() -> Iterator[NDArray[np.float64]]:
+        for j in range(n_dims):
+            scaled = np.empty(n_steps)
+            np.subtract(by_dim[j, 1:], by_dim[j, :-1], out=scaled[1:], dtype=np.float64)
+            scaled[starts] = np.nan
+            with np.errstate(invalid="ignore", divide="ignore"):
+                scaled /= step[j]
+                scaled *= scaled
+            yield scaled
+
+    if n_dims == 0 or n_steps == 0:
+        speed = np.zeros(n_steps)
+        speed[starts[starts < n_steps]] = np.nan
+    else:
+        speed = np.sqrt(_pairwise_sum(squares(), n_dims))
     speed.flags.writeable = False
     return speed
+
+
+def _pairwise_sum(terms: Iterator[NDArray[np.float64]], n_terms: int) -> NDArray[np.float64]:
+    """Elementwise sum of ``n_terms`` arrays in numpy's pairwise order (``np.sum(axis=1)``).
+
+    numpy sums a row of n values as: n < 8 one by one; n <= 128 into 8 interleaved partial
+    sums combined as ((0+1)+(2+3))+((4+5)+(6+7)), then the remainder; above, the two
+    halves (split at a multiple of 8) recursively. Summing whole columns in the same order
+    gives the same bits, without the slow d-wide row reduction (tests check it).
+    """
+    if n_terms < 8:
+        total = next(terms)
+        for _ in range(n_terms - 1):
+            total += next(terms)
+        return total
+    if n_terms <= 128:
+        partial = [next(terms) for _ in range(8)]
+        done = 8
+        while done + 8 <= n_terms:
+            for k in range(8):
+                partial[k] += next(terms)
+            done += 8
+        total = (partial[0] + partial[1]) + (partial[2] + partial[3])
+        total += (partial[4] + partial[5]) + (partial[6] + partial[7])
+        for _ in range(done, n_terms):
+            total += next(terms)
+        return total
+    half = n_terms // 2
+    half -= half % 8
+    first = _pairwise_sum(terms, half)
+    return first + _pairwise_sum(terms, n_terms - half)
 
 
 def column_reduce(ufunc: np.ufunc, values: NDArray) -> NDArray:

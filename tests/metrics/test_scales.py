@@ -223,3 +223,16 @@ def test_median_scales_read_the_reference_episodes_above_2000() -> None:
     # the fences and dead-dimension tables read every episode
     assert ref.n_episodes == batch.n_episodes
     assert ref.episode_ranges.shape == (batch.n_episodes, 3)
+
+
+@pytest.mark.parametrize("n_dims", [1, 2, 7, 8, 9, 16, 17, 100, 128, 129, 300])
+def test_step_speed_sums_in_numpys_order(n_dims: int) -> None:
+    rng = np.random.default_rng(n_dims)
+    values = (rng.normal(size=(400, n_dims)) * 10 ** rng.uniform(-3, 3, n_dims)).astype(np.float32)
+    values[rng.random(values.shape) < 0.01] = np.nan
+    offsets = np.array([0, 7, 150, 400])
+    step = rng.uniform(0.1, 2.0, n_dims)
+    step[::5] = np.inf
+    with np.errstate(invalid="ignore"):
+        expected = np.sqrt(np.sum((step_diff(values, offsets) / step) ** 2, axis=1))
+    np.testing.assert_array_equal(step_speed(values, offsets, step), expected)
