@@ -85,9 +85,11 @@ def moving_step_quantile(
         gathered = _gathered(values, offsets, group, width + 1, pad=False)
         steps = np.subtract(gathered[:, 1:], gathered[:, :-1], dtype=np.float64)
         np.abs(steps, out=steps)
+        np.copyto(steps, np.nan, where=steps <= noise)  # still (NaN stays NaN)
         stop = (offsets[1:] - offsets[:-1])[group] - 1  # steps per episode
-        outside = ~(steps > noise) | (np.arange(width)[None, :] >= stop[:, None])[:, :, None]
-        np.copyto(steps, np.nan, where=outside)
+        past = np.arange(width)[None, :] >= stop[:, None]
+        if past.any():
+            steps[past] = np.nan
         return steps
 
     return _bucket_quantiles(offsets, values.shape[1], quantile, block, 1, episodes)

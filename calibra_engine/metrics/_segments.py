@@ -26,6 +26,7 @@ __all__ = [
     "step_diff",
     "step_episode",
     "step_speed",
+    "transposed",
 ]
 
 T = TypeVar("T")
@@ -101,7 +102,7 @@ def _step_speed(
         values = values.astype(np.float64)
         values[~np.isfinite(values)] = np.nan
     n_steps, n_dims = values.shape
-    by_dim = np.ascontiguousarray(values.T)  # (d, n): each dim's difference is one run
+    by_dim = transposed(values)  # (d, n): each dim's difference is one run
     starts = offsets[:-1]
 
     def squares() -> Iterator[NDArray[np.float64]]:
@@ -152,6 +153,20 @@ def _pairwise_sum(terms: Iterator[NDArray[np.float64]], n_terms: int) -> NDArray
     half -= half % 8
     first = _pairwise_sum(terms, half)
     return first + _pairwise_sum(terms, n_terms - half)
+
+
+def transposed(values: NDArray) -> NDArray:
+    """A C-contiguous (d, n) copy of a (n, d) array, copied in cache-sized row blocks.
+
+    numpy's own transposing copy of a tall array walks memory with a d-element stride
+    (~3x slower at d = 100 or 7); blocks of ~64k values stay in cache. Same dtype.
+    """
+    values = np.asarray(values)
+    out = np.empty(values.shape[::-1], dtype=values.dtype)
+    rows = max(64, 65_536 // max(values.shape[1], 1))
+    for start in range(0, values.shape[0], rows):
+        out[:, start : start + rows] = values[start : start + rows].T
+    return out
 
 
 def column_reduce(ufunc: np.ufunc, values: NDArray) -> NDArray:
@@ -218,8 +233,11 @@ def _extent(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     starts = offsets[:-1]
     if np.isfinite(values).all():  # max/min in the column's own dtype: exact either way
-        high = np.maximum.reduceat(values, starts, axis=0).astype(np.float64)
-        low = np.minimum.reduceat(values, starts, axis=0).astype(np.float64)
+        if values.ndim == 2 and values.shape[1] >= WIDE_DIMS:
+            high, low = _wide_extent(values, offsets)
+        else:
+            high = np.maximum.reduceat(values, starts, axis=0).astype(np.float64)
+            low = np.minimum.reduceat(values, starts, axis=0).astype(np.float64)
         count = np.broadcast_to(np.diff(offsets)[:, None], high.shape).copy()
     else:
         clean = values.astype(np.float64)
@@ -230,6 +248,32 @@ def _extent(
     for array in (high, low, count):
         array.flags.writeable = False
     return high, low, count
+
+
+WIDE_DIMS = 32  # from this width, per-episode max/min run on (episodes, steps, d) blocks
+
+
+def _wide_extent(
+    values: NDArray, offsets: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-episode max and min of a wide finite column, one length bucket at a time.
+
+    ``reduceat`` down the rows of a wide column is ~15x slower than a reduction over the
+    step axis of a (n_group, width, d) block; shorter episodes are padded with their own
+    last step, which changes neither max nor min.
+    """
+    from calibra_engine.metrics._order_stats import _length_buckets
+
+    n_episodes, n_dims = offsets.size - 1, values.shape[1]
+    high = np.full((n_episodes, n_dims), np.nan)
+    low = np.full((n_episodes, n_dims), np.nan)
+    for group in _length_buckets(np.diff(offsets)):
+        width = int((offsets[1:] - offsets[:-1])[group].max())
+        rows = offsets[:-1][group][:, None] + np.arange(width)[None, :]
+        block = np.take(values, np.minimum(rows, offsets[1:][group][:, None] - 1), axis=0)
+        high[group] = block.max(axis=1)
+        low[group] = block.min(axis=1)
+    return high, low
 
 
 def segment_sum(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:

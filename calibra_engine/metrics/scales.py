@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics._order_stats import episode_quantile, moving_step_quantile
-from calibra_engine.metrics._segments import column_reduce, step_diff
+from calibra_engine.metrics._segments import column_reduce, step_diff, transposed
 
 __all__ = [
     "DEAD_MIN_RANGE_QUANTA",
@@ -216,7 +216,7 @@ def _range_scale(
     if sample.shape[0] and np.isfinite(sample).all():
         # each dim's sample sorted in its own dtype (float32: SIMD sort; the order is that
         # of the float64 values), then np.percentile's linear rule at the needed ranks
-        rows = np.array(sample.T, order="C")
+        rows = transposed(sample)
         rows.sort(axis=1)
         q25, q50, q75 = sorted_percentiles(rows, (25.0, 50.0, 75.0))
         low, high = rows[:, 0].astype(np.float64), rows[:, -1].astype(np.float64)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from calibra_engine.metrics._segments import (
     memo,
     step_diff,
     step_speed,
+    transposed,
 )
 from calibra_engine.metrics.scales import (
     NOISE_ULPS,
@@ -236,3 +239,31 @@ def test_step_speed_sums_in_numpys_order(n_dims: int) -> None:
     with np.errstate(invalid="ignore"):
         expected = np.sqrt(np.sum((step_diff(values, offsets) / step) ** 2, axis=1))
     np.testing.assert_array_equal(step_speed(values, offsets, step), expected)
+
+
+@pytest.mark.parametrize("n_dims", [3, 40])
+def test_segment_extent_is_the_per_episode_max_min_and_count(n_dims: int) -> None:
+    rng = np.random.default_rng(n_dims)
+    lengths = rng.integers(1, 60, 30)
+    offsets = offsets_from_lengths(lengths)
+    values = rng.normal(size=(int(offsets[-1]), n_dims)).astype(np.float32)
+    for finite in (True, False):
+        if not finite:
+            values[rng.random(values.shape) < 0.2] = np.nan
+        high, low, count = _segments._extent(values, offsets)
+        for e in range(lengths.size):
+            rows = values[offsets[e] : offsets[e + 1]].astype(np.float64)
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                np.testing.assert_array_equal(high[e], np.nanmax(rows, axis=0))
+                np.testing.assert_array_equal(low[e], np.nanmin(rows, axis=0))
+            np.testing.assert_array_equal(count[e], np.isfinite(rows).sum(axis=0))
+
+
+@pytest.mark.parametrize("shape", [(0, 3), (1, 1), (70_000, 1), (1000, 7), (5000, 100)])
+def test_transposed_is_a_contiguous_transpose(shape: tuple[int, int]) -> None:
+    values = np.random.default_rng(1).normal(size=shape).astype(np.float32)
+    out = transposed(values[::1])
+    assert out.flags.c_contiguous and out.dtype == values.dtype
+    np.testing.assert_array_equal(out, values.T)
+    np.testing.assert_array_equal(transposed(values[::3]), values[::3].T)
