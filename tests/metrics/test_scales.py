@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
+from calibra_engine.audit.episode_metrics import measure_reference
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.metrics import _segments
 from calibra_engine.metrics._segments import (
     column_reduce,
@@ -12,15 +16,21 @@ from calibra_engine.metrics._segments import (
     memo,
     step_diff,
     step_speed,
+    transposed,
 )
 from calibra_engine.metrics.scales import (
     NOISE_ULPS,
+    REFERENCE_EPISODES,
+    _column_scales,
     episode_quantile,
     moving_step_quantile,
     moving_steps,
+    nan_median_rows,
     noise_floor,
+    reference_episodes,
     sorted_percentiles,
 )
+from calibra_engine.metrics.smoothness import smoothness_scales
 
 
 def _naive(values: np.ndarray, offsets: np.ndarray, q: float) -> np.ndarray:
@@ -170,3 +180,90 @@ def test_dtype_limit_compares_float32_exactly_like_float64() -> None:
     for limit in limits:
         fast = values <= dtype_limit(np.array([limit]), values.dtype)[0]
         np.testing.assert_array_equal(fast, values.astype(np.float64) <= limit)
+
+
+def _many_episodes(n_episodes: int, seed: int = 0) -> EpisodeBatch:
+    rng = np.random.default_rng(seed)
+    lengths = rng.integers(8, 14, n_episodes)
+    offsets = offsets_from_lengths(lengths)
+    action = np.cumsum(rng.normal(size=(int(offsets[-1]), 3)), axis=0).astype(np.float32)
+    action[:, 2] = 1.0
+    moving = int(offsets[1001])  # dim 2 moves only in episode 1001, never in the sample
+    action[moving + 3 : moving + 6, 2] = [2.0, 3.0, 2.5]
+    return EpisodeBatch(
+        action=action,
+        state=None,
+        timestamp_s=np.zeros(int(offsets[-1])),
+        offsets=offsets,
+        episode_index=np.arange(n_episodes),
+        fps_hz=10.0,
+    )
+
+
+def test_median_scales_read_the_reference_episodes_above_2000() -> None:
+    assert reference_episodes(REFERENCE_EPISODES) is None
+    batch = _many_episodes(2_999)
+    picks = reference_episodes(batch.n_episodes)
+    assert picks.size == REFERENCE_EPISODES and 1001 not in picks
+    assert picks[0] == 0 and picks[-1] == batch.n_episodes - 1
+    ref = measure_reference(batch)
+    noise = noise_floor(batch.action)  # every step, not the sample's
+    np.testing.assert_array_equal(ref.scales.action_noise, noise)
+    sample = batch.select(picks)
+    with np.errstate(invalid="ignore"):
+        moving = moving_steps(sample.action, sample.offsets, noise)
+    low, median = episode_quantile(moving, sample.offsets, (0.05, 0.5))
+    resolution, step = nan_median_rows(low), nan_median_rows(median)
+    np.testing.assert_array_equal(ref.scales.action_resolution[:2], resolution[:2])
+    np.testing.assert_array_equal(ref.scales.action_step[:2], np.fmax(step, resolution)[:2])
+    # dim 2 is static in the sample but moves in episode 1001: not static, scales from all
+    assert not ref.scales.action_static.any()
+    everything = _column_scales(batch.action, batch.offsets, None)
+    np.testing.assert_array_equal(ref.scales.action_step[2], everything["step"][2])
+    pooled = smoothness_scales(sample, scales=ref.scales)
+    np.testing.assert_array_equal(ref.smoothness.jerk, pooled.jerk)
+    assert ref.smoothness.speed == pooled.speed
+    # the fences and dead-dimension tables read every episode
+    assert ref.n_episodes == batch.n_episodes
+    assert ref.episode_ranges.shape == (batch.n_episodes, 3)
+
+
+@pytest.mark.parametrize("n_dims", [1, 2, 7, 8, 9, 16, 17, 100, 128, 129, 300])
+def test_step_speed_sums_in_numpys_order(n_dims: int) -> None:
+    rng = np.random.default_rng(n_dims)
+    values = (rng.normal(size=(400, n_dims)) * 10 ** rng.uniform(-3, 3, n_dims)).astype(np.float32)
+    values[rng.random(values.shape) < 0.01] = np.nan
+    offsets = np.array([0, 7, 150, 400])
+    step = rng.uniform(0.1, 2.0, n_dims)
+    step[::5] = np.inf
+    with np.errstate(invalid="ignore"):
+        expected = np.sqrt(np.sum((step_diff(values, offsets) / step) ** 2, axis=1))
+    np.testing.assert_array_equal(step_speed(values, offsets, step), expected)
+
+
+@pytest.mark.parametrize("n_dims", [3, 40])
+def test_segment_extent_is_the_per_episode_max_min_and_count(n_dims: int) -> None:
+    rng = np.random.default_rng(n_dims)
+    lengths = rng.integers(1, 60, 30)
+    offsets = offsets_from_lengths(lengths)
+    values = rng.normal(size=(int(offsets[-1]), n_dims)).astype(np.float32)
+    for finite in (True, False):
+        if not finite:
+            values[rng.random(values.shape) < 0.2] = np.nan
+        high, low, count = _segments._extent(values, offsets)
+        for e in range(lengths.size):
+            rows = values[offsets[e] : offsets[e + 1]].astype(np.float64)
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                np.testing.assert_array_equal(high[e], np.nanmax(rows, axis=0))
+                np.testing.assert_array_equal(low[e], np.nanmin(rows, axis=0))
+            np.testing.assert_array_equal(count[e], np.isfinite(rows).sum(axis=0))
+
+
+@pytest.mark.parametrize("shape", [(0, 3), (1, 1), (70_000, 1), (1000, 7), (5000, 100)])
+def test_transposed_is_a_contiguous_transpose(shape: tuple[int, int]) -> None:
+    values = np.random.default_rng(1).normal(size=shape).astype(np.float32)
+    out = transposed(values[::1])
+    assert out.flags.c_contiguous and out.dtype == values.dtype
+    np.testing.assert_array_equal(out, values.T)
+    np.testing.assert_array_equal(transposed(values[::3]), values[::3].T)
