@@ -35,6 +35,7 @@ from calibra_engine.metrics._segments import (
     segment_median,
     segment_sum,
     step_diff,
+    step_speed,
 )
 from calibra_engine.metrics.scales import (
     DatasetScales,
@@ -688,11 +689,11 @@ def velocity_discontinuities(
     values = Column(batch, column)
     own_speed = batch_shared(batch).get(speed_key(column, pooled.step))
     with np.errstate(invalid="ignore"):
-        if own_speed is None:
+        if own_speed is None:  # the speeds themselves are shared (final speed, idle spans)
+            speed = step_speed(values.stored, offsets, pooled.step)
             speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
             for block in values.blocks:
-                first = step_diff_rows(values.values(block), block.offsets)
-                block_order_stats(speed_rows(first, pooled.step)[None, :], block, speed_stats)
+                block_order_stats(speed[None, block.rows], block, speed_stats)
             own_speed = finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
         scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
         jump = np.empty(batch.n_steps)
