@@ -95,6 +95,9 @@ def step_speed(
     return memo(values, key, lambda: _step_speed(values, offsets, step))
 
 
+NARROW_DIMS = 16  # up to this width, row sums of per-step values go column by column
+
+
 def _step_speed(
     values: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64]
 ) -> NDArray[np.float64]:
@@ -102,6 +105,14 @@ def _step_speed(
         values = values.astype(np.float64)
         values[~np.isfinite(values)] = np.nan
     n_steps, n_dims = values.shape
+    if n_dims > NARROW_DIMS:  # wide rows: numpy's own row sums are fast enough
+        with np.errstate(invalid="ignore", divide="ignore"):
+            diff = step_diff(values, offsets)
+            diff /= step
+            diff *= diff
+            speed = np.sqrt(np.sum(diff, axis=1))
+        speed.flags.writeable = False
+        return speed
     by_dim = transposed(values)  # (d, n): each dim's difference is one run
     starts = offsets[:-1]
 
@@ -208,7 +219,7 @@ def dtype_limit(limit: NDArray[np.float64], dtype: np.dtype) -> NDArray:
 
 def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """``mask.all(axis=1)`` for (n_steps, d), column by column when d is small (faster)."""
-    if mask.ndim != 2 or not 0 < mask.shape[1] <= 16:
+    if mask.ndim != 2 or not 0 < mask.shape[1] <= NARROW_DIMS:
         return mask.all(axis=1)
     out = mask[:, 0].copy()
     for j in range(1, mask.shape[1]):
