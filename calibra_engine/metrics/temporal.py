@@ -12,7 +12,6 @@ from calibra_engine.errors import OptionError
 from calibra_engine.metrics._segments import (
     StepRanges,
     segment_count,
-    segment_mean,
     segment_sum,
     step_diff,
 )
@@ -83,12 +82,28 @@ def _interval_ranges(mask: NDArray[np.bool_], offsets: NDArray[np.int64]) -> Ste
 def _jitter_cv(
     dt_s: NDArray[np.float64], regular: NDArray[np.bool_], offsets: NDArray[np.int64]
 ) -> NDArray[np.float64]:
-    """Population CV of the regular intervals per episode (two-pass for accuracy)."""
-    values = np.where(regular, dt_s, np.nan)
-    mean_s = segment_mean(values, offsets)
-    deviation = values - np.repeat(mean_s, np.diff(offsets))
+    """Population CV of the regular intervals per episode (two-pass for accuracy).
+
+    ``segment_mean`` of the regular Δt and of their squared deviations, with the zeros
+    and counts formed once from ``regular`` (regular intervals are finite): same sums.
+    """
+    starts = offsets[:-1]
+    n_regular = _count(regular, offsets)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.sqrt(segment_mean(deviation**2, offsets)) / mean_s
+        total_s = np.add.reduceat(np.where(regular, dt_s, 0.0), starts)
+        mean_s = np.where(n_regular > 0, total_s / np.maximum(n_regular, 1), np.nan)
+        deviation = dt_s - np.repeat(mean_s, np.diff(offsets))
+        deviation *= deviation
+        spread = np.add.reduceat(np.where(regular, deviation, 0.0), starts)
+        variance = np.where(n_regular > 0, spread / np.maximum(n_regular, 1), np.nan)
+        return np.sqrt(variance) / mean_s
+
+
+def _count(mask: NDArray[np.bool_], offsets: NDArray[np.int64]) -> NDArray[np.int64]:
+    """``segment_count``, skipped when nothing is flagged (the usual case for faults)."""
+    if not mask.any():
+        return np.zeros(offsets.size - 1, np.int64)
+    return segment_count(mask, offsets)
 
 
 def temporal_metrics(
@@ -146,7 +161,7 @@ def temporal_metrics(
         regular = finite & (dt_s > 0) & ~is_gap
         missing = np.where(is_gap, np.rint(dt_s / nominal_s) - 1.0, 0.0)
     n_intervals = segment_count(finite, offsets)
-    n_gaps = segment_count(is_gap, offsets)
+    n_gaps = _count(is_gap, offsets)
     with np.errstate(invalid="ignore", divide="ignore"):
         dropout_rate = np.where(n_intervals > 0, n_gaps / np.maximum(n_intervals, 1), np.nan)
     jitter_cv = _jitter_cv(dt_s, regular, offsets)
@@ -155,12 +170,16 @@ def temporal_metrics(
     return TemporalMetrics(
         jitter_cv=jitter_cv,
         dropout_rate=dropout_rate,
-        n_missing_steps=np.rint(segment_sum(missing, offsets)).astype(np.int64),
+        n_missing_steps=(
+            np.rint(segment_sum(missing, offsets)).astype(np.int64)
+            if is_gap.any()
+            else np.zeros(offsets.size - 1, np.int64)
+        ),
         n_gaps=n_gaps,
         gaps=_interval_ranges(is_gap, offsets),
         gap_duration_s=dt_s[is_gap],
-        non_monotonic_count=segment_count(is_backwards, offsets),
-        duplicate_count=segment_count(is_duplicate, offsets),
+        non_monotonic_count=_count(is_backwards, offsets),
+        duplicate_count=_count(is_duplicate, offsets),
         non_monotonic=_interval_ranges(is_backwards, offsets),
         duplicates=_interval_ranges(is_duplicate, offsets),
         nominal_dt_s=nominal_s,
