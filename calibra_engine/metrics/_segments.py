@@ -17,6 +17,7 @@ __all__ = [
     "dtype_limit",
     "memo",
     "rows_all",
+    "rows_within",
     "segment_count",
     "segment_extent",
     "segment_max",
@@ -215,6 +216,40 @@ def dtype_limit(limit: NDArray[np.float64], dtype: np.dtype) -> NDArray:
         over = rounded.astype(np.float64) > limit
     rounded[over] = np.nextafter(rounded[over], np.float32(-np.inf))
     return rounded
+
+
+def rows_within(
+    values: NDArray, limit: NDArray[np.float64], *, steps: bool = False
+) -> NDArray[np.bool_]:
+    """Rows where every ``|values[t, j]| <= limit[j]`` (``steps``: ``|values[t] - values[t-1]|``).
+
+    Exactly ``(np.abs(values) <= limit).all(axis=1)`` (``steps``: of ``np.diff(values,
+    axis=0)`` in the column's dtype, row 0 False), NaN never within, but dimension by
+    dimension on the rows still in the running: the first finite limit usually leaves few
+    (a zeroed or frozen step is rare), so the rest costs little.
+    """
+    n_steps = values.shape[0]
+    out = np.zeros(n_steps, dtype=bool)
+    if n_steps <= int(steps):
+        return out
+    near = dtype_limit(limit, values.dtype)
+    rows = None
+    with np.errstate(invalid="ignore", over="ignore"):
+        for j in np.argsort(np.isinf(near), kind="stable"):  # finite limits filter first
+            column = values[:, j]
+            if rows is None:
+                x = column[1:] - column[:-1] if steps else column
+                rows = np.flatnonzero(np.abs(x) <= near[j]) + int(steps)
+            else:
+                x = column[rows] - column[rows - 1] if steps else column[rows]
+                rows = rows[np.abs(x) <= near[j]]
+            if rows.size == 0:
+                return out
+    if rows is None:  # no dimensions: every row is within
+        out[int(steps) :] = True
+        return out
+    out[rows] = True
+    return out
 
 
 def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:

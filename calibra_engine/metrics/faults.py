@@ -20,8 +20,8 @@ from calibra_engine.errors import OptionError
 from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
-    dtype_limit,
     rows_all,
+    rows_within,
     segment_count,
     segment_extent,
 )
@@ -237,11 +237,7 @@ def frozen_blocks(
     scales = dataset_scales(batch) if scales is None else scales
     n_dims = values.shape[1]
     limit = np.where(scales.static(column, n_dims), np.inf, scales.noise(column, n_dims))
-    repeats = np.zeros(batch.n_steps, dtype=bool)
-    with np.errstate(invalid="ignore", over="ignore"):
-        change = np.abs(np.diff(values, axis=0))
-        # NaN never counts as a repeat
-        repeats[1:] = rows_all(change <= dtype_limit(limit, change.dtype))
+    repeats = rows_within(values, limit, steps=True)  # NaN never counts as a repeat
     repeats[batch.offsets[:-1]] = False
     runs = boolean_runs(repeats, batch.offsets)
     blocks = StepRanges(runs.episode_position, runs.start_step - 1, runs.stop_step)
@@ -295,8 +291,7 @@ def zeroed_blocks(
     values = column_values(batch, column)
     scales = dataset_scales(batch) if scales is None else scales
     limit = tolerance * column_range(scales, column, values.shape[1])
-    with np.errstate(invalid="ignore"):
-        zeroed = rows_all(np.abs(values) <= dtype_limit(limit, values.dtype))
+    zeroed = rows_within(values, limit)
     runs = boolean_runs(zeroed, batch.offsets)
     runs = runs.where(
         _long_runs(runs, batch.lengths, min_steps=min_steps, min_fraction=min_fraction)

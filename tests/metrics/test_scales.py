@@ -14,6 +14,7 @@ from calibra_engine.metrics._segments import (
     column_reduce,
     dtype_limit,
     memo,
+    rows_within,
     step_diff,
     step_speed,
     transposed,
@@ -267,3 +268,21 @@ def test_transposed_is_a_contiguous_transpose(shape: tuple[int, int]) -> None:
     assert out.flags.c_contiguous and out.dtype == values.dtype
     np.testing.assert_array_equal(out, values.T)
     np.testing.assert_array_equal(transposed(values[::3]), values[::3].T)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_rows_within_equals_the_row_reduction(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n_dims = int(rng.integers(1, 12))
+    values = rng.normal(size=(300, n_dims)).astype(np.float32 if seed % 2 else np.float64)
+    values[rng.random(300) < 0.3] = 0.0  # whole zero rows
+    values[rng.random(values.shape) < 0.05] = np.nan
+    values[100:140] = values[99]  # repeats
+    limit = np.full(n_dims, 1e-3)
+    limit[::3] = np.inf if seed % 3 else 1e-3
+    with np.errstate(invalid="ignore"):
+        within = (np.abs(values) <= limit).all(axis=1)
+        repeats = np.zeros(300, bool)
+        repeats[1:] = (np.abs(np.diff(values, axis=0)).astype(np.float64) <= limit).all(axis=1)
+    np.testing.assert_array_equal(rows_within(values, limit), within)
+    np.testing.assert_array_equal(rows_within(values, limit, steps=True), repeats)
