@@ -17,6 +17,7 @@ __all__ = [
     "dtype_limit",
     "memo",
     "rows_all",
+    "rows_within",
     "segment_count",
     "segment_extent",
     "segment_max",
@@ -95,6 +96,9 @@ def step_speed(
     return memo(values, key, lambda: _step_speed(values, offsets, step))
 
 
+NARROW_DIMS = 16  # up to this width, row sums of per-step values go column by column
+
+
 def _step_speed(
     values: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64]
 ) -> NDArray[np.float64]:
@@ -102,6 +106,14 @@ def _step_speed(
         values = values.astype(np.float64)
         values[~np.isfinite(values)] = np.nan
     n_steps, n_dims = values.shape
+    if n_dims > NARROW_DIMS:  # wide rows: numpy's own row sums are fast enough
+        with np.errstate(invalid="ignore", divide="ignore"):
+            diff = step_diff(values, offsets)
+            diff /= step
+            diff *= diff
+            speed = np.sqrt(np.sum(diff, axis=1))
+        speed.flags.writeable = False
+        return speed
     by_dim = transposed(values)  # (d, n): each dim's difference is one run
     starts = offsets[:-1]
 
@@ -206,9 +218,43 @@ def dtype_limit(limit: NDArray[np.float64], dtype: np.dtype) -> NDArray:
     return rounded
 
 
+def rows_within(
+    values: NDArray, limit: NDArray[np.float64], *, steps: bool = False
+) -> NDArray[np.bool_]:
+    """Rows where every ``|values[t, j]| <= limit[j]`` (``steps``: ``|values[t] - values[t-1]|``).
+
+    Exactly ``(np.abs(values) <= limit).all(axis=1)`` (``steps``: of ``np.diff(values,
+    axis=0)`` in the column's dtype, row 0 False), NaN never within, but dimension by
+    dimension on the rows still in the running: the first finite limit usually leaves few
+    (a zeroed or frozen step is rare), so the rest costs little.
+    """
+    n_steps = values.shape[0]
+    out = np.zeros(n_steps, dtype=bool)
+    if n_steps <= int(steps):
+        return out
+    near = dtype_limit(limit, values.dtype)
+    rows = None
+    with np.errstate(invalid="ignore", over="ignore"):
+        for j in np.argsort(np.isinf(near), kind="stable"):  # finite limits filter first
+            column = values[:, j]
+            if rows is None:
+                x = column[1:] - column[:-1] if steps else column
+                rows = np.flatnonzero(np.abs(x) <= near[j]) + int(steps)
+            else:
+                x = column[rows] - column[rows - 1] if steps else column[rows]
+                rows = rows[np.abs(x) <= near[j]]
+            if rows.size == 0:
+                return out
+    if rows is None:  # no dimensions: every row is within
+        out[int(steps) :] = True
+        return out
+    out[rows] = True
+    return out
+
+
 def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """``mask.all(axis=1)`` for (n_steps, d), column by column when d is small (faster)."""
-    if mask.ndim != 2 or not 0 < mask.shape[1] <= 16:
+    if mask.ndim != 2 or not 0 < mask.shape[1] <= NARROW_DIMS:
         return mask.all(axis=1)
     out = mask[:, 0].copy()
     for j in range(1, mask.shape[1]):
