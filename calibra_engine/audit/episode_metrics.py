@@ -10,12 +10,13 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.metrics import faults, smoothness, task, temporal
-from calibra_engine.metrics._segments import StepRanges, segment_count, segment_max
+from calibra_engine.metrics._segments import StepRanges, segment_extent
 from calibra_engine.metrics.scales import (
     DEAD_MIN_RANGE_QUANTA,
     DatasetScales,
     dataset_scales,
     nan_median_rows,
+    reference_episodes,
 )
 
 __all__ = ["AuditReference", "EpisodeMetrics", "compute_episode_metrics", "measure_reference"]
@@ -55,9 +56,8 @@ class AuditReference:
 
 def _episode_ranges(batch: EpisodeBatch) -> NDArray[np.float64]:
     """(n_episodes, d): max − min of each action dim per episode, NaN-aware."""
-    values = batch.action.astype(np.float64)
-    values[~np.isfinite(values)] = np.nan
-    return segment_max(values, batch.offsets) + segment_max(-values, batch.offsets)
+    high, low, _ = segment_extent(batch.action, batch.offsets)
+    return high - low
 
 
 def _moves(ranges: NDArray[np.float64], scales: DatasetScales) -> NDArray[np.bool_]:
@@ -76,7 +76,12 @@ def _ranges_for(batch: EpisodeBatch, ref: AuditReference) -> NDArray[np.float64]
 
 
 def measure_reference(batch: EpisodeBatch) -> AuditReference:
-    """Measure the :class:`AuditReference` of ``batch`` (all episodes).
+    """Measure the :class:`AuditReference` of ``batch``.
+
+    Scales that are medians of per-episode statistics (step, quantum, jerk, speed) read the
+    evenly spaced :func:`~calibra_engine.metrics.scales.reference_episodes` (every episode up
+    to 2,000); everything else (noise floors, static dims, ranges, fences, dead dims) reads
+    every episode.
 
     Every scale is a median over per-episode statistics or a quartile fence (bounded
     influence of any one episode); see docs/metrics.md, "Scales".
@@ -93,9 +98,11 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
     moves = _moves(ranges, scales)
     n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
     typical = nan_median_rows(np.where(moves, ranges, np.nan))
+    picks = reference_episodes(batch.n_episodes)  # the median scales' episodes (all <= 2,000)
+    sample = batch if picks is None else batch.select(picks)
     return AuditReference(
         scales=scales,
-        smoothness=smoothness.smoothness_scales(batch, scales=scales),
+        smoothness=smoothness.smoothness_scales(sample, scales=scales),
         gripper=None if gripper_values is None else task.gripper_scale(gripper_values),
         length_fence_steps=fence,
         reference_final=truncation.reference_final,
@@ -234,7 +241,7 @@ def _dead(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> NDArray
     min_episodes = int(claims.parameter("n_dead_dims", "min_episodes"))
     ranges = _ranges_for(batch, ref)  # one pass: constant and moving from the same ranges
     noise = ref.scales.noise("action", ranges.shape[1])
-    eligible = segment_count(np.isfinite(batch.action), batch.offsets) >= 2
+    eligible = segment_extent(batch.action, batch.offsets)[2] >= 2
     with np.errstate(invalid="ignore"):
         moves = ranges > noise
         constant = eligible & (ranges <= noise)

@@ -8,23 +8,39 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.errors import OptionError, SchemaError
+from calibra_engine.errors import OptionError
+from calibra_engine.metrics._blocks import (
+    OrderStats,
+    block_order_stats,
+    finish_quantile,
+    step_diff_rows,
+    sum_of_squares,
+)
+from calibra_engine.metrics._columns import (
+    Column,
+    abs_third,
+    batch_shared,
+    moving_step_key,
+    share_step_speed,
+    speed_key,
+    speed_rows,
+    stored_column,
+)
 from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
+    memo,
     segment_count,
     segment_max,
     segment_median,
     segment_sum,
     step_diff,
+    step_speed,
 )
 from calibra_engine.metrics.scales import (
     DatasetScales,
     dataset_scales,
-    episode_quantile,
-    moving_steps,
     nan_median_rows,
-    quantile_sample,
 )
 
 __all__ = [
@@ -75,21 +91,6 @@ class SmoothnessScales:
     noise: NDArray[np.float64] | None = None
 
 
-def _values(batch: EpisodeBatch, column: str) -> NDArray[np.float64]:
-    if column == "action":
-        values = batch.action
-    elif column == "state" and batch.state is not None:
-        values = batch.state
-    elif column in batch.extras:
-        values = batch.extras[column]
-    else:
-        found = ["action", *(["state"] if batch.state is not None else []), *batch.extras]
-        raise SchemaError(f"expected a per-step column '{column}'; found {found}")
-    values = values.astype(np.float64)
-    values[~np.isfinite(values)] = np.nan  # inf - inf would make NaN anyway; keep it uniform
-    return values
-
-
 def _column_scales(
     batch: EpisodeBatch, column: str, scales: DatasetScales
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -98,18 +99,8 @@ def _column_scales(
         return scales.action_step, scales.action_range
     if column == "state" and scales.state_step is not None and scales.state_range is not None:
         return scales.state_step, scales.state_range
-    n_dims = _values(batch, column).shape[1]
+    n_dims = stored_column(batch, column).shape[1]
     return np.ones(n_dims), np.ones(n_dims)
-
-
-def _finite_quantile(values: NDArray[np.float64], quantile: float) -> float:
-    values = quantile_sample(values)
-    finite = values[np.isfinite(values)]
-    return float(np.quantile(finite, quantile)) if finite.size else np.nan
-
-
-def _third_difference(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray:
-    return step_diff(step_diff(step_diff(values, offsets), offsets), offsets)
 
 
 def smoothness_scales(
@@ -121,17 +112,29 @@ def smoothness_scales(
     :func:`jerk_spikes` / :func:`velocity_discontinuities`, like ``DatasetScales``.
     Every scale is a median over per-episode statistics, so one episode moves it by at most
     one rank (bounded influence: faulting or removing other episodes cannot move a verdict).
+    The per-episode statistics are kept with ``batch`` for those kernels (same values).
     """
     scales = dataset_scales(batch) if scales is None else scales
     step, _ = _column_scales(batch, column, scales)
-    values = _values(batch, column)
-    n_dims = values.shape[1]
-    third = np.abs(_third_difference(values, batch.offsets))
+    values = Column(batch, column)
+    n_dims = values.n_dims
+    jerk_stats = OrderStats.empty(batch.n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
+    speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
+    speed = np.empty(batch.n_steps)
     with np.errstate(all="ignore"):
-        jerk = nan_median_rows(episode_quantile(third, batch.offsets, JERK_QUANTILE))
-        speed = np.sqrt(np.sum((step_diff(values, batch.offsets) / step) ** 2, axis=1))
-        per_episode_speed = episode_quantile(speed[:, None], batch.offsets, SPEED_QUANTILE)
+        for block in values.blocks:
+            first = step_diff_rows(values.values(block), block.offsets)
+            third = abs_third(first, block.offsets)
+            block_order_stats(third, block, jerk_stats, values.third_counts(block))
+            speed[block.rows] = speed_rows(first, step)
+            block_order_stats(speed[None, block.rows], block, speed_stats)
+        share_step_speed(values.stored, batch.offsets, step, speed)
+        jerk = nan_median_rows(finish_quantile(jerk_stats, JERK_QUANTILE))
+        per_episode_speed = finish_quantile(speed_stats, SPEED_QUANTILE)
         speed_scale = float(nan_median_rows(per_episode_speed)[0])
+    shared = batch_shared(batch)
+    shared[("own_jerk", column)] = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
+    shared[speed_key(column, step)] = per_episode_speed[:, 0]
     return SmoothnessScales(
         step=np.asarray(step, np.float64),
         jerk=np.nan_to_num(jerk, nan=0.0),
@@ -145,11 +148,12 @@ def smoothness_scales(
 def _derivative(
     values: NDArray[np.float64], time_s: NDArray[np.float64], offsets: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Backward difference quotient placed at interval midpoints: (d/dt, midpoint_s, Δt_s)."""
+    """Backward difference quotient at interval midpoints of (d, n) rows: (d/dt, midpoint_s, Δt_s)."""
     dt_s = step_diff(time_s, offsets)
     with np.errstate(invalid="ignore", divide="ignore"):
         dt_s = np.where(dt_s > 0, dt_s, np.nan)  # repeated/backwards stamps: missing
-        rate = step_diff(values, offsets) / dt_s[:, None]
+        rate = step_diff_rows(values, offsets)
+        rate /= dt_s[None, :]
     return rate, time_s - 0.5 * dt_s, dt_s
 
 
@@ -175,12 +179,19 @@ def ldlj_segments(
     third difference of a smooth motion sampled at ≳ 500 Hz; call this on float64 data for
     such rates. At robot control rates (10–100 Hz) float32 is harmless.
     """
-    time_s = timestamp_s
+    rows = np.array(np.asarray(values).T, dtype=np.float64, order="C")
+    return _ldlj_rows(rows, np.asarray(timestamp_s, np.float64), offsets)
+
+
+def _ldlj_rows(
+    values: NDArray[np.float64], time_s: NDArray[np.float64], offsets: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """:func:`ldlj_segments` of a (d, n_steps) float64 column."""
     velocity, velocity_s, dt_s = _derivative(values, time_s, offsets)
     acceleration, acceleration_s, _ = _derivative(velocity, velocity_s, offsets)
     jerk, _, jerk_dt_s = _derivative(acceleration, acceleration_s, offsets)
-    speed = np.sqrt(np.sum(velocity**2, axis=1))
-    jerk_sq = np.sum(jerk**2, axis=1) * jerk_dt_s  # rectangle rule, NaN rows skipped
+    speed = np.sqrt(sum_of_squares(velocity))
+    jerk_sq = sum_of_squares(jerk) * jerk_dt_s  # rectangle rule, NaN rows skipped
     peak_speed = segment_max(speed, offsets)
     integral = segment_sum(jerk_sq, offsets)
     n_jerk = segment_count(np.isfinite(jerk_sq), offsets)
@@ -240,8 +251,17 @@ def ldlj(
         return ldlj_windowed(batch, column=column, scales=scales, window_s=window_s)
     scales = dataset_scales(batch) if scales is None else scales
     _, range_scale = _column_scales(batch, column, scales)
-    values = _values(batch, column) / range_scale
-    return ldlj_segments(values, batch.timestamp_s, batch.offsets)
+    values = Column(batch, column)
+    out = np.empty(batch.n_episodes)
+    for block in values.blocks:  # segments are independent: each block gives the same values
+        block_values = values.values(block)
+        block_values /= range_scale[:, None]
+        out[block.episodes] = _ldlj_rows(
+            block_values,
+            batch.timestamp_s[block.rows],
+            block.offsets,
+        )
+    return out
 
 
 def ldlj_windowed(
@@ -290,13 +310,23 @@ def ldlj_windowed(
     window_steps = max(round(window_s / scales.nominal_dt_s), 4)
     lengths = batch.lengths
     n_windows = np.maximum(lengths // window_steps, 1)
-    last_window = np.repeat(n_windows - 1, lengths)
-    window = np.minimum(batch.step_in_episode // window_steps, last_window)
-    first_window_row = np.repeat(np.cumsum(n_windows) - n_windows, lengths)
-    window_lengths = np.bincount(first_window_row + window, minlength=int(n_windows.sum()))
-    values = _values(batch, column) / range_scale
-    per_window = ldlj_segments(values, batch.timestamp_s, offsets_from_lengths(window_lengths))
-    return segment_median(per_window, offsets_from_lengths(n_windows))
+    window_offsets = offsets_from_lengths(n_windows)  # episode e: windows w_e .. w_{e+1} - 1
+    window_lengths = np.full(int(window_offsets[-1]), window_steps, dtype=np.int64)
+    window_lengths[window_offsets[1:] - 1] = lengths - (n_windows - 1) * window_steps
+    values = Column(batch, column)
+    per_window = np.empty(window_lengths.size)
+    for block in values.blocks:  # windows are independent: each block gives the same values
+        windows = slice(
+            int(window_offsets[block.episodes.start]), int(window_offsets[block.episodes.stop])
+        )
+        block_values = values.values(block)
+        block_values /= range_scale[:, None]
+        per_window[windows] = _ldlj_rows(
+            block_values,
+            batch.timestamp_s[block.rows],
+            offsets_from_lengths(window_lengths[windows]),
+        )
+    return segment_median(per_window, window_offsets)
 
 
 # -- jerk spikes ------------------------------------------------------------------------------
@@ -371,42 +401,107 @@ def impulse_heights(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> 
     ``min(|x_t − x_{t−1}|, |x_t − x_{t+1}|)`` where x_t lies on the same side of both
     neighbours, else 0; NaN at episode edges. A level change (a gripper closing) is 0.
     """
-    back = step_diff(values, offsets)  # row t: x_t - x_{t-1}; NaN on each episode's first row
+    return np.ascontiguousarray(_heights(step_diff(values, offsets).T).T)
+
+
+def _heights(back: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`impulse_heights` of (d, n) rows from ``back`` = Δx (NaN on first steps)."""
     height = np.empty_like(back)
-    height[-1:] = np.nan
-    if back.shape[0] > 1:
-        inner = height[:-1]
+    height[:, -1:] = np.nan
+    if back.shape[1] > 1:
+        inner = height[:, :-1]
+        size = np.abs(back)
+        np.minimum(size[:, :-1], size[:, 1:], out=inner)  # NaN where a neighbour is missing
         with np.errstate(invalid="ignore"):
             # x_t lies beyond both neighbours when the step in and the step out reverse
-            np.multiply(back[:-1], back[1:], out=inner)
-            reverses = inner < 0
-            size = np.abs(back)
-            np.fmin(size[:-1], size[1:], out=inner)
-        del size
-        np.copyto(inner, 0.0, where=~reverses)
-        missing = np.isnan(back)
-        inner[missing[:-1] | missing[1:]] = np.nan
+            same_side = back[:, :-1] * back[:, 1:] >= 0  # False where missing: stays NaN
+        np.copyto(inner, 0.0, where=same_side)
     return height
 
 
-def _own_impulses(
-    values: NDArray[np.float64],
-    batch: EpisodeBatch,
-    pooled: SmoothnessScales,
-    own_steps: float,
-    own_step: NDArray[np.float64],
-) -> NDArray[np.bool_]:
-    """Steps holding an out-and-back above ``own_steps`` x the episode's own p95 step."""
+def _impulses(back: NDArray[np.float64], limit: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Steps whose out-and-back height exceeds ``limit`` on some dim, from (d, n) Δx rows.
+
+    ``impulse_heights(...) > limit`` without the heights: min(|a|, |b|) > limit is
+    |a| > limit and |b| > limit, and a zero height (no reversal) never exceeds a limit >= 0.
+    """
+    out = np.zeros(back.shape[1], dtype=bool)
+    if back.shape[1] > 1:
+        with np.errstate(invalid="ignore"):
+            big = np.abs(back) > limit  # False where missing, as a NaN height
+            hit = back[:, :-1] * back[:, 1:] < 0  # the step in and the step out reverse
+        hit &= big[:, :-1]
+        hit &= big[:, 1:]
+        out[:-1] = hit.any(axis=0)
+    return out
+
+
+def _impulse_limits(
+    pooled: SmoothnessScales, own_steps: float, own_step: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(N, d) out-and-back height above which a step is an impulse of its episode.
+
+    ``own_steps`` x the episode's own p95 moving step, floored at one quantum and the noise
+    floor; +inf on static dims (they never spike).
+    """
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
     resolution = np.zeros_like(pooled.step) if pooled.resolution is None else pooled.resolution
-    height = impulse_heights(values, batch.offsets)
-    own = own_step
     floor = np.fmax(DITHER_IMPULSE_QUANTA * resolution, noise)
-    own = np.fmax(np.nan_to_num(own, nan=0.0), floor)  # (N, d)
-    own = np.where(np.isfinite(pooled.step), own, np.inf)  # static dims never spike
+    own = np.fmax(np.nan_to_num(own_step, nan=0.0), floor)  # (N, d)
+    own = np.where(np.isfinite(pooled.step), own, np.inf)
+    return own_steps * own
+
+
+def _own_scales(
+    batch: EpisodeBatch, values: Column, column: str, noise: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(N, d) each episode's median |Δ³x| (NaN as 0) and 95th percentile moving |Δx|.
+
+    The median comes from :func:`smoothness_scales` when it measured this batch, the
+    percentile from whoever measured it first (:func:`moving_step_key`); what is missing is
+    measured in one pass over the blocks.
+    """
+    own_jerk = batch_shared(batch).get(("own_jerk", column))
+    measured: dict[str, NDArray[np.float64]] = {}
+
+    def measure() -> NDArray[np.float64]:
+        measured.update(_measure_own(batch, values, noise, jerk=own_jerk is None, step=True))
+        return measured["step"]
+
+    key = moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE)
+    own_step = memo(values.stored, key, measure)
+    if own_jerk is None:
+        if "jerk" not in measured:
+            measured.update(_measure_own(batch, values, noise, jerk=True, step=False))
+        own_jerk = measured["jerk"]
+        batch_shared(batch)[("own_jerk", column)] = own_jerk
+    return np.nan_to_num(own_jerk, nan=0.0), own_step
+
+
+def _measure_own(
+    batch: EpisodeBatch, values: Column, noise: NDArray[np.float64], *, jerk: bool, step: bool
+) -> dict[str, NDArray[np.float64]]:
+    """The median |Δ³x| (``jerk``) and p95 moving |Δx| (``step``) per episode, (N, d)."""
+    n_episodes, n_dims = batch.n_episodes, values.n_dims
+    jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
+    step_stats = OrderStats.empty(n_episodes, n_dims, (OWN_STEP_QUANTILE,))
     with np.errstate(invalid="ignore"):
-        above = height > own_steps * np.repeat(own, batch.lengths, axis=0)
-    return above.any(axis=1)
+        for block in values.blocks:
+            first = step_diff_rows(values.values(block), block.offsets)
+            if jerk:
+                third = abs_third(first, block.offsets)
+                block_order_stats(third, block, jerk_stats, values.third_counts(block))
+            if step:
+                moving = np.abs(first, out=first)
+                moving[~(moving > noise[:, None])] = np.nan  # as scales.moving_steps
+                block_order_stats(moving, block, step_stats)
+    out = {}
+    if jerk:
+        out["jerk"] = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
+    if step:
+        out["step"] = finish_quantile(step_stats, OWN_STEP_QUANTILE)
+        out["step"].flags.writeable = False  # shared
+    return out
 
 
 def jerk_spikes(
@@ -480,24 +575,29 @@ def jerk_spikes(
         )
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
-    values = _values(batch, column)
-    third = np.abs(_third_difference(values, offsets))
+    values = Column(batch, column)
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
+    own_jerk, own_step = _own_scales(batch, values, column, noise)
     with np.errstate(invalid="ignore", divide="ignore"):
-        own_jerk = np.nan_to_num(episode_quantile(third, offsets, OWN_JERK_QUANTILE), nan=0.0)
-        own_step = episode_quantile(
-            moving_steps(values, offsets, noise), offsets, OWN_STEP_QUANTILE
-        )
         own = np.fmax(own_jerk, LEVEL_CHANGE_JERK_STEPS * np.nan_to_num(own_step) / spike_magnitude)
-        jerk_scale = np.fmax(
-            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[None, :] / spike_magnitude,
-            np.repeat(own, batch.lengths, axis=0),
+        dataset_scale = (
+            jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[None, :] / spike_magnitude
         )
-        third = third / jerk_scale
-    magnitude = np.fmax.reduce(third, axis=1)  # NaN only when every dim is NaN
-    own = _own_impulses(values, batch, pooled, own_steps, own_step)
-    with np.errstate(invalid="ignore"):
-        mask = (magnitude > spike_magnitude) | _shifted_or(own, batch.step_in_episode, 3)
+        jerk_scale = np.fmax(dataset_scale, own).T  # (d, N): per step, its episode's column
+    impulse_limit = _impulse_limits(pooled, own_steps, own_step).T
+    magnitude = np.empty(batch.n_steps)
+    impulse = np.empty(batch.n_steps, dtype=bool)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for block in values.blocks:
+            first = step_diff_rows(values.values(block), block.offsets)
+            third = abs_third(first, block.offsets)
+            np.divide(
+                third, np.repeat(jerk_scale[:, block.episodes], block.lengths, axis=1), out=third
+            )
+            magnitude[block.rows] = np.fmax.reduce(third, axis=0)  # NaN only if every dim is
+            limit = np.repeat(impulse_limit[:, block.episodes], block.lengths, axis=1)
+            impulse[block.rows] = _impulses(first, limit)
+        mask = (magnitude > spike_magnitude) | _shifted_or(impulse, batch.step_in_episode, 3)
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
     lengths = batch.lengths
     centre = (events.start_step + events.stop_step - 3) // 2
@@ -586,14 +686,22 @@ def velocity_discontinuities(
     threshold = jump_speed
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
-    velocity = step_diff(_values(batch, column), offsets) / pooled.step
+    values = Column(batch, column)
+    own_speed = batch_shared(batch).get(speed_key(column, pooled.step))
     with np.errstate(invalid="ignore"):
-        speed = np.sqrt(np.sum(velocity**2, axis=1))
-    own_speed = episode_quantile(speed[:, None], offsets, SPEED_QUANTILE)[:, 0]
-    scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
-    jump = np.sqrt(np.sum(step_diff(velocity, offsets) ** 2, axis=1)) / np.repeat(
-        scale, batch.lengths
-    )
+        if own_speed is None:  # the speeds themselves are shared (final speed, idle spans)
+            speed = step_speed(values.stored, offsets, pooled.step)
+            speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
+            for block in values.blocks:
+                block_order_stats(speed[None, block.rows], block, speed_stats)
+            own_speed = finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
+        scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
+        jump = np.empty(batch.n_steps)
+        for block in values.blocks:
+            velocity = step_diff_rows(values.values(block), block.offsets) / pooled.step[:, None]
+            jump[block.rows] = np.sqrt(
+                sum_of_squares(step_diff_rows(velocity, block.offsets))
+            ) / np.repeat(scale[block.episodes], block.lengths)
     with np.errstate(invalid="ignore"):
         mask = jump > threshold
     count = segment_count(mask, offsets)
