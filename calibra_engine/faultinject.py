@@ -64,11 +64,19 @@ def _rounding(a: NDArray) -> NDArray[np.float64]:
     return noise_floor(a)
 
 
+def _moving_dims(a: NDArray) -> NDArray[np.int64]:
+    """Dims whose range exceeds float32 rounding (all dims when none does)."""
+    moving = np.flatnonzero(np.ptp(a.astype(np.float64), axis=0) > _rounding(a))
+    return moving if moving.size else np.arange(a.shape[1])
+
+
 def _jerk_spikes(a, t, rng, scale, twin):
+    """Three spikes of half the dim's range on moving dims (a still dim's "range" is rounding)."""
     n = a.shape[0]
     n_spikes = 3
     rows = rng.choice(np.arange(5, n - 5), size=n_spikes, replace=False)
-    dims = rng.integers(0, a.shape[1], size=n_spikes)
+    moving = _moving_dims(a)  # where every dim moves, the same draws as before
+    dims = moving[rng.integers(0, moving.size, size=n_spikes)]
     signs = rng.choice([-1.0, 1.0], size=n_spikes)
     a = a.copy()
     a[rows, dims] += (signs * 0.5 * scale[dims]).astype(a.dtype)
