@@ -26,23 +26,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.metrics._segments import step_diff, step_episode
+from calibra_engine.metrics._order_stats import episode_quantile, moving_step_quantile
+from calibra_engine.metrics._segments import column_reduce, step_diff, transposed
 
 __all__ = [
     "DEAD_MIN_RANGE_QUANTA",
     "NOISE_ULPS",
     "RANGE_FLOOR_QUANTA",
+    "REFERENCE_EPISODES",
     "RESOLUTION_QUANTILE",
     "DatasetScales",
     "dataset_scales",
     "episode_quantile",
+    "moving_step_quantile",
     "moving_steps",
     "nan_median_rows",
     "noise_floor",
     "nominal_dt_s",
     "quantile_sample",
+    "reference_episodes",
+    "sorted_percentiles",
 ]
 
+REFERENCE_EPISODES = 2000  # median scales: over at most this many evenly spaced episodes
 NOISE_ULPS = 4.0  # changes up to 4 float32 ULPs at the dimension's magnitude are rounding
 RESOLUTION_QUANTILE = 0.05  # low quantile of moving step sizes = the quantum of quantized data
 RANGE_FLOOR_QUANTA = 10.0  # a range scale spans at least 10 quanta (one tick is <= 10% of it)
@@ -120,79 +126,6 @@ def quantile_sample(values: NDArray) -> NDArray:
     return values[::stride]
 
 
-def episode_quantile(
-    values: NDArray[np.float64], offsets: NDArray[np.int64], quantile: float | tuple[float, ...]
-) -> NDArray[np.float64] | tuple[NDArray[np.float64], ...]:
-    """Per-episode, per-dim quantile(s) ignoring NaN (lower order statistic), shape (N, d).
-
-    One sort per dim over all episodes at once: each value is mapped into [e, e + 0.5] for
-    its episode e (NaN to e + 0.75, after every value), so a plain sort of the contiguous
-    (d, n_steps) keys orders by episode, then value. The round trip costs ~1e-10 of a
-    dimension's range. A tuple of quantiles returns one array per quantile from that sort.
-
-    Parameters
-    ----------
-    values : ndarray of shape (n_steps, d)
-    offsets : ndarray of shape (n_episodes + 1,)
-    quantile : float in [0, 1], or a tuple of them
-    """
-    values = np.asarray(values).reshape(values.shape[0], -1)
-    n_episodes = offsets.size - 1
-    # (d, n_steps), C-contiguous float64 in one pass: each dim's sort is one memory run
-    keys = np.array(values.T, dtype=np.float64, order="C")
-    valid = np.isfinite(keys)
-    all_valid = bool(valid.all())
-    if not all_valid:
-        keys[~valid] = np.nan
-    with np.errstate(all="ignore"):
-        low = np.fmin.reduce(keys, axis=1)  # NaN-ignoring; NaN only for an all-NaN dim
-        span = np.fmax.reduce(keys, axis=1) - low
-    low = np.where(np.isfinite(low), low, 0.0)
-    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
-    episode = step_episode(offsets).astype(np.float64)
-    keys -= low[:, None]
-    keys *= (0.5 / span)[:, None]
-    keys += episode[None, :]
-    lengths = np.diff(offsets)
-    if all_valid and (lengths > 0).all():  # every step counts: no mask to place or count
-        _sort_by_episode(keys, offsets)
-        counts = np.broadcast_to(lengths[:, None], (n_episodes, keys.shape[0]))  # (N, d)
-    else:
-        np.copyto(keys, episode[None, :] + 0.75, where=~valid)
-        _sort_by_episode(keys, offsets)
-        counts = np.add.reduceat(valid.astype(np.int64), offsets[:-1], axis=1).T  # (N, d)
-    quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
-    out = []
-    for q in quantiles:
-        pick = offsets[:-1, None] + np.floor(q * (counts - 1)).astype(np.int64)
-        pick = np.clip(pick, 0, max(values.shape[0] - 1, 0))
-        chosen = np.take_along_axis(keys, pick.T, axis=1).T - np.arange(n_episodes)[:, None]
-        out.append(np.where(counts > 0, low + 2.0 * chosen * span, np.nan))
-    return tuple(out) if isinstance(quantile, tuple) else out[0]
-
-
-SORT_CHUNK_STEPS = 4096
-
-
-def _sort_by_episode(keys: NDArray[np.float64], offsets: NDArray[np.int64]) -> None:
-    """Sort each row of ``keys`` (d, n_steps) in place, given keys never interleave episodes.
-
-    Every key of episode e lies in [e, e + 0.75], so sorting each episode's slice, or any
-    run of whole episodes, gives the same array as one sort of the row, in n log(L) instead
-    of n log(n). Equal-length episodes sort as a (d, N, L) view in one call; otherwise runs
-    of whole episodes of about ``SORT_CHUNK_STEPS`` steps are sorted one after the other.
-    """
-    n_steps = keys.shape[1]
-    lengths = np.diff(offsets)
-    if lengths.size and n_steps and (lengths == lengths[0]).all():
-        keys.reshape(keys.shape[0], lengths.size, int(lengths[0])).sort(axis=2)
-        return
-    cuts = np.unique(offsets[np.searchsorted(offsets, np.arange(0, n_steps, SORT_CHUNK_STEPS))])
-    bounds = np.append(cuts[cuts < n_steps], n_steps)
-    for start, stop in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
-        keys[:, start:stop].sort(axis=1)
-
-
 def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
     """Median over axis 0 ignoring NaN; NaN (silently) for an all-NaN column, shape (d,)."""
     with warnings.catch_warnings():
@@ -204,8 +137,15 @@ def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def noise_floor(values: NDArray) -> NDArray[np.float64]:
     """``NOISE_ULPS`` float32 ULPs at each dimension's largest finite magnitude, shape (d,)."""
+    values = np.asarray(values)
     with np.errstate(invalid="ignore"):
-        magnitude = np.where(np.isfinite(values), np.abs(values), 0.0).max(axis=0, initial=0.0)
+        magnitude = np.fmax(
+            np.abs(column_reduce(np.fmax, values)), np.abs(column_reduce(np.fmin, values))
+        )  # NaN-ignoring; NaN only for an all-NaN dim, inf only if an inf is present
+        if not np.isinf(magnitude).any():
+            magnitude = np.where(np.isnan(magnitude), 0, magnitude)
+        else:
+            magnitude = np.where(np.isfinite(values), np.abs(values), 0.0).max(axis=0, initial=0.0)
     magnitude = magnitude.astype(np.float32)
     return NOISE_ULPS * np.spacing(magnitude).astype(np.float64)
 
@@ -215,20 +155,46 @@ def moving_steps(
 ) -> NDArray[np.float64]:
     """|Δx| per step and dim, NaN where the change is within ``noise`` (or not finite)."""
     with np.errstate(all="ignore"):
-        steps = np.abs(step_diff(values, offsets))
-    steps[~(steps > noise)] = np.nan
+        steps = step_diff(values, offsets)
+        np.abs(steps, out=steps)
+        np.copyto(steps, np.nan, where=~(steps > noise))
     return steps
 
 
-def _column_scales(values: NDArray, offsets: NDArray[np.int64]) -> dict[str, NDArray]:
-    noise = noise_floor(values)
-    moving = moving_steps(values, offsets, noise)
-    static = ~np.isfinite(moving).any(axis=0)
+def reference_episodes(n_episodes: int) -> NDArray[np.int64] | None:
+    """The evenly spaced episodes that the median scales are taken over; None for all.
+
+    Above ``REFERENCE_EPISODES`` episodes: ``unique(round(linspace(0, N - 1, 2000)))``, the
+    sample the streamed audit and ``calibra watch`` measure their reference on. See
+    docs/metrics.md, "Scales", for why 2,000 per-episode statistics fix a median.
+    """
+    if n_episodes <= REFERENCE_EPISODES:
+        return None
+    picks = np.linspace(0, n_episodes - 1, REFERENCE_EPISODES).round().astype(np.int64)
+    return np.unique(picks)
+
+
+def _column_scales(
+    values: NDArray, offsets: NDArray[np.int64], episodes: NDArray[np.int64] | None
+) -> dict[str, NDArray]:
+    noise = noise_floor(values)  # every step: a max, cheap and exact
+    quantiles = (RESOLUTION_QUANTILE, 0.5)
     with np.errstate(all="ignore"):
         # medians over per-episode statistics: one episode (a noisy copy in a quantized
         # dataset) moves neither the quantum nor the step by more than one rank
-        low_q, median_q = episode_quantile(moving, offsets, (RESOLUTION_QUANTILE, 0.5))
+        low_q, median_q = moving_step_quantile(values, offsets, noise, quantiles, episodes=episodes)
+        if episodes is not None:
+            low_q, median_q = low_q[episodes], median_q[episodes]
+        # no finite moving step <=> no episode has a quantile of its moving steps
+        static = np.isnan(low_q).all(axis=0)
         resolution, step = nan_median_rows(low_q), nan_median_rows(median_q)
+        if episodes is not None and static.any():  # still in the sample: ask every episode
+            dims = np.flatnonzero(static)
+            every = moving_step_quantile(values[:, dims], offsets, noise[dims], quantiles)
+            moves = ~np.isnan(every[0]).all(axis=0)
+            resolution[dims[moves]] = nan_median_rows(every[0][:, moves])
+            step[dims[moves]] = nan_median_rows(every[1][:, moves])
+            static[dims[moves]] = False
     step = np.where(static, np.inf, np.fmax(step, resolution))
     return {
         "step": step,
@@ -246,24 +212,76 @@ def _range_scale(
 
     One vectorized percentile call over all dims (a 10,000-D action is one call, not 10,000).
     """
+    sample = quantile_sample(values)
+    if sample.shape[0] and np.isfinite(sample).all():
+        # each dim's sample sorted in its own dtype (float32: SIMD sort; the order is that
+        # of the float64 values), then np.percentile's linear rule at the needed ranks
+        rows = transposed(sample)
+        rows.sort(axis=1)
+        q25, q50, q75 = sorted_percentiles(rows, (25.0, 50.0, 75.0))
+        low, high = rows[:, 0].astype(np.float64), rows[:, -1].astype(np.float64)
+        return _spread(q25, q50, q75, low, high, resolution, static)
     # (d, m) C-contiguous float64 in one copy: each dim's partition runs over one memory run
-    sample = np.array(quantile_sample(values).T, dtype=np.float64, order="C")
+    sample = np.array(sample.T, dtype=np.float64, order="C")
     finite = np.isfinite(sample)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN dims -> NaN, handled below
-        if finite.all():
+        if finite.all():  # no steps at all
             q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=1)
             low, high = sample.min(axis=1, initial=np.inf), sample.max(axis=1, initial=-np.inf)
         else:
             sample[~finite] = np.nan
             q25, q50, q75 = np.nanpercentile(sample, [25, 50, 75], axis=1)
             low, high = np.nanmin(sample, axis=1), np.nanmax(sample, axis=1)
+    return _spread(q25, q50, q75, low, high, resolution, static)
+
+
+def _spread(
+    q25: NDArray[np.float64],
+    q50: NDArray[np.float64],
+    q75: NDArray[np.float64],
+    low: NDArray[np.float64],
+    high: NDArray[np.float64],
+    resolution: NDArray[np.float64],
+    static: NDArray[np.bool_],
+) -> NDArray[np.float64]:
     spread = np.where(q75 > q25, q75 - q25, high - low)
     spread = np.fmax(
         np.nan_to_num(spread, nan=0.0), RANGE_FLOOR_QUANTA * np.nan_to_num(resolution, nan=0.0)
     )
     spread = np.where(static, np.maximum(np.abs(np.nan_to_num(q50, nan=0.0)), 1.0), spread)
     return np.where(np.isfinite(spread) & (spread > 0), spread, 1.0)
+
+
+def sorted_percentiles(
+    rows: NDArray, percentiles: tuple[float, ...]
+) -> tuple[NDArray[np.float64], ...]:
+    """``np.percentile(rows, percentiles, axis=1)`` of rows already sorted along axis 1.
+
+    The "linear" rule (Hyndman & Fan type 7, numpy's default) read off the sorted rows at
+    the two ranks around ``(m - 1) q``, with numpy's interpolation arithmetic, so the result
+    is bit-identical to np.percentile (tests/metrics/test_scales.py checks it) without the
+    selection passes over every value. Rows must be finite, m >= 1.
+
+    Parameters
+    ----------
+    rows : ndarray of shape (d, m), sorted along axis 1
+    percentiles : tuple of float in [0, 100]
+    """
+    n_values = rows.shape[1]
+    out = []
+    for percentile in percentiles:
+        virtual = (n_values - 1) * (np.float64(percentile) / 100.0)
+        below = int(np.floor(virtual))
+        above = below + 1
+        if virtual >= n_values - 1:
+            below = above = n_values - 1
+        gamma = virtual - below
+        a = rows[:, below].astype(np.float64)
+        b = rows[:, above].astype(np.float64)
+        diff = b - a
+        out.append(b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma)
+    return tuple(out)
 
 
 def nominal_dt_s(batch: EpisodeBatch) -> float:
@@ -277,9 +295,16 @@ def nominal_dt_s(batch: EpisodeBatch) -> float:
 
 
 def dataset_scales(batch: EpisodeBatch) -> DatasetScales:
-    """Measure :class:`DatasetScales` over every episode of ``batch``."""
-    action = _column_scales(batch.action, batch.offsets)
-    state = _column_scales(batch.state, batch.offsets) if batch.state is not None else None
+    """Measure :class:`DatasetScales` over the episodes of ``batch``.
+
+    Noise floors, static dims and ranges read every step; step and quantum are medians of
+    per-episode statistics over :func:`reference_episodes` (every episode up to 2,000).
+    """
+    picks = reference_episodes(batch.n_episodes)
+    action = _column_scales(batch.action, batch.offsets, picks)
+    state = None
+    if batch.state is not None:
+        state = _column_scales(batch.state, batch.offsets, picks)
     return DatasetScales(
         nominal_dt_s=nominal_dt_s(batch),
         action_step=action["step"],
