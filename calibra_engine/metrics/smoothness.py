@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.errors import OptionError
 from calibra_engine.metrics._blocks import (
+    Block,
     OrderStats,
     block_order_stats,
     finish_quantile,
@@ -18,7 +19,6 @@ from calibra_engine.metrics._blocks import (
 )
 from calibra_engine.metrics._columns import (
     Column,
-    abs_third,
     batch_shared,
     moving_step_key,
     share_step_speed,
@@ -35,7 +35,11 @@ from calibra_engine.metrics._segments import (
     segment_median,
     segment_sum,
     step_diff,
-    step_speed,
+)
+from calibra_engine.metrics.impulses import (
+    left_out_steps,
+    median_upper_bound,
+    monotone_steps,
 )
 from calibra_engine.metrics.scales import (
     DatasetScales,
@@ -62,6 +66,7 @@ OWN_STEP_QUANTILE = 0.95  # an episode's own motion: 95th percentile of its movi
 DITHER_JERK_QUANTA = 8.0  # |Δ³| of a one-quantum dither is <= 4 quanta; 8 allows two quanta
 LEVEL_CHANGE_JERK_STEPS = 2.0  # |Δ³| of a level change of h is 2h: one typical step is motion
 DITHER_IMPULSE_QUANTA = 1.0  # an out-and-back of one quantum is dither, never an impulse
+VELOCITY_CONTROLS = ("delta", "velocity")  # the command is a velocity: jerk = Δ² of it
 
 
 @dataclass(frozen=True)
@@ -73,15 +78,26 @@ class SmoothnessScales:
     step : ndarray of shape (d,)
         Per-dim step scale (``DatasetScales.action_step`` / ``state_step``), column units.
     jerk : ndarray of shape (d,)
-        Per-dim median over episodes of each episode's 90th percentile of |Δ³x| (column
-        units); 0 where no episode has one. :func:`jerk_spikes` floors it (see there).
+        Per-dim upper 75% confidence bound of the median over episodes
+        (:func:`~calibra_engine.metrics.impulses.median_upper_bound`) of each episode's 90th
+        percentile of the jerk |Δ³x| over the steps where the dim moves (|Δ²x| of a
+        delta/velocity command; an episode holding the dim still counts 0); column units.
+        :func:`jerk_spikes` floors it (see there).
     speed : float
-        Median over episodes of each episode's 95th percentile of ‖Δx / step‖
-        (dimensionless), floored at 1 (one typical step of one dimension).
+        Upper 75% bound of the median over episodes of each episode's 95th percentile of
+        ‖Δx / velocity_step‖ (dimensionless), floored at 1 (one typical step of one dim).
     resolution : ndarray of shape (d,)
         Quantum per dim (``DatasetScales.resolution``); 0 for static or uncovered dims.
     noise : ndarray of shape (d,)
         Float32 rounding floor per dim (``DatasetScales.noise``).
+    large_step : ndarray of shape (d,) or None
+        Median over episodes of each episode's 95th-percentile moving |Δx| (column units): a
+        fast step of the dataset, which vouches for an out-and-back no larger than
+        ``impulse_own_steps`` of it. None: unknown (every out-and-back needs the episode).
+    velocity_step : ndarray of shape (d,) or None
+        The unit velocities are measured in: the upper 75% bound of the median over episodes
+        of each episode's median moving |Δx| (|x| of a velocity command), at least ``step``
+        (the resolution for a velocity command); +inf on static dims. None: ``step``.
     """
 
     step: NDArray[np.float64]
@@ -89,6 +105,8 @@ class SmoothnessScales:
     speed: float
     resolution: NDArray[np.float64] | None = None
     noise: NDArray[np.float64] | None = None
+    large_step: NDArray[np.float64] | None = None
+    velocity_step: NDArray[np.float64] | None = None
 
 
 def _column_scales(
@@ -103,6 +121,85 @@ def _column_scales(
     return np.ones(n_dims), np.ones(n_dims)
 
 
+def _jerk_order(batch: EpisodeBatch, column: str) -> int:
+    """Differences of the column that make a jerk: 3 of positions, 2 of a velocity command.
+
+    Under delta/velocity control (``DatasetSource.control``) the action already is the
+    velocity of the motion, so its third difference would be the fourth derivative of the
+    position (an OSC delta command is noisy there by construction); its second is the jerk.
+    """
+    commands_velocity = column == "action" and batch.source.control in VELOCITY_CONTROLS
+    return 2 if commands_velocity else 3
+
+
+def _motion(values: NDArray[np.float64], first: NDArray[np.float64], order: int) -> NDArray:
+    """Δx of the motion per (d, n) row: the step of a position, the velocity command itself."""
+    return first if order == 3 else values
+
+
+def _abs_jerk(motion: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
+    """|Δ²| of the motion's Δx (|Δ³x| of positions), (d, n_rows)."""
+    third = step_diff_rows(step_diff_rows(motion, offsets), offsets)
+    return np.abs(third, out=third)
+
+
+def _within_episode_or(mask: NDArray[np.bool_], block: Block, span: int) -> NDArray[np.bool_]:
+    """mask[:, t] | ... | mask[:, t - span] of a (d, n) block, never across an episode start."""
+    step = np.arange(mask.shape[1]) - np.repeat(block.offsets[:-1], block.lengths)
+    out = mask.copy()
+    for k in range(1, span + 1):
+        out[:, k:] |= mask[:, :-k] & (step[k:] >= k)
+    return out
+
+
+def _moving_jerk(
+    jerk: NDArray[np.float64], motion: NDArray[np.float64], noise: NDArray, block: Block
+) -> NDArray[np.float64]:
+    """``jerk`` where one of the three motion steps it spans moves beyond rounding, else NaN.
+
+    A dim that holds still most of an episode (a hand between grasps) has |Δ³| = 0 there;
+    a percentile over all steps would measure how often it moves, not how it moves.
+    """
+    with np.errstate(invalid="ignore"):
+        moving = np.abs(motion) > noise[:, None]
+    out = jerk.copy()
+    out[~_within_episode_or(moving, block, 2)] = np.nan
+    return out
+
+
+def _still_as_zero(per_episode: NDArray, stats: OrderStats, lengths: NDArray, order: int):
+    """Per-episode jerk with 0 where an episode long enough for one never moves the dim."""
+    still = (stats.counts == 0) & (lengths[:, None] > order)
+    return np.where(still, 0.0, per_episode)
+
+
+def _velocity_step(
+    step: NDArray[np.float64], floor: NDArray[np.float64], per_episode: NDArray
+) -> NDArray[np.float64]:
+    bound = np.nan_to_num(median_upper_bound(per_episode), nan=0.0)
+    return np.where(np.isfinite(step), np.fmax(bound, floor), np.inf)
+
+
+def _beyond(size: NDArray[np.float64], noise: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``size`` (d, n) where it exceeds ``noise`` (as scales.moving_steps), else NaN; in place."""
+    with np.errstate(invalid="ignore"):
+        size[~(size > noise[:, None])] = np.nan
+    return size
+
+
+def _episode_speeds(
+    batch: EpisodeBatch, values: Column, unit: NDArray[np.float64], order: int
+) -> NDArray[np.float64]:
+    """(N,) each episode's 95th percentile of ‖Δx / unit‖ (the motion of a velocity command)."""
+    speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
+    with np.errstate(all="ignore"):
+        for block in values.blocks:
+            rows = values.values(block)
+            motion = _motion(rows, step_diff_rows(rows, block.offsets), order)
+            block_order_stats(speed_rows(motion, unit)[None, :], block, speed_stats)
+    return finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
+
+
 def smoothness_scales(
     batch: EpisodeBatch, *, column: str = "action", scales: DatasetScales | None = None
 ) -> SmoothnessScales:
@@ -110,37 +207,59 @@ def smoothness_scales(
 
     Watch mode should measure these once on the dataset so far and pass them to
     :func:`jerk_spikes` / :func:`velocity_discontinuities`, like ``DatasetScales``.
-    Every scale is a median over per-episode statistics, so one episode moves it by at most
-    one rank (bounded influence: faulting or removing other episodes cannot move a verdict).
+    Every scale is an order statistic over per-episode statistics (a median, or the upper
+    75% confidence bound of one), so one episode moves it by at most one rank (bounded
+    influence: faulting or removing other episodes cannot move a verdict).
     The per-episode statistics are kept with ``batch`` for those kernels (same values).
     """
     scales = dataset_scales(batch) if scales is None else scales
     step, _ = _column_scales(batch, column, scales)
     values = Column(batch, column)
-    n_dims = values.n_dims
-    jerk_stats = OrderStats.empty(batch.n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
-    speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
-    speed = np.empty(batch.n_steps)
+    n_dims, n_episodes = values.n_dims, batch.n_episodes
+    order = _jerk_order(batch, column)
+    noise = scales.noise(column, n_dims)
+    resolution = scales.resolution(column, n_dims)
+    jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE,))
+    own_stats = OrderStats.empty(n_episodes, n_dims, (OWN_JERK_QUANTILE,))
+    step_stats = OrderStats.empty(n_episodes, n_dims, (0.5, OWN_STEP_QUANTILE))
+    motion_stats = step_stats if order == 3 else OrderStats.empty(n_episodes, n_dims, (0.5,))
+    step_speed = np.empty(batch.n_steps)  # ‖Δx / step‖: final speed and idle spans read it
     with np.errstate(all="ignore"):
         for block in values.blocks:
-            first = step_diff_rows(values.values(block), block.offsets)
-            third = abs_third(first, block.offsets)
-            block_order_stats(third, block, jerk_stats, values.third_counts(block))
-            speed[block.rows] = speed_rows(first, step)
-            block_order_stats(speed[None, block.rows], block, speed_stats)
-        share_step_speed(values.stored, batch.offsets, step, speed)
-        jerk = nan_median_rows(finish_quantile(jerk_stats, JERK_QUANTILE))
-        per_episode_speed = finish_quantile(speed_stats, SPEED_QUANTILE)
-        speed_scale = float(nan_median_rows(per_episode_speed)[0])
+            rows = values.values(block)
+            first = step_diff_rows(rows, block.offsets)
+            step_speed[block.rows] = speed_rows(first, step)
+            motion = _motion(rows, first, order)
+            jerk = _abs_jerk(motion, block.offsets)
+            known = values.third_counts(block) if order == 3 else None
+            block_order_stats(jerk, block, own_stats, known)
+            block_order_stats(_moving_jerk(jerk, motion, noise, block), block, jerk_stats)
+            block_order_stats(_beyond(np.abs(first, out=first), noise), block, step_stats)
+            if order == 2:
+                block_order_stats(_beyond(np.abs(motion), noise), block, motion_stats)
+        share_step_speed(values.stored, batch.offsets, step, step_speed)
+        per_episode_jerk = _still_as_zero(
+            finish_quantile(jerk_stats, JERK_QUANTILE), jerk_stats, batch.lengths, order
+        )
+        jerk = median_upper_bound(per_episode_jerk)
+        own_step = finish_quantile(step_stats, OWN_STEP_QUANTILE)
+        floor = step if order == 3 else resolution
+        velocity_step = _velocity_step(step, floor, finish_quantile(motion_stats, 0.5))
+        per_episode_speed = _episode_speeds(batch, values, velocity_step, order)
+        speed_scale = float(median_upper_bound(per_episode_speed[:, None])[0])
     shared = batch_shared(batch)
-    shared[("own_jerk", column)] = finish_quantile(jerk_stats, OWN_JERK_QUANTILE)
-    shared[speed_key(column, step)] = per_episode_speed[:, 0]
+    shared[("own_jerk", column, order)] = finish_quantile(own_stats, OWN_JERK_QUANTILE)
+    shared[speed_key(column, velocity_step)] = per_episode_speed
+    own_step.flags.writeable = False  # the p95 moving step jerk_spikes reads (same bits)
+    memo(values.stored, moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE), lambda: own_step)
     return SmoothnessScales(
         step=np.asarray(step, np.float64),
         jerk=np.nan_to_num(jerk, nan=0.0),
         speed=max(speed_scale, 1.0) if np.isfinite(speed_scale) else 1.0,
-        resolution=scales.resolution(column, n_dims),
-        noise=scales.noise(column, n_dims),
+        resolution=resolution,
+        noise=noise,
+        large_step=nan_median_rows(own_step),
+        velocity_step=velocity_step,
     )
 
 
@@ -453,7 +572,7 @@ def _impulse_limits(
 
 
 def _own_scales(
-    batch: EpisodeBatch, values: Column, column: str, noise: NDArray[np.float64]
+    batch: EpisodeBatch, values: Column, column: str, noise: NDArray[np.float64], order: int
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(N, d) each episode's median |Δ³x| (NaN as 0) and 95th percentile moving |Δx|.
 
@@ -461,36 +580,44 @@ def _own_scales(
     percentile from whoever measured it first (:func:`moving_step_key`); what is missing is
     measured in one pass over the blocks.
     """
-    own_jerk = batch_shared(batch).get(("own_jerk", column))
+    own_jerk = batch_shared(batch).get(("own_jerk", column, order))
     measured: dict[str, NDArray[np.float64]] = {}
 
     def measure() -> NDArray[np.float64]:
-        measured.update(_measure_own(batch, values, noise, jerk=own_jerk is None, step=True))
+        measured.update(_measure_own(batch, values, noise, order, jerk=own_jerk is None, step=True))
         return measured["step"]
 
     key = moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE)
     own_step = memo(values.stored, key, measure)
     if own_jerk is None:
         if "jerk" not in measured:
-            measured.update(_measure_own(batch, values, noise, jerk=True, step=False))
+            measured.update(_measure_own(batch, values, noise, order, jerk=True, step=False))
         own_jerk = measured["jerk"]
-        batch_shared(batch)[("own_jerk", column)] = own_jerk
+        batch_shared(batch)[("own_jerk", column, order)] = own_jerk
     return np.nan_to_num(own_jerk, nan=0.0), own_step
 
 
 def _measure_own(
-    batch: EpisodeBatch, values: Column, noise: NDArray[np.float64], *, jerk: bool, step: bool
+    batch: EpisodeBatch,
+    values: Column,
+    noise: NDArray[np.float64],
+    order: int,
+    *,
+    jerk: bool,
+    step: bool,
 ) -> dict[str, NDArray[np.float64]]:
-    """The median |Δ³x| (``jerk``) and p95 moving |Δx| (``step``) per episode, (N, d)."""
+    """The median |jerk| (``jerk``) and p95 moving |Δx| (``step``) per episode, (N, d)."""
     n_episodes, n_dims = batch.n_episodes, values.n_dims
     jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
     step_stats = OrderStats.empty(n_episodes, n_dims, (OWN_STEP_QUANTILE,))
     with np.errstate(invalid="ignore"):
         for block in values.blocks:
-            first = step_diff_rows(values.values(block), block.offsets)
+            rows = values.values(block)
+            first = step_diff_rows(rows, block.offsets)
             if jerk:
-                third = abs_third(first, block.offsets)
-                block_order_stats(third, block, jerk_stats, values.third_counts(block))
+                third = _abs_jerk(_motion(rows, first, order), block.offsets)
+                known = values.third_counts(block) if order == 3 else None
+                block_order_stats(third, block, jerk_stats, known)
             if step:
                 moving = np.abs(first, out=first)
                 moving[~(moving > noise[:, None])] = np.nan  # as scales.moving_steps
@@ -504,6 +631,109 @@ def _measure_own(
     return out
 
 
+def _reversing_above(back: NDArray[np.float64], limit: NDArray) -> NDArray[np.bool_]:
+    """(d, n) out-and-back height above ``limit`` at each step, from Δx rows (as _impulses)."""
+    out = np.zeros(back.shape, dtype=bool)
+    if back.shape[1] > 1:
+        with np.errstate(invalid="ignore"):
+            big = np.abs(back) > limit  # False where missing, as a NaN height
+            hit = back[:, :-1] * back[:, 1:] < 0  # the step in and the step out reverse
+        hit &= big[:, :-1]
+        hit &= big[:, 1:]
+        out[:, :-1] = hit
+    return out
+
+
+def _dataset_vouch(pooled: SmoothnessScales, own_steps: float) -> NDArray[np.float64]:
+    """(d, 1) ``own_steps`` x the dataset's fast step (floored as :func:`_impulse_limits`).
+
+    +inf where the fast step is unknown (``large_step`` None) or the dim is static.
+    """
+    if pooled.large_step is None:
+        return np.full((pooled.step.size, 1), np.inf)
+    return _impulse_limits(pooled, own_steps, pooled.large_step[None, :]).T
+
+
+@dataclass
+class _Suspects:
+    """Out-and-backs nothing vouches for, gathered block by block."""
+
+    rows: list[NDArray[np.int64]]
+    dims: list[NDArray[np.int64]]
+    heights: list[NDArray[np.float64]]
+    n_left: NDArray[np.int64]  # (N, d) steps left out of the episode's own scale
+    n_moving: NDArray[np.int64]  # (N, d) moving steps (episodes of blocks with suspects)
+    rest: OrderStats  # moving |Δx| without the suspects' steps
+
+    @staticmethod
+    def empty(n_episodes: int, n_dims: int) -> _Suspects:
+        """None gathered yet."""
+        rest = OrderStats.empty(n_episodes, n_dims, (OWN_STEP_QUANTILE,))
+        counts = np.zeros((n_episodes, n_dims), np.int64)
+        return _Suspects([], [], [], counts, counts.copy(), rest)
+
+
+def _gather_suspects(
+    first: NDArray[np.float64],
+    block: Block,
+    pooled: SmoothnessScales,
+    own_steps: float,
+    dataset_vouch: NDArray[np.float64],
+    out: _Suspects,
+) -> None:
+    """Add the block's out-and-backs that nothing vouches for to ``out``.
+
+    A suspect is above ``own_steps`` x both the dataset's fast step (``dataset_vouch``) and
+    its episode's largest monotone step (:func:`~calibra_engine.metrics.impulses.monotone_steps`:
+    a reach, a gripper closing), floored at a quantum. The monotone steps are only looked at
+    in blocks with an out-and-back above the dataset's fast step (rare in clean data).
+    """
+    candidate = _reversing_above(first, dataset_vouch)
+    if not candidate.any():
+        return
+    noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
+    starts = block.offsets[:-1]
+    steady = np.nan_to_num(monotone_steps(first, noise), nan=0.0)
+    monotone = np.maximum.reduceat(steady, starts, axis=1)  # (d, episodes of the block)
+    own_vouch = _impulse_limits(pooled, own_steps, monotone.T).T
+    candidate &= _reversing_above(first, np.repeat(own_vouch, block.lengths, axis=1))
+    if not candidate.any():
+        return
+    dims, local = np.nonzero(candidate)
+    size = np.abs(first)
+    out.rows.append(local + block.rows.start)
+    out.dims.append(dims)
+    out.heights.append(np.minimum(size[dims, local], size[dims, local + 1]))
+    left = left_out_steps(candidate)
+    out.n_left[block.episodes] = np.add.reduceat(left, starts, axis=1).T
+    with np.errstate(invalid="ignore"):
+        moving = size > noise[:, None]
+    out.n_moving[block.episodes] = np.add.reduceat(moving, starts, axis=1).T
+    size[~moving | left] = np.nan
+    block_order_stats(size, block, out.rest)
+
+
+def _suspect_impulses(
+    batch: EpisodeBatch, pooled: SmoothnessScales, own_steps: float, found: _Suspects
+) -> NDArray[np.int64]:
+    """Rows of the suspects that exceed ``own_steps`` x the episode's own motion without them.
+
+    The episode's own 95th-percentile moving step is measured again with every suspect's two
+    steps left out, and only where the suspects' steps are at most half of the moving steps:
+    where out-and-backs are most of a dim's motion (dither, sensor noise, an oscillation
+    sampled coarsely) they are how it moves, and the plain own scale stands.
+    """
+    if not found.rows:
+        return np.zeros(0, dtype=np.int64)
+    rows, dims = np.concatenate(found.rows), np.concatenate(found.dims)
+    rest = finish_quantile(found.rest, OWN_STEP_QUANTILE)
+    limit = _impulse_limits(pooled, own_steps, rest)
+    rare = 2 * found.n_left <= found.n_moving
+    episode = np.searchsorted(batch.offsets, rows, side="right") - 1
+    hit = rare[episode, dims] & (np.concatenate(found.heights) > limit[episode, dims])
+    return rows[hit]
+
+
 def jerk_spikes(
     batch: EpisodeBatch,
     *,
@@ -515,27 +745,33 @@ def jerk_spikes(
 ) -> JerkSpikes:
     """Isolated jerk outliers, counted as events, against the dataset and the episode itself.
 
-    A step is over threshold when either holds:
+    A step is over threshold when one of these holds:
 
-    - **dataset and own jerk**: the third difference Δ³x (in *step units*, not divided by
-      Δt³, so clock jitter cannot create spikes) exceeds :func:`jerk_thresholds` on some
-      dim *and* ``spike_magnitude`` x the episode's own median |Δ³x| there, *and*
-      a level change of the episode's own 95th-percentile moving step (2h for a step h). The
-      first is a fixed multiple of a dataset-level scale (a median over episodes), so a
-      clean episode's flag probability per step does not depend on its length (unlike the
-      seed's μ + 5σ of the episode's own jerk) nor on any single other episode; the second
-      keeps an episode that simply moves a dim more than the reference has seen (watch
-      mode after 4 episodes) from reading its ordinary motion as spikes. A median is
-      untouched by spikes on fewer than half of the steps (each spike touches 4 rows of Δ³),
-      so an episode that is mostly spikes cannot hide them in its own scale.
+    - **dataset and own jerk**: the jerk — Δ³x, or Δ²x of a delta/velocity command
+      (:func:`_jerk_order`) — in *step units* (not divided by Δt³, so clock jitter cannot
+      create spikes) exceeds :func:`jerk_thresholds` on some dim *and* ``spike_magnitude``
+      x the episode's own median |jerk| there, *and* a level change of the episode's own
+      95th-percentile moving step (2h for a step h). The first is a fixed multiple of a
+      dataset-level scale (an order statistic over episodes), so a clean episode's flag
+      probability per step does not depend on its length (unlike the seed's μ + 5σ of the
+      episode's own jerk) nor on any single other episode; the second keeps an episode that
+      simply moves a dim more than the reference has seen from reading its ordinary motion
+      as spikes. A median is untouched by spikes on fewer than half of the steps (each spike
+      touches 4 rows of Δ³), so an episode that is mostly spikes cannot hide them in its own
+      scale.
     - **own motion**: a one-sample out-and-back (:func:`impulse_heights`) exceeds
       ``own_steps`` x the episode's 95th-percentile moving step on that dim (floored at one
-      quantum; a clean out-and-back never exceeds the episode's largest step): an impulse several times an episode's largest steps is found even on a dim
-      whose motion is small relative to the dataset.
+      quantum; a clean out-and-back never exceeds the episode's largest step).
+    - **own motion, suspects left out**: an out-and-back that nothing vouches for (above
+      ``own_steps`` x both the dataset's fast step ``pooled.large_step`` and the episode's
+      largest monotone step) exceeds ``own_steps`` x the episode's 95th-percentile moving step
+      measured without every such suspect's two steps, where those are at most half the dim's
+      moving steps (:func:`_suspect_impulses`). Three impulses on a dim that moves in 30
+      steps are otherwise its own 95th percentile (SO-101 bimanual).
 
-    An impulse of height h at step i gives Δ³ = h, −3h, 3h, −h at steps i..i+3; runs of
-    over-threshold steps at most 2 apart merge into one event whose centre
-    ``(start + stop − 3) // 2`` is i (and the jump step for a level shift).
+    An impulse of height h at step i gives Δ³ = h, −3h, 3h, −h at steps i..i+3 (Δ² = h,
+    −2h, h at i..i+2); runs of over-threshold steps at most 2 apart merge into one event whose
+    centre ``(start + stop − order) // 2`` is i (and the jump step for a level shift).
 
     Parameters
     ----------
@@ -574,33 +810,49 @@ def jerk_spikes(
             f"spike_magnitude and own_steps must be > 0; found {spike_magnitude}, {own_steps}"
         )
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
-    offsets = batch.offsets
     values = Column(batch, column)
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
-    own_jerk, own_step = _own_scales(batch, values, column, noise)
+    order = _jerk_order(batch, column)
+    own_jerk, own_step = _own_scales(batch, values, column, noise, order)
     with np.errstate(invalid="ignore", divide="ignore"):
-        own = np.fmax(own_jerk, LEVEL_CHANGE_JERK_STEPS * np.nan_to_num(own_step) / spike_magnitude)
+        own_jerk = np.fmax(
+            own_jerk, LEVEL_CHANGE_JERK_STEPS * np.nan_to_num(own_step) / spike_magnitude
+        )
         dataset_scale = (
             jerk_thresholds(pooled, spike_magnitude=spike_magnitude)[None, :] / spike_magnitude
         )
-        jerk_scale = np.fmax(dataset_scale, own).T  # (d, N): per step, its episode's column
+        jerk_scale = np.fmax(dataset_scale, own_jerk).T  # (d, N): per step, its episode's column
     impulse_limit = _impulse_limits(pooled, own_steps, own_step).T
+    dataset_vouch = _dataset_vouch(pooled, own_steps)
+    found = _Suspects.empty(batch.n_episodes, values.n_dims)
     magnitude = np.empty(batch.n_steps)
     impulse = np.empty(batch.n_steps, dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore"):
         for block in values.blocks:
-            first = step_diff_rows(values.values(block), block.offsets)
-            third = abs_third(first, block.offsets)
+            rows = values.values(block)
+            first = step_diff_rows(rows, block.offsets)
+            jerk = _abs_jerk(_motion(rows, first, order), block.offsets)
             np.divide(
-                third, np.repeat(jerk_scale[:, block.episodes], block.lengths, axis=1), out=third
+                jerk, np.repeat(jerk_scale[:, block.episodes], block.lengths, axis=1), out=jerk
             )
-            magnitude[block.rows] = np.fmax.reduce(third, axis=0)  # NaN only if every dim is
+            magnitude[block.rows] = np.fmax.reduce(jerk, axis=0)  # NaN only if every dim is
             limit = np.repeat(impulse_limit[:, block.episodes], block.lengths, axis=1)
             impulse[block.rows] = _impulses(first, limit)
-        mask = (magnitude > spike_magnitude) | _shifted_or(impulse, batch.step_in_episode, 3)
+            _gather_suspects(first, block, pooled, own_steps, dataset_vouch, found)
+    impulse[_suspect_impulses(batch, pooled, own_steps, found)] = True
+    return _spike_events(batch, magnitude, impulse, spike_magnitude, order)
+
+
+def _spike_events(
+    batch: EpisodeBatch, magnitude: NDArray, impulse: NDArray, spike_magnitude: float, order: int
+) -> JerkSpikes:
+    """Merge over-threshold steps into events centred on the impulse step (see jerk_spikes)."""
+    offsets = batch.offsets
+    with np.errstate(invalid="ignore"):
+        mask = (magnitude > spike_magnitude) | _shifted_or(impulse, batch.step_in_episode, order)
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
     lengths = batch.lengths
-    centre = (events.start_step + events.stop_step - 3) // 2
+    centre = (events.start_step + events.stop_step - order) // 2
     centre = np.clip(centre, 0, lengths[events.episode_position] - 1)
     count = np.bincount(events.episode_position, minlength=batch.n_episodes).astype(np.int64)
     return JerkSpikes(
@@ -648,11 +900,14 @@ def velocity_discontinuities(
 ) -> VelocityDiscontinuities:
     """Rate of steps whose velocity changes by more than a pooled fast speed in one step.
 
-    v_t = Δx_t / step (per dim, step units), jump_t = ‖v_t − v_{t−1}‖ / max(``pooled.speed``,
-    the episode's own 95th-percentile ‖v‖) — the own term keeps an episode that moves faster
+    v_t = Δx_t / ``pooled.velocity_step`` per dim (x_t / velocity_step of a delta/velocity
+    command, which is the velocity), jump_t = ‖v_t − v_{t−1}‖ / max(``pooled.speed``, the
+    episode's own 95th-percentile ‖v‖) — the own term keeps an episode that moves faster
     than a small reference has seen (watch after 4 episodes) from reading as jumps;
-    ``pooled.speed`` is the median over episodes of each episode's 95th percentile of ‖v‖, at least 1: one typical
-    step of one dimension). The seed's ‖Δv‖ > 0.2·max‖v‖ uses the
+    ``pooled.speed`` is the upper 75% bound of the median over episodes of each episode's
+    95th percentile of ‖v‖, at least 1 (one typical step of one dimension). The
+    velocity step is the bounded median step, so a dim that a few reference episodes barely
+    move does not make its normal closures huge in step units. The seed's ‖Δv‖ > 0.2·max‖v‖ uses the
     episode's own maximum, which grows with episode length and is inflated by the very
     glitch it should find (one spike hides the others); on the shared clean datasets it
     flags 9–17% of steps. The pooled scale makes the per-step flag probability independent
@@ -687,18 +942,17 @@ def velocity_discontinuities(
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
     values = Column(batch, column)
-    own_speed = batch_shared(batch).get(speed_key(column, pooled.step))
+    order = _jerk_order(batch, column)
+    unit = pooled.step if pooled.velocity_step is None else pooled.velocity_step
+    own_speed = batch_shared(batch).get(speed_key(column, unit))
     with np.errstate(invalid="ignore"):
-        if own_speed is None:  # the speeds themselves are shared (final speed, idle spans)
-            speed = step_speed(values.stored, offsets, pooled.step)
-            speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
-            for block in values.blocks:
-                block_order_stats(speed[None, block.rows], block, speed_stats)
-            own_speed = finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
+        if own_speed is None:
+            own_speed = _episode_speeds(batch, values, unit, order)
         scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
         jump = np.empty(batch.n_steps)
         for block in values.blocks:
-            velocity = step_diff_rows(values.values(block), block.offsets) / pooled.step[:, None]
+            rows = values.values(block)
+            velocity = _motion(rows, step_diff_rows(rows, block.offsets), order) / unit[:, None]
             jump[block.rows] = np.sqrt(
                 sum_of_squares(step_diff_rows(velocity, block.offsets))
             ) / np.repeat(scale[block.episodes], block.lengths)

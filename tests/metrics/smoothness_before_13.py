@@ -1,7 +1,10 @@
-"""Frozen copy of metrics/smoothness.py before the #13 speed work (main 4de6545), docstrings cut.
+"""Whole-column copy of metrics/smoothness.py before the #13 speed work (main 4de6545), docstrings cut.
 
 Only ``tests/metrics/test_fast_smoothness.py`` imports it, to check that the blocked kernels
-give the same values. A deliberate rule change replaces this copy (or that test) with it.
+give the same values. A deliberate rule change replaces this copy (or that test) with it:
+the #11 rules (jerk over moving steps, upper confidence bounds of the medians, suspects left
+out of the own-motion impulse scale, velocity in ``velocity_step`` units, delta/velocity
+commands differenced once less) are written here column-wise, as the reference.
 """
 
 from __future__ import annotations
@@ -22,6 +25,11 @@ from calibra_engine.metrics._segments import (
     segment_sum,
     step_diff,
 )
+from calibra_engine.metrics.impulses import (
+    left_out_steps,
+    median_upper_bound,
+    monotone_steps,
+)
 from calibra_engine.metrics.scales import (
     DatasetScales,
     dataset_scales,
@@ -38,6 +46,7 @@ OWN_STEP_QUANTILE = 0.95
 DITHER_JERK_QUANTA = 8.0
 LEVEL_CHANGE_JERK_STEPS = 2.0
 DITHER_IMPULSE_QUANTA = 1.0
+VELOCITY_CONTROLS = ("delta", "velocity")
 
 
 @dataclass(frozen=True)
@@ -47,6 +56,8 @@ class SmoothnessScales:
     speed: float
     resolution: NDArray[np.float64] | None = None
     noise: NDArray[np.float64] | None = None
+    large_step: NDArray[np.float64] | None = None
+    velocity_step: NDArray[np.float64] | None = None
 
 
 def _values(batch: EpisodeBatch, column: str) -> NDArray[np.float64]:
@@ -85,6 +96,30 @@ def _third_difference(values: NDArray[np.float64], offsets: NDArray[np.int64]) -
     return step_diff(step_diff(step_diff(values, offsets), offsets), offsets)
 
 
+def _order(batch: EpisodeBatch, column: str) -> int:
+    return 2 if column == "action" and batch.source.control in VELOCITY_CONTROLS else 3
+
+
+def _motion(values, offsets, order):
+    return step_diff(values, offsets) if order == 3 else values
+
+
+def _jerk(values, offsets, order):
+    motion = _motion(values, offsets, order)
+    return np.abs(step_diff(step_diff(motion, offsets), offsets))
+
+
+def _moving_jerk(jerk, motion, noise, step_in_episode):
+    with np.errstate(invalid="ignore"):
+        moving = np.abs(motion) > noise
+    spanned = moving.copy()
+    for k in (1, 2):
+        spanned[k:] |= moving[:-k] & (step_in_episode[k:] >= k)[:, None]
+    out = jerk.copy()
+    out[~spanned] = np.nan
+    return out
+
+
 def smoothness_scales(
     batch: EpisodeBatch, *, column: str = "action", scales: DatasetScales | None = None
 ) -> SmoothnessScales:
@@ -92,18 +127,41 @@ def smoothness_scales(
     step, _ = _column_scales(batch, column, scales)
     values = _values(batch, column)
     n_dims = values.shape[1]
-    third = np.abs(_third_difference(values, batch.offsets))
+    offsets = batch.offsets
+    order = _order(batch, column)
+    noise = scales.noise(column, n_dims)
+    resolution = scales.resolution(column, n_dims)
+    motion = _motion(values, offsets, order)
+    jerk_all = _jerk(values, offsets, order)
+    moving_jerk = _moving_jerk(jerk_all, motion, noise, batch.step_in_episode)
     with np.errstate(all="ignore"):
-        jerk = nan_median_rows(episode_quantile(third, batch.offsets, JERK_QUANTILE))
-        speed = np.sqrt(np.sum((step_diff(values, batch.offsets) / step) ** 2, axis=1))
-        per_episode_speed = episode_quantile(speed[:, None], batch.offsets, SPEED_QUANTILE)
-        speed_scale = float(nan_median_rows(per_episode_speed)[0])
+        per_episode = episode_quantile(moving_jerk, offsets, JERK_QUANTILE)
+        never = ~np.isfinite(moving_jerk)
+        counts = np.add.reduceat((~never).astype(np.int64), offsets[:-1], axis=0)
+        per_episode = np.where((counts == 0) & (batch.lengths[:, None] > order), 0.0, per_episode)
+        jerk = median_upper_bound(per_episode)
+        own_step = episode_quantile(
+            moving_steps(values, offsets, noise), offsets, OWN_STEP_QUANTILE
+        )
+        if order == 2:  # the command is the step: |x| beyond rounding
+            commanded = np.where(np.abs(motion) > noise, np.abs(motion), np.nan)
+        else:
+            commanded = moving_steps(values, offsets, noise)
+        typical = episode_quantile(commanded, offsets, 0.5)
+        floor = step if order == 3 else resolution
+        bound = np.nan_to_num(median_upper_bound(typical), nan=0.0)
+        velocity_step = np.where(np.isfinite(step), np.fmax(bound, floor), np.inf)
+        speed = np.sqrt(np.sum((motion / velocity_step) ** 2, axis=1))
+        per_episode_speed = episode_quantile(speed[:, None], offsets, SPEED_QUANTILE)
+        speed_scale = float(median_upper_bound(per_episode_speed)[0])
     return SmoothnessScales(
         step=np.asarray(step, np.float64),
         jerk=np.nan_to_num(jerk, nan=0.0),
         speed=max(speed_scale, 1.0) if np.isfinite(speed_scale) else 1.0,
-        resolution=scales.resolution(column, n_dims),
-        noise=scales.noise(column, n_dims),
+        resolution=resolution,
+        noise=noise,
+        large_step=nan_median_rows(own_step),
+        velocity_step=velocity_step,
     )
 
 
@@ -240,13 +298,35 @@ def _own_impulses(
 ) -> NDArray[np.bool_]:
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
     resolution = np.zeros_like(pooled.step) if pooled.resolution is None else pooled.resolution
-    height = impulse_heights(values, batch.offsets)
-    own = own_step
+    offsets, lengths = batch.offsets, batch.lengths
+    height = impulse_heights(values, offsets)
     floor = np.fmax(DITHER_IMPULSE_QUANTA * resolution, noise)
-    own = np.fmax(np.nan_to_num(own, nan=0.0), floor)
-    own = np.where(np.isfinite(pooled.step), own, np.inf)
+    moving_dim = np.isfinite(pooled.step)
+
+    def limit(scale):
+        scale = np.where(moving_dim, np.fmax(np.nan_to_num(scale, nan=0.0), floor), np.inf)
+        return own_steps * np.repeat(scale, lengths, axis=0)
+
     with np.errstate(invalid="ignore"):
-        above = height > own_steps * np.repeat(own, batch.lengths, axis=0)
+        above = height > limit(own_step)
+    if pooled.large_step is None:
+        return above.any(axis=1)
+    first = step_diff(values, offsets)
+    monotone = np.nan_to_num(monotone_steps(first.T, noise).T, nan=0.0)
+    monotone = np.maximum.reduceat(monotone, offsets[:-1], axis=0)
+    vouch = np.fmax(monotone, np.nan_to_num(pooled.large_step, nan=0.0)[None, :])
+    with np.errstate(invalid="ignore"):
+        suspect = height > limit(vouch)
+    left = left_out_steps(suspect.T).T
+    steps = moving_steps(values, offsets, noise)
+    n_moving = segment_count(np.isfinite(steps), offsets)
+    n_left = segment_count(left, offsets)
+    steps[left] = np.nan
+    with np.errstate(all="ignore"):
+        rest = episode_quantile(steps, offsets, OWN_STEP_QUANTILE)
+    rare = np.repeat(2 * n_left <= n_moving, lengths, axis=0)
+    with np.errstate(invalid="ignore"):
+        above |= suspect & rare & (height > limit(rest))
     return above.any(axis=1)
 
 
@@ -266,7 +346,8 @@ def jerk_spikes(
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
     values = _values(batch, column)
-    third = np.abs(_third_difference(values, offsets))
+    order = _order(batch, column)
+    third = _jerk(values, offsets, order)
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
     with np.errstate(invalid="ignore", divide="ignore"):
         own_jerk = np.nan_to_num(episode_quantile(third, offsets, OWN_JERK_QUANTILE), nan=0.0)
@@ -282,10 +363,10 @@ def jerk_spikes(
     magnitude = np.fmax.reduce(third, axis=1)
     own = _own_impulses(values, batch, pooled, own_steps, own_step)
     with np.errstate(invalid="ignore"):
-        mask = (magnitude > spike_magnitude) | _shifted_or(own, batch.step_in_episode, 3)
+        mask = (magnitude > spike_magnitude) | _shifted_or(own, batch.step_in_episode, order)
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
     lengths = batch.lengths
-    centre = (events.start_step + events.stop_step - 3) // 2
+    centre = (events.start_step + events.stop_step - order) // 2
     centre = np.clip(centre, 0, lengths[events.episode_position] - 1)
     count = np.bincount(events.episode_position, minlength=batch.n_episodes).astype(np.int64)
     return JerkSpikes(
@@ -320,7 +401,8 @@ def velocity_discontinuities(
     threshold = jump_speed
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
-    velocity = step_diff(_values(batch, column), offsets) / pooled.step
+    unit = pooled.step if pooled.velocity_step is None else pooled.velocity_step
+    velocity = _motion(_values(batch, column), offsets, _order(batch, column)) / unit
     with np.errstate(invalid="ignore"):
         speed = np.sqrt(np.sum(velocity**2, axis=1))
     own_speed = episode_quantile(speed[:, None], offsets, SPEED_QUANTILE)[:, 0]

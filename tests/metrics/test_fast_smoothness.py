@@ -92,7 +92,7 @@ def assert_same_as_before(batch: EpisodeBatch, column: str = "action") -> None:
     fresh = _copy(batch)
     _check(expected, _kernels(new, fresh, scales, pooled_old, column))
     pooled_new = new.smoothness_scales(batch, column=column, scales=scales)
-    for field in ("step", "jerk", "resolution", "noise"):
+    for field in ("step", "jerk", "resolution", "noise", "large_step", "velocity_step"):
         _same(getattr(pooled_old, field), getattr(pooled_new, field), f"pooled.{field}")
     assert pooled_old.speed == pooled_new.speed
     # the blocks' speeds are what step_speed computes, and it now reads them without computing

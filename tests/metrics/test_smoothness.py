@@ -170,6 +170,37 @@ def _lower_quantile(column, q):
     return finite[int(np.floor(q * (finite.size - 1)))] if finite.size else np.nan
 
 
+def _reference_impulses(x, heights, steps, moving, pooled, own_steps, own):
+    """Loop version of the own-motion impulse rule, suspects left out (one episode)."""
+    n, d = x.shape
+    floor = np.fmax(pooled.resolution, pooled.noise)
+    with np.errstate(invalid="ignore"):
+        impulse = np.any(heights > own_steps * own, axis=1)
+    for k in range(d):
+        if not np.isfinite(pooled.step[k]):
+            continue
+        signed = np.zeros(n)  # steps beyond rounding, 0 elsewhere (and on row 0)
+        for i in range(1, n):
+            if np.isfinite(steps[i, k]) and steps[i, k] > pooled.noise[k]:
+                signed[i] = x[i, k] - x[i - 1, k]
+        monotone = 0.0
+        for i in range(1, n):
+            turns = (i + 1 < n and signed[i] * signed[i + 1] < 0) or signed[i] * signed[i - 1] < 0
+            if signed[i] != 0 and not turns:
+                monotone = max(monotone, abs(signed[i]))
+        vouch = own_steps * max(monotone, np.nan_to_num(pooled.large_step[k]), floor[k])
+        suspects = [i for i in range(n) if heights[i, k] > vouch]
+        left = {i for t in suspects for i in (t, t + 1)}
+        n_moving = int(np.sum(np.isfinite(moving[:, k])))
+        if not suspects or 2 * len(left) > n_moving:
+            continue
+        rest = np.array([moving[i, k] for i in range(n) if i not in left])
+        scale = max(np.nan_to_num(_lower_quantile(rest, 0.95)), floor[k])
+        for t in suspects:
+            impulse[t] |= heights[t, k] > own_steps * scale
+    return impulse
+
+
 def _reference_spikes(batch, pooled, threshold, own_steps):
     """Loop version of jerk_spikes: dataset/own-jerk criterion OR own-motion impulse."""
     centres = []
@@ -196,20 +227,24 @@ def _reference_spikes(batch, pooled, threshold, own_steps):
             threshold
             * np.fmax(np.nan_to_num(own_jerk), 2 * np.nan_to_num(own_step_jerk) / threshold),
         )
-        own = np.fmax(np.nan_to_num(own_step), np.fmax(pooled.resolution, pooled.noise))
+        floor = np.fmax(pooled.resolution, pooled.noise)
+        own = np.fmax(np.nan_to_num(own_step), floor)
         own = np.where(np.isfinite(pooled.step), own, np.inf)
+        heights = np.full((n, d), np.nan)
+        for i in range(1, n - 1):
+            back, fwd = x[i] - x[i - 1], x[i] - x[i + 1]
+            with np.errstate(invalid="ignore"):
+                heights[i] = np.where(back * fwd > 0, np.fmin(np.abs(back), np.abs(fwd)), 0.0)
+                heights[i][np.isnan(back) | np.isnan(fwd)] = np.nan
+        impulse = _reference_impulses(x, heights, steps, moving, pooled, own_steps, own)
         hot = [False] * n
         for i in range(n):
             row = d3[i]
             if np.any(row[np.isfinite(row)] > limit[np.isfinite(row)]):
                 hot[i] = True
-            if 1 <= i < n - 1:
-                back, fwd = x[i] - x[i - 1], x[i] - x[i + 1]
-                with np.errstate(invalid="ignore"):
-                    height = np.where(back * fwd > 0, np.fmin(np.abs(back), np.abs(fwd)), 0.0)
-                    if np.any(height > own_steps * own):
-                        for k in range(i, min(i + 4, n)):
-                            hot[k] = True
+            if impulse[i]:
+                for k in range(i, min(i + 4, n)):
+                    hot[k] = True
         events, last_stop = [], -10
         for i, h in enumerate(hot):
             if not h:
@@ -263,7 +298,7 @@ def test_velocity_discontinuities_match_reference_loop(batch, threshold):
     for e in range(batch.n_episodes):
         x = batch.action[batch.episode_rows(e)].astype(np.float64)
         x[~np.isfinite(x)] = np.nan
-        v = np.diff(x, axis=0) / pooled.step
+        v = np.diff(x, axis=0) / pooled.velocity_step
         own_speed = _lower_quantile(np.linalg.norm(v, axis=1), 0.95)
         scale = max(pooled.speed, 0.0 if np.isnan(own_speed) else own_speed)
         jump = np.linalg.norm(np.diff(v, axis=0), axis=1) / scale
