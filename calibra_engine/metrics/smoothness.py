@@ -167,9 +167,13 @@ def _moving_jerk(
     return out
 
 
-def _still_as_zero(per_episode: NDArray, stats: OrderStats, lengths: NDArray, order: int):
-    """Per-episode jerk with 0 where an episode long enough for one never moves the dim."""
-    still = (stats.counts == 0) & (lengths[:, None] > order)
+def _still_as_zero(per_episode: NDArray, moving: OrderStats, every: OrderStats) -> NDArray:
+    """Per-episode jerk, 0 where an episode has jerk values (``every``) but never moves there.
+
+    Holding a dim still is zero jerk, not an unknown one; an episode without any finite
+    jerk of the dim (too short, all NaN) stays unknown (NaN).
+    """
+    still = (moving.counts == 0) & (every.counts > 0)
     return np.where(still, 0.0, per_episode)
 
 
@@ -239,7 +243,7 @@ def smoothness_scales(
                 block_order_stats(_beyond(np.abs(motion), noise), block, motion_stats)
         share_step_speed(values.stored, batch.offsets, step, step_speed)
         per_episode_jerk = _still_as_zero(
-            finish_quantile(jerk_stats, JERK_QUANTILE), jerk_stats, batch.lengths, order
+            finish_quantile(jerk_stats, JERK_QUANTILE), jerk_stats, own_stats
         )
         jerk = median_upper_bound(per_episode_jerk)
         own_step = finish_quantile(step_stats, OWN_STEP_QUANTILE)

@@ -138,7 +138,8 @@ def smoothness_scales(
         per_episode = episode_quantile(moving_jerk, offsets, JERK_QUANTILE)
         never = ~np.isfinite(moving_jerk)
         counts = np.add.reduceat((~never).astype(np.int64), offsets[:-1], axis=0)
-        per_episode = np.where((counts == 0) & (batch.lengths[:, None] > order), 0.0, per_episode)
+        has_jerk = np.add.reduceat(np.isfinite(jerk_all).astype(np.int64), offsets[:-1], axis=0)
+        per_episode = np.where((counts == 0) & (has_jerk > 0), 0.0, per_episode)
         jerk = median_upper_bound(per_episode)
         own_step = episode_quantile(
             moving_steps(values, offsets, noise), offsets, OWN_STEP_QUANTILE
