@@ -10,7 +10,8 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.metrics import faults, smoothness, task, temporal
-from calibra_engine.metrics._segments import StepRanges, segment_extent
+from calibra_engine.metrics._order_stats import segment_extent
+from calibra_engine.metrics._segments import StepRanges
 from calibra_engine.metrics.scales import (
     DEAD_MIN_RANGE_QUANTA,
     DatasetScales,

@@ -19,7 +19,6 @@ __all__ = [
     "rows_all",
     "rows_within",
     "segment_count",
-    "segment_extent",
     "segment_max",
     "segment_mean",
     "segment_median",
@@ -260,66 +259,6 @@ def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     for j in range(1, mask.shape[1]):
         out &= mask[:, j]
     return out
-
-
-def segment_extent(
-    values: NDArray, offsets: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
-    """Per-episode max, min and count of the finite values of a (n_steps, d) column.
-
-    Each (n_episodes, d); max and min are NaN where an episode has no finite value.
-    Remembered per read-only ``values`` (:func:`memo`): dead dimensions, the reference's
-    episode ranges and the per-episode dead-dimension check all read it. Read-only result.
-    """
-    return memo(values, ("extent", offsets_key(offsets)), lambda: _extent(values, offsets))
-
-
-def _extent(
-    values: NDArray, offsets: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
-    starts = offsets[:-1]
-    if np.isfinite(values).all():  # max/min in the column's own dtype: exact either way
-        if values.ndim == 2 and values.shape[1] >= WIDE_DIMS:
-            high, low = _wide_extent(values, offsets)
-        else:
-            high = np.maximum.reduceat(values, starts, axis=0).astype(np.float64)
-            low = np.minimum.reduceat(values, starts, axis=0).astype(np.float64)
-        count = np.broadcast_to(np.diff(offsets)[:, None], high.shape).copy()
-    else:
-        clean = values.astype(np.float64)
-        clean[~np.isfinite(clean)] = np.nan
-        count = segment_count(~np.isnan(clean), offsets)
-        high = segment_max(clean, offsets)
-        low = -segment_max(-clean, offsets)
-    for array in (high, low, count):
-        array.flags.writeable = False
-    return high, low, count
-
-
-WIDE_DIMS = 32  # from this width, per-episode max/min run on (episodes, steps, d) blocks
-
-
-def _wide_extent(
-    values: NDArray, offsets: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per-episode max and min of a wide finite column, one length bucket at a time.
-
-    ``reduceat`` down the rows of a wide column is ~15x slower than a reduction over the
-    step axis of a (n_group, width, d) block; shorter episodes are padded with their own
-    last step, which changes neither max nor min.
-    """
-    from calibra_engine.metrics._order_stats import _length_buckets
-
-    n_episodes, n_dims = offsets.size - 1, values.shape[1]
-    high = np.full((n_episodes, n_dims), np.nan)
-    low = np.full((n_episodes, n_dims), np.nan)
-    for group in _length_buckets(np.diff(offsets)):
-        width = int((offsets[1:] - offsets[:-1])[group].max())
-        rows = offsets[:-1][group][:, None] + np.arange(width)[None, :]
-        block = np.take(values, np.minimum(rows, offsets[1:][group][:, None] - 1), axis=0)
-        high[group] = block.max(axis=1)
-        low[group] = block.min(axis=1)
-    return high, low
 
 
 def segment_sum(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -17,13 +17,13 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import OptionError
+from calibra_engine.metrics._order_stats import segment_extent
 from calibra_engine.metrics._segments import (
     StepRanges,
     boolean_runs,
     rows_all,
     rows_within,
     segment_count,
-    segment_extent,
 )
 from calibra_engine.metrics.fingerprint import (
     column_range,

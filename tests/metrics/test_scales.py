@@ -9,7 +9,7 @@ import pytest
 
 from calibra_engine.audit.episode_metrics import measure_reference
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.metrics import _segments
+from calibra_engine.metrics import _order_stats, _segments
 from calibra_engine.metrics._segments import (
     column_reduce,
     dtype_limit,
@@ -251,7 +251,7 @@ def test_segment_extent_is_the_per_episode_max_min_and_count(n_dims: int) -> Non
     for finite in (True, False):
         if not finite:
             values[rng.random(values.shape) < 0.2] = np.nan
-        high, low, count = _segments._extent(values, offsets)
+        high, low, count = _order_stats._extent(values, offsets)
         for e in range(lengths.size):
             rows = values[offsets[e] : offsets[e + 1]].astype(np.float64)
             with np.errstate(invalid="ignore"), warnings.catch_warnings():
