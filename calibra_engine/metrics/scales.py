@@ -27,7 +27,13 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics._order_stats import episode_quantile, moving_step_quantile
-from calibra_engine.metrics._segments import column_reduce, step_diff, transposed
+from calibra_engine.metrics._segments import (
+    column_reduce,
+    memo,
+    offsets_key,
+    step_diff,
+    transposed,
+)
 
 __all__ = [
     "DEAD_MIN_RANGE_QUANTA",
@@ -38,6 +44,7 @@ __all__ = [
     "DatasetScales",
     "dataset_scales",
     "episode_quantile",
+    "moving_step_key",
     "moving_step_quantile",
     "moving_steps",
     "nan_median_rows",
@@ -174,6 +181,41 @@ def reference_episodes(n_episodes: int) -> NDArray[np.int64] | None:
     return np.unique(picks)
 
 
+SHARED_STEP_QUANTILES = (RESOLUTION_QUANTILE, 0.5, 0.95)  # 0.95: smoothness' own step
+
+
+def moving_step_key(
+    offsets: NDArray[np.int64], noise: NDArray[np.float64], quantile: float
+) -> tuple:
+    """:func:`~calibra_engine.metrics._segments.memo` key of one moving-step quantile table.
+
+    The table is ``moving_step_quantile(column, offsets, noise, quantile)`` of a read-only
+    column, (n_episodes, d); the same key as ``metrics._columns.moving_step_key``.
+    """
+    noise_bytes = np.asarray(noise, np.float64).tobytes()
+    return ("moving_step_quantile", offsets_key(offsets), noise_bytes, float(quantile))
+
+
+def _shared_moving_quantiles(
+    values: NDArray, offsets: NDArray[np.int64], noise: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], ...]:
+    """Every episode's moving-step quantiles at ``SHARED_STEP_QUANTILES``, from one sort.
+
+    Each table is remembered (:func:`memo`, read-only) under :func:`moving_step_key`, so
+    the smoothness rules read the median and 95th percentile instead of sorting again.
+    """
+    whole = ("moving_step_quantiles", offsets_key(offsets), noise.tobytes())
+
+    def measure() -> tuple[NDArray[np.float64], ...]:
+        tables = moving_step_quantile(values, offsets, noise, SHARED_STEP_QUANTILES)
+        for quantile, table in zip(SHARED_STEP_QUANTILES, tables, strict=True):
+            table.flags.writeable = False
+            memo(values, moving_step_key(offsets, noise, quantile), lambda table=table: table)
+        return tables
+
+    return memo(values, whole, measure)
+
+
 def _column_scales(
     values: NDArray, offsets: NDArray[np.int64], episodes: NDArray[np.int64] | None
 ) -> dict[str, NDArray]:
@@ -182,8 +224,12 @@ def _column_scales(
     with np.errstate(all="ignore"):
         # medians over per-episode statistics: one episode (a noisy copy in a quantized
         # dataset) moves neither the quantum nor the step by more than one rank
-        low_q, median_q = moving_step_quantile(values, offsets, noise, quantiles, episodes=episodes)
-        if episodes is not None:
+        if episodes is None:
+            low_q, median_q = _shared_moving_quantiles(values, offsets, noise)[:2]
+        else:
+            low_q, median_q = moving_step_quantile(
+                values, offsets, noise, quantiles, episodes=episodes
+            )
             low_q, median_q = low_q[episodes], median_q[episodes]
         # no finite moving step <=> no episode has a quantile of its moving steps
         static = np.isnan(low_q).all(axis=0)

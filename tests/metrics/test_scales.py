@@ -22,8 +22,11 @@ from calibra_engine.metrics._segments import (
 from calibra_engine.metrics.scales import (
     NOISE_ULPS,
     REFERENCE_EPISODES,
+    SHARED_STEP_QUANTILES,
     _column_scales,
+    dataset_scales,
     episode_quantile,
+    moving_step_key,
     moving_step_quantile,
     moving_steps,
     nan_median_rows,
@@ -286,3 +289,16 @@ def test_rows_within_equals_the_row_reduction(seed: int) -> None:
         repeats[1:] = (np.abs(np.diff(values, axis=0)).astype(np.float64) <= limit).all(axis=1)
     np.testing.assert_array_equal(rows_within(values, limit), within)
     np.testing.assert_array_equal(rows_within(values, limit, steps=True), repeats)
+
+
+def test_dataset_scales_remember_every_episodes_moving_step_quantiles() -> None:
+    batch = _many_episodes(1_200, seed=3)  # <= 2,000 episodes: every one measured
+    scales = dataset_scales(batch)
+    noise = scales.action_noise
+    with np.errstate(invalid="ignore"):
+        moving = moving_steps(batch.action, batch.offsets, noise)
+    for quantile in SHARED_STEP_QUANTILES:
+        key = moving_step_key(batch.offsets, noise, quantile)
+        table = memo(batch.action, key, lambda: None)  # remembered: never recomputed here
+        assert table is not None and not table.flags.writeable
+        np.testing.assert_array_equal(table, episode_quantile(moving, batch.offsets, quantile))
