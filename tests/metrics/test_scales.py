@@ -9,7 +9,7 @@ import pytest
 
 from calibra_engine.audit.episode_metrics import measure_reference
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.metrics import _segments
+from calibra_engine.metrics import _order_stats, _segments
 from calibra_engine.metrics._segments import (
     column_reduce,
     dtype_limit,
@@ -22,8 +22,11 @@ from calibra_engine.metrics._segments import (
 from calibra_engine.metrics.scales import (
     NOISE_ULPS,
     REFERENCE_EPISODES,
+    SHARED_STEP_QUANTILES,
     _column_scales,
+    dataset_scales,
     episode_quantile,
+    moving_step_key,
     moving_step_quantile,
     moving_steps,
     nan_median_rows,
@@ -251,7 +254,7 @@ def test_segment_extent_is_the_per_episode_max_min_and_count(n_dims: int) -> Non
     for finite in (True, False):
         if not finite:
             values[rng.random(values.shape) < 0.2] = np.nan
-        high, low, count = _segments._extent(values, offsets)
+        high, low, count = _order_stats._extent(values, offsets)
         for e in range(lengths.size):
             rows = values[offsets[e] : offsets[e + 1]].astype(np.float64)
             with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -286,3 +289,16 @@ def test_rows_within_equals_the_row_reduction(seed: int) -> None:
         repeats[1:] = (np.abs(np.diff(values, axis=0)).astype(np.float64) <= limit).all(axis=1)
     np.testing.assert_array_equal(rows_within(values, limit), within)
     np.testing.assert_array_equal(rows_within(values, limit, steps=True), repeats)
+
+
+def test_dataset_scales_remember_every_episodes_moving_step_quantiles() -> None:
+    batch = _many_episodes(1_200, seed=3)  # <= 2,000 episodes: every one measured
+    scales = dataset_scales(batch)
+    noise = scales.action_noise
+    with np.errstate(invalid="ignore"):
+        moving = moving_steps(batch.action, batch.offsets, noise)
+    for quantile in SHARED_STEP_QUANTILES:
+        key = moving_step_key(batch.offsets, noise, quantile)
+        table = memo(batch.action, key, lambda: None)  # remembered: never recomputed here
+        assert table is not None and not table.flags.writeable
+        np.testing.assert_array_equal(table, episode_quantile(moving, batch.offsets, quantile))
