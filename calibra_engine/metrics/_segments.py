@@ -17,8 +17,8 @@ __all__ = [
     "dtype_limit",
     "memo",
     "rows_all",
+    "rows_within",
     "segment_count",
-    "segment_extent",
     "segment_max",
     "segment_mean",
     "segment_median",
@@ -95,6 +95,9 @@ def step_speed(
     return memo(values, key, lambda: _step_speed(values, offsets, step))
 
 
+NARROW_DIMS = 16  # up to this width, row sums of per-step values go column by column
+
+
 def _step_speed(
     values: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64]
 ) -> NDArray[np.float64]:
@@ -102,6 +105,14 @@ def _step_speed(
         values = values.astype(np.float64)
         values[~np.isfinite(values)] = np.nan
     n_steps, n_dims = values.shape
+    if n_dims > NARROW_DIMS:  # wide rows: numpy's own row sums are fast enough
+        with np.errstate(invalid="ignore", divide="ignore"):
+            diff = step_diff(values, offsets)
+            diff /= step
+            diff *= diff
+            speed = np.sqrt(np.sum(diff, axis=1))
+        speed.flags.writeable = False
+        return speed
     by_dim = transposed(values)  # (d, n): each dim's difference is one run
     starts = offsets[:-1]
 
@@ -206,74 +217,48 @@ def dtype_limit(limit: NDArray[np.float64], dtype: np.dtype) -> NDArray:
     return rounded
 
 
+def rows_within(
+    values: NDArray, limit: NDArray[np.float64], *, steps: bool = False
+) -> NDArray[np.bool_]:
+    """Rows where every ``|values[t, j]| <= limit[j]`` (``steps``: ``|values[t] - values[t-1]|``).
+
+    Exactly ``(np.abs(values) <= limit).all(axis=1)`` (``steps``: of ``np.diff(values,
+    axis=0)`` in the column's dtype, row 0 False), NaN never within, but dimension by
+    dimension on the rows still in the running: the first finite limit usually leaves few
+    (a zeroed or frozen step is rare), so the rest costs little.
+    """
+    n_steps = values.shape[0]
+    out = np.zeros(n_steps, dtype=bool)
+    if n_steps <= int(steps):
+        return out
+    near = dtype_limit(limit, values.dtype)
+    rows = None
+    with np.errstate(invalid="ignore", over="ignore"):
+        for j in np.argsort(np.isinf(near), kind="stable"):  # finite limits filter first
+            column = values[:, j]
+            if rows is None:
+                x = column[1:] - column[:-1] if steps else column
+                rows = np.flatnonzero(np.abs(x) <= near[j]) + int(steps)
+            else:
+                x = column[rows] - column[rows - 1] if steps else column[rows]
+                rows = rows[np.abs(x) <= near[j]]
+            if rows.size == 0:
+                return out
+    if rows is None:  # no dimensions: every row is within
+        out[int(steps) :] = True
+        return out
+    out[rows] = True
+    return out
+
+
 def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """``mask.all(axis=1)`` for (n_steps, d), column by column when d is small (faster)."""
-    if mask.ndim != 2 or not 0 < mask.shape[1] <= 16:
+    if mask.ndim != 2 or not 0 < mask.shape[1] <= NARROW_DIMS:
         return mask.all(axis=1)
     out = mask[:, 0].copy()
     for j in range(1, mask.shape[1]):
         out &= mask[:, j]
     return out
-
-
-def segment_extent(
-    values: NDArray, offsets: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
-    """Per-episode max, min and count of the finite values of a (n_steps, d) column.
-
-    Each (n_episodes, d); max and min are NaN where an episode has no finite value.
-    Remembered per read-only ``values`` (:func:`memo`): dead dimensions, the reference's
-    episode ranges and the per-episode dead-dimension check all read it. Read-only result.
-    """
-    return memo(values, ("extent", offsets_key(offsets)), lambda: _extent(values, offsets))
-
-
-def _extent(
-    values: NDArray, offsets: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
-    starts = offsets[:-1]
-    if np.isfinite(values).all():  # max/min in the column's own dtype: exact either way
-        if values.ndim == 2 and values.shape[1] >= WIDE_DIMS:
-            high, low = _wide_extent(values, offsets)
-        else:
-            high = np.maximum.reduceat(values, starts, axis=0).astype(np.float64)
-            low = np.minimum.reduceat(values, starts, axis=0).astype(np.float64)
-        count = np.broadcast_to(np.diff(offsets)[:, None], high.shape).copy()
-    else:
-        clean = values.astype(np.float64)
-        clean[~np.isfinite(clean)] = np.nan
-        count = segment_count(~np.isnan(clean), offsets)
-        high = segment_max(clean, offsets)
-        low = -segment_max(-clean, offsets)
-    for array in (high, low, count):
-        array.flags.writeable = False
-    return high, low, count
-
-
-WIDE_DIMS = 32  # from this width, per-episode max/min run on (episodes, steps, d) blocks
-
-
-def _wide_extent(
-    values: NDArray, offsets: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per-episode max and min of a wide finite column, one length bucket at a time.
-
-    ``reduceat`` down the rows of a wide column is ~15x slower than a reduction over the
-    step axis of a (n_group, width, d) block; shorter episodes are padded with their own
-    last step, which changes neither max nor min.
-    """
-    from calibra_engine.metrics._order_stats import _length_buckets
-
-    n_episodes, n_dims = offsets.size - 1, values.shape[1]
-    high = np.full((n_episodes, n_dims), np.nan)
-    low = np.full((n_episodes, n_dims), np.nan)
-    for group in _length_buckets(np.diff(offsets)):
-        width = int((offsets[1:] - offsets[:-1])[group].max())
-        rows = offsets[:-1][group][:, None] + np.arange(width)[None, :]
-        block = np.take(values, np.minimum(rows, offsets[1:][group][:, None] - 1), axis=0)
-        high[group] = block.max(axis=1)
-        low[group] = block.min(axis=1)
-    return high, low
 
 
 def segment_sum(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -9,11 +9,12 @@ import pytest
 
 from calibra_engine.audit.episode_metrics import measure_reference
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.metrics import _segments
+from calibra_engine.metrics import _order_stats, _segments
 from calibra_engine.metrics._segments import (
     column_reduce,
     dtype_limit,
     memo,
+    rows_within,
     step_diff,
     step_speed,
     transposed,
@@ -21,8 +22,11 @@ from calibra_engine.metrics._segments import (
 from calibra_engine.metrics.scales import (
     NOISE_ULPS,
     REFERENCE_EPISODES,
+    SHARED_STEP_QUANTILES,
     _column_scales,
+    dataset_scales,
     episode_quantile,
+    moving_step_key,
     moving_step_quantile,
     moving_steps,
     nan_median_rows,
@@ -250,7 +254,7 @@ def test_segment_extent_is_the_per_episode_max_min_and_count(n_dims: int) -> Non
     for finite in (True, False):
         if not finite:
             values[rng.random(values.shape) < 0.2] = np.nan
-        high, low, count = _segments._extent(values, offsets)
+        high, low, count = _order_stats._extent(values, offsets)
         for e in range(lengths.size):
             rows = values[offsets[e] : offsets[e + 1]].astype(np.float64)
             with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -267,3 +271,34 @@ def test_transposed_is_a_contiguous_transpose(shape: tuple[int, int]) -> None:
     assert out.flags.c_contiguous and out.dtype == values.dtype
     np.testing.assert_array_equal(out, values.T)
     np.testing.assert_array_equal(transposed(values[::3]), values[::3].T)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_rows_within_equals_the_row_reduction(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n_dims = int(rng.integers(1, 12))
+    values = rng.normal(size=(300, n_dims)).astype(np.float32 if seed % 2 else np.float64)
+    values[rng.random(300) < 0.3] = 0.0  # whole zero rows
+    values[rng.random(values.shape) < 0.05] = np.nan
+    values[100:140] = values[99]  # repeats
+    limit = np.full(n_dims, 1e-3)
+    limit[::3] = np.inf if seed % 3 else 1e-3
+    with np.errstate(invalid="ignore"):
+        within = (np.abs(values) <= limit).all(axis=1)
+        repeats = np.zeros(300, bool)
+        repeats[1:] = (np.abs(np.diff(values, axis=0)).astype(np.float64) <= limit).all(axis=1)
+    np.testing.assert_array_equal(rows_within(values, limit), within)
+    np.testing.assert_array_equal(rows_within(values, limit, steps=True), repeats)
+
+
+def test_dataset_scales_remember_every_episodes_moving_step_quantiles() -> None:
+    batch = _many_episodes(1_200, seed=3)  # <= 2,000 episodes: every one measured
+    scales = dataset_scales(batch)
+    noise = scales.action_noise
+    with np.errstate(invalid="ignore"):
+        moving = moving_steps(batch.action, batch.offsets, noise)
+    for quantile in SHARED_STEP_QUANTILES:
+        key = moving_step_key(batch.offsets, noise, quantile)
+        table = memo(batch.action, key, lambda: None)  # remembered: never recomputed here
+        assert table is not None and not table.flags.writeable
+        np.testing.assert_array_equal(table, episode_quantile(moving, batch.offsets, quantile))
