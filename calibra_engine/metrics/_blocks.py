@@ -29,6 +29,7 @@ __all__ = [
     "block_order_stats",
     "episode_blocks",
     "finish_quantile",
+    "pair_order_stats",
     "step_diff_rows",
     "sum_of_squares",
 ]
@@ -168,6 +169,42 @@ def block_order_stats(
         pick = np.floor(q * (counts - 1)).astype(np.int64)
         np.maximum(pick, 0, out=pick)
         chosen[block.episodes] = flat[base + pick].T
+
+
+def pair_order_stats(
+    values: NDArray[np.float64],
+    block: Block,
+    episodes: NDArray[np.int64],
+    dims: NDArray[np.int64],
+    out: OrderStats,
+) -> None:
+    """:func:`block_order_stats` of ``values`` read only at (block episode, dim) pairs.
+
+    The extremes ``out.low`` / ``out.high`` take in the whole block, exactly as there (they
+    fix :func:`finish_quantile`'s mapping); counts and quantiles are set only for the
+    unique pairs ``(episodes[i], dims[i])`` (block-local episodes): the others stay as they
+    were. For a caller that reads the quantiles of a few rows, at the cost of one sort of
+    those rows instead of the whole block.
+    """
+    finite = np.isfinite(values)
+    with np.errstate(invalid="ignore"):
+        out.low = np.fmin(out.low, np.fmin.reduce(np.where(finite, values, np.nan), axis=1))
+        out.high = np.fmax(out.high, np.fmax.reduce(np.where(finite, values, np.nan), axis=1))
+    pairs = np.unique(dims.astype(np.int64) * block.lengths.size + episodes)
+    dim, episode = np.divmod(pairs, block.lengths.size)
+    step = np.arange(block.width)[None, :]
+    inside = step < block.lengths[episode][:, None]
+    flat = dim[:, None] * values.shape[1] + block.offsets[episode][:, None] + step
+    rows = np.where(inside, values.reshape(-1)[np.where(inside, flat, 0)], np.nan)
+    ok = np.isfinite(rows)
+    counts = ok.sum(axis=1)
+    rows[~ok] = np.nan
+    rows.sort(axis=1)
+    where = block.episodes.start + episode
+    out.counts[where, dim] = counts
+    for q, chosen in out.values.items():
+        pick = np.maximum(np.floor(q * (counts - 1)).astype(np.int64), 0)
+        chosen[where, dim] = rows[np.arange(pairs.size), pick]
 
 
 def _row_counts(mask: NDArray[np.bool_]) -> NDArray[np.int64]:

@@ -14,6 +14,7 @@ from calibra_engine.metrics._blocks import (
     OrderStats,
     block_order_stats,
     finish_quantile,
+    pair_order_stats,
     step_diff_rows,
     sum_of_squares,
 )
@@ -677,6 +678,35 @@ class _Suspects:
         return _Suspects([], [], [], counts, counts.copy(), rest)
 
 
+def _vouched_by_episode(
+    first: NDArray[np.float64],
+    block: Block,
+    candidate: NDArray[np.bool_],
+    pooled: SmoothnessScales,
+    own_steps: float,
+    noise: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """``candidate`` (d, n) less the out-and-backs its episode's largest monotone step vouches for.
+
+    Only the episodes holding a candidate are looked at (whole episodes, so no step is
+    compared across an episode start: their first rows of Δx are NaN).
+    """
+    starts = block.offsets[:-1]
+    has = np.logical_or.reduceat(candidate.any(axis=0), starts)  # (episodes of the block,)
+    lengths = block.lengths[has]
+    rows = np.repeat(starts[has] - offsets_from_lengths(lengths)[:-1], lengths)
+    rows += np.arange(rows.size)  # block rows of those episodes, in order
+    sub = first[:, rows]
+    steady = np.nan_to_num(monotone_steps(sub, noise), nan=0.0)
+    monotone = np.maximum.reduceat(steady, offsets_from_lengths(lengths)[:-1], axis=1)
+    own_vouch = _impulse_limits(pooled, own_steps, monotone.T).T
+    kept = np.zeros_like(candidate)
+    kept[:, rows] = candidate[:, rows] & _reversing_above(
+        sub, np.repeat(own_vouch, lengths, axis=1)
+    )
+    return kept
+
+
 def _gather_suspects(
     first: NDArray[np.float64],
     block: Block,
@@ -697,10 +727,7 @@ def _gather_suspects(
         return
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
     starts = block.offsets[:-1]
-    steady = np.nan_to_num(monotone_steps(first, noise), nan=0.0)
-    monotone = np.maximum.reduceat(steady, starts, axis=1)  # (d, episodes of the block)
-    own_vouch = _impulse_limits(pooled, own_steps, monotone.T).T
-    candidate &= _reversing_above(first, np.repeat(own_vouch, block.lengths, axis=1))
+    candidate = _vouched_by_episode(first, block, candidate, pooled, own_steps, noise)
     if not candidate.any():
         return
     dims, local = np.nonzero(candidate)
@@ -714,7 +741,9 @@ def _gather_suspects(
         moving = size > noise[:, None]
     out.n_moving[block.episodes] = np.add.reduceat(moving, starts, axis=1).T
     size[~moving | left] = np.nan
-    block_order_stats(size, block, out.rest)
+    # only the suspects' own rows are read (_suspect_impulses): sort those, not the block
+    episode = np.searchsorted(starts, local, side="right") - 1
+    pair_order_stats(size, block, episode, dims, out.rest)
 
 
 def _suspect_impulses(

@@ -216,6 +216,42 @@ def test_block_order_stats_equal_episode_quantile(lengths, n_dims, seed, block_e
         _same(expected, _blocks.finish_quantile(stats, q), f"quantile {q}")
 
 
+@settings(max_examples=40)
+@given(
+    lengths=st.lists(st.integers(1, 40), min_size=1, max_size=10),
+    n_dims=st.integers(1, 5),
+    seed=st.integers(0, 2**32 - 1),
+    block_elements=st.sampled_from([4, 50, 1 << 16]),
+)
+def test_pair_order_stats_equal_block_order_stats_at_its_pairs(
+    lengths, n_dims, seed, block_elements
+):
+    rng = np.random.default_rng(seed)
+    offsets = offsets_from_lengths(lengths)
+    values = np.round(rng.normal(size=(int(offsets[-1]), n_dims)), 1)  # ties
+    values[rng.random(values.shape) < 0.2] = np.nan
+    values[rng.random(values.shape) < 0.05] = np.inf
+    quantiles = (0.5, 0.95)
+    every = _blocks.OrderStats.empty(len(lengths), n_dims, quantiles)
+    picked = _blocks.OrderStats.empty(len(lengths), n_dims, quantiles)
+    read = np.zeros((len(lengths), n_dims), dtype=bool)
+    with _block_elements(block_elements):
+        for block in _blocks.episode_blocks(offsets, n_dims):
+            rows = np.ascontiguousarray(values[block.rows].T)
+            _blocks.block_order_stats(rows, block, every)
+            n_pairs = int(rng.integers(1, 2 * block.lengths.size * n_dims + 1))
+            episodes = rng.integers(0, block.lengths.size, n_pairs)  # repeats allowed
+            dims = rng.integers(0, n_dims, n_pairs)
+            _blocks.pair_order_stats(rows, block, episodes, dims, picked)
+            read[block.episodes.start + episodes, dims] = True
+    _same(every.low, picked.low, "low")
+    _same(every.high, picked.high, "high")
+    _same(every.counts[read], picked.counts[read], "counts")
+    for q in quantiles:
+        full, pairs = _blocks.finish_quantile(every, q), _blocks.finish_quantile(picked, q)
+        _same(full[read], pairs[read], f"quantile {q}")
+
+
 def test_blocks_cover_every_episode_once_and_bound_padding():
     lengths = np.array([5, 400, 3, 3, 3, 200, 200, 1, 60_000, 7])
     offsets = offsets_from_lengths(lengths)
