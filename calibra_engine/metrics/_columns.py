@@ -25,6 +25,7 @@ __all__ = [
     "abs_third",
     "batch_shared",
     "moving_step_key",
+    "remembered",
     "share_step_speed",
     "speed_key",
     "speed_rows",
@@ -133,3 +134,19 @@ def moving_step_key(
     """
     noise = np.asarray(noise, np.float64).tobytes()
     return ("moving_step_quantile", offsets_key(offsets), noise, float(quantile))
+
+
+class _NotRemembered(Exception):
+    """Raised inside :func:`remembered`'s lookup: nothing is computed or stored."""
+
+
+def _not_remembered() -> None:
+    raise _NotRemembered
+
+
+def remembered(stored: NDArray, key: tuple) -> Any:
+    """What ``_segments.memo(stored, key, ...)`` holds, or None; never computes or stores."""
+    try:
+        return memo(stored, key, _not_remembered)
+    except _NotRemembered:
+        return None

@@ -22,6 +22,7 @@ from calibra_engine.metrics._columns import (
     Column,
     batch_shared,
     moving_step_key,
+    remembered,
     share_step_speed,
     speed_key,
     speed_rows,
@@ -205,6 +206,19 @@ def _episode_speeds(
     return finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
 
 
+def _remembered_steps(
+    stored: NDArray, offsets: NDArray[np.int64], noise: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Each episode's median and p95 moving |Δx| (N, d) if already measured, else None.
+
+    ``scales.dataset_scales`` remembers them (same bits as :func:`finish_quantile` of these
+    steps) when it measures every episode of ``stored``.
+    """
+    median = remembered(stored, moving_step_key(offsets, noise, 0.5))
+    fast = remembered(stored, moving_step_key(offsets, noise, OWN_STEP_QUANTILE))
+    return None if median is None or fast is None else (median, fast)
+
+
 def smoothness_scales(
     batch: EpisodeBatch, *, column: str = "action", scales: DatasetScales | None = None
 ) -> SmoothnessScales:
@@ -226,6 +240,8 @@ def smoothness_scales(
     resolution = scales.resolution(column, n_dims)
     jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE,))
     own_stats = OrderStats.empty(n_episodes, n_dims, (OWN_JERK_QUANTILE,))
+    # the reference scales sorted the same moving steps (every episode measured): read them
+    known_steps = _remembered_steps(values.stored, batch.offsets, noise)
     step_stats = OrderStats.empty(n_episodes, n_dims, (0.5, OWN_STEP_QUANTILE))
     motion_stats = step_stats if order == 3 else OrderStats.empty(n_episodes, n_dims, (0.5,))
     step_speed = np.empty(batch.n_steps)  # ‖Δx / step‖: final speed and idle spans read it
@@ -239,7 +255,8 @@ def smoothness_scales(
             known = values.third_counts(block) if order == 3 else None
             block_order_stats(jerk, block, own_stats, known)
             block_order_stats(_moving_jerk(jerk, motion, noise, block), block, jerk_stats)
-            block_order_stats(_beyond(np.abs(first, out=first), noise), block, step_stats)
+            if known_steps is None:
+                block_order_stats(_beyond(np.abs(first, out=first), noise), block, step_stats)
             if order == 2:
                 block_order_stats(_beyond(np.abs(motion), noise), block, motion_stats)
         share_step_speed(values.stored, batch.offsets, step, step_speed)
@@ -247,16 +264,24 @@ def smoothness_scales(
             finish_quantile(jerk_stats, JERK_QUANTILE), jerk_stats, own_stats
         )
         jerk = median_upper_bound(per_episode_jerk)
-        own_step = finish_quantile(step_stats, OWN_STEP_QUANTILE)
+        if known_steps is None:
+            own_step = finish_quantile(step_stats, OWN_STEP_QUANTILE)
+            median_step = finish_quantile(motion_stats, 0.5)
+        else:
+            median_step, own_step = known_steps
+            if order == 2:
+                median_step = finish_quantile(motion_stats, 0.5)
         floor = step if order == 3 else resolution
-        velocity_step = _velocity_step(step, floor, finish_quantile(motion_stats, 0.5))
+        velocity_step = _velocity_step(step, floor, median_step)
         per_episode_speed = _episode_speeds(batch, values, velocity_step, order)
         speed_scale = float(median_upper_bound(per_episode_speed[:, None])[0])
     shared = batch_shared(batch)
     shared[("own_jerk", column, order)] = finish_quantile(own_stats, OWN_JERK_QUANTILE)
     shared[speed_key(column, velocity_step)] = per_episode_speed
-    own_step.flags.writeable = False  # the p95 moving step jerk_spikes reads (same bits)
-    memo(values.stored, moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE), lambda: own_step)
+    if known_steps is None:
+        own_step.flags.writeable = False  # the p95 moving step jerk_spikes reads (same bits)
+        key = moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE)
+        memo(values.stored, key, lambda: own_step)
     return SmoothnessScales(
         step=np.asarray(step, np.float64),
         jerk=np.nan_to_num(jerk, nan=0.0),

@@ -91,10 +91,14 @@ def assert_same_as_before(batch: EpisodeBatch, column: str = "action") -> None:
     # kernels first on a fresh object (nothing shared), then after smoothness_scales (shared)
     fresh = _copy(batch)
     _check(expected, _kernels(new, fresh, scales, pooled_old, column))
+    # on ``batch`` the moving-step quantiles dataset_scales remembered are read; on a fresh
+    # copy nothing is remembered and smoothness_scales sorts the steps itself
+    pooled_fresh = new.smoothness_scales(_copy(batch), column=column, scales=scales)
     pooled_new = new.smoothness_scales(batch, column=column, scales=scales)
     for field in ("step", "jerk", "resolution", "noise", "large_step", "velocity_step"):
         _same(getattr(pooled_old, field), getattr(pooled_new, field), f"pooled.{field}")
-    assert pooled_old.speed == pooled_new.speed
+        _same(getattr(pooled_old, field), getattr(pooled_fresh, field), f"fresh pooled.{field}")
+    assert pooled_old.speed == pooled_new.speed == pooled_fresh.speed
     # the blocks' speeds are what step_speed computes, and it now reads them without computing
     stored = getattr(batch, column)
     compute, _segments._step_speed = _segments._step_speed, _not_computed
