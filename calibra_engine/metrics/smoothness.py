@@ -692,7 +692,7 @@ class _Suspects:
     dims: list[NDArray[np.int64]]
     heights: list[NDArray[np.float64]]
     n_left: NDArray[np.int64]  # (N, d) steps left out of the episode's own scale
-    n_moving: NDArray[np.int64]  # (N, d) moving steps (episodes of blocks with suspects)
+    n_moving: NDArray[np.int64]  # (N, d) moving steps (set for the episodes with suspects)
     rest: OrderStats  # moving |Δx| without the suspects' steps
 
     @staticmethod
@@ -710,11 +710,13 @@ def _vouched_by_episode(
     pooled: SmoothnessScales,
     own_steps: float,
     noise: NDArray[np.float64],
-) -> NDArray[np.bool_]:
-    """``candidate`` (d, n) less the out-and-backs its episode's largest monotone step vouches for.
+) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.bool_]]:
+    """``candidate`` less the out-and-backs its episode's largest monotone step vouches for.
 
     Only the episodes holding a candidate are looked at (whole episodes, so no step is
-    compared across an episode start: their first rows of Δx are NaN).
+    compared across an episode start: their first rows of Δx are NaN). Returns the kept
+    candidates of those episodes (d, len(rows)), their block ``rows``, and which of the
+    block's episodes they are (``has``).
     """
     starts = block.offsets[:-1]
     has = np.logical_or.reduceat(candidate.any(axis=0), starts)  # (episodes of the block,)
@@ -725,11 +727,8 @@ def _vouched_by_episode(
     steady = np.nan_to_num(monotone_steps(sub, noise), nan=0.0)
     monotone = np.maximum.reduceat(steady, offsets_from_lengths(lengths)[:-1], axis=1)
     own_vouch = _impulse_limits(pooled, own_steps, monotone.T).T
-    kept = np.zeros_like(candidate)
-    kept[:, rows] = candidate[:, rows] & _reversing_above(
-        sub, np.repeat(own_vouch, lengths, axis=1)
-    )
-    return kept
+    kept = candidate[:, rows] & _reversing_above(sub, np.repeat(own_vouch, lengths, axis=1))
+    return kept, rows, has
 
 
 def _gather_suspects(
@@ -745,29 +744,33 @@ def _gather_suspects(
     A suspect is above ``own_steps`` x both the dataset's fast step (``dataset_vouch``) and
     its episode's largest monotone step (:func:`~calibra_engine.metrics.impulses.monotone_steps`:
     a reach, a gripper closing), floored at a quantum. The monotone steps are only looked at
-    in blocks with an out-and-back above the dataset's fast step (rare in clean data).
+    in blocks with an out-and-back above the dataset's fast step (rare in clean data), and
+    only in the episodes holding one.
     """
     candidate = _reversing_above(first, dataset_vouch)
     if not candidate.any():
         return
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
-    starts = block.offsets[:-1]
-    candidate = _vouched_by_episode(first, block, candidate, pooled, own_steps, noise)
-    if not candidate.any():
+    kept, rows, has = _vouched_by_episode(first, block, candidate, pooled, own_steps, noise)
+    if not kept.any():
         return
-    dims, local = np.nonzero(candidate)
+    dims, at = np.nonzero(kept)  # ``at``: position in ``rows``
+    local = rows[at]
     size = np.abs(first)
     out.rows.append(local + block.rows.start)
     out.dims.append(dims)
     out.heights.append(np.minimum(size[dims, local], size[dims, local + 1]))
-    left = left_out_steps(candidate)
-    out.n_left[block.episodes] = np.add.reduceat(left, starts, axis=1).T
     with np.errstate(invalid="ignore"):
         moving = size > noise[:, None]
-    out.n_moving[block.episodes] = np.add.reduceat(moving, starts, axis=1).T
-    size[~moving | left] = np.nan
+    left = left_out_steps(kept)  # never past an episode's end: its last sample is no suspect
+    starts = offsets_from_lengths(block.lengths[has])[:-1]
+    episodes = block.episodes.start + np.flatnonzero(has)
+    out.n_left[episodes] = np.add.reduceat(left, starts, axis=1).T
+    out.n_moving[episodes] = np.add.reduceat(moving[:, rows], starts, axis=1).T
+    moving[:, rows] &= ~left
+    size[~moving] = np.nan
     # only the suspects' own rows are read (_suspect_impulses): sort those, not the block
-    episode = np.searchsorted(starts, local, side="right") - 1
+    episode = np.searchsorted(block.offsets[:-1], local, side="right") - 1
     pair_order_stats(size, block, episode, dims, out.rest)
 
 
