@@ -140,6 +140,8 @@ def block_order_stats(
     """
     n_dims, n_rows = values.shape
     n_block = block.lengths.size
+    if _one_pick(values, block, out, counts):
+        return
     if block.width * n_block == n_rows:  # equal lengths: no padding
         pad = values.reshape(n_dims, n_block, block.width).copy()
     elif np.isnan(values[:, 0]).all():  # slots past an episode's end read this NaN step
@@ -169,6 +171,38 @@ def block_order_stats(
         pick = np.floor(q * (counts - 1)).astype(np.int64)
         np.maximum(pick, 0, out=pick)
         chosen[block.episodes] = flat[base + pick].T
+
+
+def _one_pick(
+    values: NDArray[np.float64],
+    block: Block,
+    out: OrderStats,
+    counts: NDArray[np.int64] | None,
+) -> bool:
+    """:func:`block_order_stats` by one partition where one rank serves every row.
+
+    When the caller knows the counts, they are equal and positive in every row, and the
+    block has one quantile and no padding (equal episode lengths), that rank's value is
+    the same with ``np.partition`` (NaN last, like sort) as with a sort, at about half the
+    cost; the extremes are NaN-ignoring reductions. False (nothing done) otherwise.
+    """
+    n_dims, n_rows = values.shape
+    n_block = block.lengths.size
+    if counts is None or len(out.values) != 1 or block.width * n_block != n_rows:
+        return False
+    count = int(counts.flat[0]) if counts.size else 0
+    if count <= 0 or not (counts == count).all():
+        return False
+    ((q, chosen),) = out.values.items()
+    pick = max(int(np.floor(q * (count - 1))), 0)
+    pad = values.reshape(n_dims, n_block, block.width).copy()
+    pad.partition(pick, axis=2)
+    out.counts[block.episodes] = counts.T
+    with np.errstate(invalid="ignore"):
+        out.low = np.fmin(out.low, np.fmin.reduce(values, axis=1))
+        out.high = np.fmax(out.high, np.fmax.reduce(values, axis=1))
+    chosen[block.episodes] = pad[:, :, pick].T
+    return True
 
 
 def pair_order_stats(

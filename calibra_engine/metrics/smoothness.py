@@ -638,7 +638,7 @@ def _measure_own(
 ) -> dict[str, NDArray[np.float64]]:
     """The median |jerk| (``jerk``) and p95 moving |Δx| (``step``) per episode, (N, d)."""
     n_episodes, n_dims = batch.n_episodes, values.n_dims
-    jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
+    jerk_stats = OrderStats.empty(n_episodes, n_dims, (OWN_JERK_QUANTILE,))
     step_stats = OrderStats.empty(n_episodes, n_dims, (OWN_STEP_QUANTILE,))
     with np.errstate(invalid="ignore"):
         for block in values.blocks:

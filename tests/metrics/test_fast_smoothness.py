@@ -199,6 +199,63 @@ def test_shared_datasets_match_before(name):
         assert_same_as_before(batch, column="state")
 
 
+@settings(max_examples=30)
+@given(
+    n_episodes=st.integers(1, 12),
+    length=st.integers(1, 60),
+    n_dims=st.sampled_from([1, 3, 7, 9]),
+    seed=st.integers(0, 2**32 - 1),
+    block_elements=st.sampled_from([8, 64, 1 << 16]),
+)
+def test_equal_lengths_finite_float32_match_before(
+    n_episodes, length, n_dims, seed, block_elements
+):
+    """Known equal counts per row: the own median |Δ³| is one partition, not a sort."""
+    rng = np.random.default_rng(seed)
+    n_steps = n_episodes * length
+    action = np.cumsum(rng.normal(0, 0.05, (n_steps, n_dims)), axis=0)
+    rows = rng.integers(0, n_steps, max(n_steps // 40, 1))
+    action[rows, rng.integers(0, n_dims, rows.size)] += rng.normal(0, 5, rows.size)
+    if rng.random() < 0.5:  # quantized: ties
+        action = np.round(action * 20) / 20
+    batch = EpisodeBatch(
+        action=action.astype(np.float32),
+        state=None,
+        timestamp_s=np.tile(np.arange(length) / 30.0, n_episodes),
+        offsets=offsets_from_lengths(np.full(n_episodes, length)),
+        episode_index=np.arange(n_episodes),
+        fps_hz=30.0,
+    )
+    with _block_elements(block_elements):
+        assert_same_as_before(batch)
+
+
+@settings(max_examples=30)
+@given(
+    n_episodes=st.integers(1, 10),
+    length=st.integers(4, 40),
+    n_dims=st.integers(1, 5),
+    seed=st.integers(0, 2**32 - 1),
+    block_elements=st.sampled_from([4, 50, 1 << 16]),
+)
+def test_known_equal_counts_partition_equal_episode_quantile(
+    n_episodes, length, n_dims, seed, block_elements
+):
+    rng = np.random.default_rng(seed)
+    offsets = offsets_from_lengths(np.full(n_episodes, length))
+    values = np.round(rng.normal(size=(int(offsets[-1]), n_dims)), 1)  # ties
+    values[offsets[:-1, None] + np.arange(3)] = np.nan  # as |Δ³|: NaN on the first 3 steps
+    for q in (0.5, 0.9):
+        stats = _blocks.OrderStats.empty(n_episodes, n_dims, (q,))
+        with _block_elements(block_elements):
+            for block in _blocks.episode_blocks(offsets, n_dims):
+                known = np.full((n_dims, block.lengths.size), length - 3)
+                rows = np.ascontiguousarray(values[block.rows].T)
+                _blocks.block_order_stats(rows, block, stats, known)
+        (expected,) = episode_quantile(values, offsets, (q,))
+        _same(expected, _blocks.finish_quantile(stats, q), f"quantile {q}")
+
+
 @settings(max_examples=40)
 @given(
     lengths=st.lists(st.integers(1, 40), min_size=1, max_size=10),
