@@ -18,6 +18,7 @@ Arrays are blocks of whole episodes held as (d, n_rows), as in ``metrics._blocks
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from statistics import NormalDist
 
 import numpy as np
@@ -38,6 +39,7 @@ SCALE_CONFIDENCE = 0.75
 EXACT_BINOMIAL_MAX = 2000  # exact binomial ranks up to this many episodes, normal beyond
 
 
+@lru_cache(maxsize=256)  # a pure function of its arguments; the kernels ask for few n
 def median_rank(n_values: int, confidence: float = SCALE_CONFIDENCE) -> int:
     """0-based rank k of the sorted sample whose value bounds the median from above.
 
