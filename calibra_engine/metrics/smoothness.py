@@ -14,6 +14,7 @@ from calibra_engine.metrics._blocks import (
     OrderStats,
     block_order_stats,
     finish_quantile,
+    pair_order_stats,
     step_diff_rows,
     sum_of_squares,
 )
@@ -21,6 +22,7 @@ from calibra_engine.metrics._columns import (
     Column,
     batch_shared,
     moving_step_key,
+    remembered,
     share_step_speed,
     speed_key,
     speed_rows,
@@ -204,6 +206,19 @@ def _episode_speeds(
     return finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
 
 
+def _remembered_steps(
+    stored: NDArray, offsets: NDArray[np.int64], noise: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Each episode's median and p95 moving |Δx| (N, d) if already measured, else None.
+
+    ``scales.dataset_scales`` remembers them (same bits as :func:`finish_quantile` of these
+    steps) when it measures every episode of ``stored``.
+    """
+    median = remembered(stored, moving_step_key(offsets, noise, 0.5))
+    fast = remembered(stored, moving_step_key(offsets, noise, OWN_STEP_QUANTILE))
+    return None if median is None or fast is None else (median, fast)
+
+
 def smoothness_scales(
     batch: EpisodeBatch, *, column: str = "action", scales: DatasetScales | None = None
 ) -> SmoothnessScales:
@@ -225,6 +240,8 @@ def smoothness_scales(
     resolution = scales.resolution(column, n_dims)
     jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE,))
     own_stats = OrderStats.empty(n_episodes, n_dims, (OWN_JERK_QUANTILE,))
+    # the reference scales sorted the same moving steps (every episode measured): read them
+    known_steps = _remembered_steps(values.stored, batch.offsets, noise)
     step_stats = OrderStats.empty(n_episodes, n_dims, (0.5, OWN_STEP_QUANTILE))
     motion_stats = step_stats if order == 3 else OrderStats.empty(n_episodes, n_dims, (0.5,))
     step_speed = np.empty(batch.n_steps)  # ‖Δx / step‖: final speed and idle spans read it
@@ -238,7 +255,8 @@ def smoothness_scales(
             known = values.third_counts(block) if order == 3 else None
             block_order_stats(jerk, block, own_stats, known)
             block_order_stats(_moving_jerk(jerk, motion, noise, block), block, jerk_stats)
-            block_order_stats(_beyond(np.abs(first, out=first), noise), block, step_stats)
+            if known_steps is None:
+                block_order_stats(_beyond(np.abs(first, out=first), noise), block, step_stats)
             if order == 2:
                 block_order_stats(_beyond(np.abs(motion), noise), block, motion_stats)
         share_step_speed(values.stored, batch.offsets, step, step_speed)
@@ -246,16 +264,24 @@ def smoothness_scales(
             finish_quantile(jerk_stats, JERK_QUANTILE), jerk_stats, own_stats
         )
         jerk = median_upper_bound(per_episode_jerk)
-        own_step = finish_quantile(step_stats, OWN_STEP_QUANTILE)
+        if known_steps is None:
+            own_step = finish_quantile(step_stats, OWN_STEP_QUANTILE)
+            median_step = finish_quantile(motion_stats, 0.5)
+        else:
+            median_step, own_step = known_steps
+            if order == 2:
+                median_step = finish_quantile(motion_stats, 0.5)
         floor = step if order == 3 else resolution
-        velocity_step = _velocity_step(step, floor, finish_quantile(motion_stats, 0.5))
+        velocity_step = _velocity_step(step, floor, median_step)
         per_episode_speed = _episode_speeds(batch, values, velocity_step, order)
         speed_scale = float(median_upper_bound(per_episode_speed[:, None])[0])
     shared = batch_shared(batch)
     shared[("own_jerk", column, order)] = finish_quantile(own_stats, OWN_JERK_QUANTILE)
     shared[speed_key(column, velocity_step)] = per_episode_speed
-    own_step.flags.writeable = False  # the p95 moving step jerk_spikes reads (same bits)
-    memo(values.stored, moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE), lambda: own_step)
+    if known_steps is None:
+        own_step.flags.writeable = False  # the p95 moving step jerk_spikes reads (same bits)
+        key = moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE)
+        memo(values.stored, key, lambda: own_step)
     return SmoothnessScales(
         step=np.asarray(step, np.float64),
         jerk=np.nan_to_num(jerk, nan=0.0),
@@ -612,7 +638,7 @@ def _measure_own(
 ) -> dict[str, NDArray[np.float64]]:
     """The median |jerk| (``jerk``) and p95 moving |Δx| (``step``) per episode, (N, d)."""
     n_episodes, n_dims = batch.n_episodes, values.n_dims
-    jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE, OWN_JERK_QUANTILE))
+    jerk_stats = OrderStats.empty(n_episodes, n_dims, (OWN_JERK_QUANTILE,))
     step_stats = OrderStats.empty(n_episodes, n_dims, (OWN_STEP_QUANTILE,))
     with np.errstate(invalid="ignore"):
         for block in values.blocks:
@@ -666,7 +692,7 @@ class _Suspects:
     dims: list[NDArray[np.int64]]
     heights: list[NDArray[np.float64]]
     n_left: NDArray[np.int64]  # (N, d) steps left out of the episode's own scale
-    n_moving: NDArray[np.int64]  # (N, d) moving steps (episodes of blocks with suspects)
+    n_moving: NDArray[np.int64]  # (N, d) moving steps (set for the episodes with suspects)
     rest: OrderStats  # moving |Δx| without the suspects' steps
 
     @staticmethod
@@ -675,6 +701,34 @@ class _Suspects:
         rest = OrderStats.empty(n_episodes, n_dims, (OWN_STEP_QUANTILE,))
         counts = np.zeros((n_episodes, n_dims), np.int64)
         return _Suspects([], [], [], counts, counts.copy(), rest)
+
+
+def _vouched_by_episode(
+    first: NDArray[np.float64],
+    block: Block,
+    candidate: NDArray[np.bool_],
+    pooled: SmoothnessScales,
+    own_steps: float,
+    noise: NDArray[np.float64],
+) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.bool_]]:
+    """``candidate`` less the out-and-backs its episode's largest monotone step vouches for.
+
+    Only the episodes holding a candidate are looked at (whole episodes, so no step is
+    compared across an episode start: their first rows of Δx are NaN). Returns the kept
+    candidates of those episodes (d, len(rows)), their block ``rows``, and which of the
+    block's episodes they are (``has``).
+    """
+    starts = block.offsets[:-1]
+    has = np.logical_or.reduceat(candidate.any(axis=0), starts)  # (episodes of the block,)
+    lengths = block.lengths[has]
+    rows = np.repeat(starts[has] - offsets_from_lengths(lengths)[:-1], lengths)
+    rows += np.arange(rows.size)  # block rows of those episodes, in order
+    sub = first[:, rows]
+    steady = np.nan_to_num(monotone_steps(sub, noise), nan=0.0)
+    monotone = np.maximum.reduceat(steady, offsets_from_lengths(lengths)[:-1], axis=1)
+    own_vouch = _impulse_limits(pooled, own_steps, monotone.T).T
+    kept = candidate[:, rows] & _reversing_above(sub, np.repeat(own_vouch, lengths, axis=1))
+    return kept, rows, has
 
 
 def _gather_suspects(
@@ -690,31 +744,34 @@ def _gather_suspects(
     A suspect is above ``own_steps`` x both the dataset's fast step (``dataset_vouch``) and
     its episode's largest monotone step (:func:`~calibra_engine.metrics.impulses.monotone_steps`:
     a reach, a gripper closing), floored at a quantum. The monotone steps are only looked at
-    in blocks with an out-and-back above the dataset's fast step (rare in clean data).
+    in blocks with an out-and-back above the dataset's fast step (rare in clean data), and
+    only in the episodes holding one.
     """
     candidate = _reversing_above(first, dataset_vouch)
     if not candidate.any():
         return
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
-    starts = block.offsets[:-1]
-    steady = np.nan_to_num(monotone_steps(first, noise), nan=0.0)
-    monotone = np.maximum.reduceat(steady, starts, axis=1)  # (d, episodes of the block)
-    own_vouch = _impulse_limits(pooled, own_steps, monotone.T).T
-    candidate &= _reversing_above(first, np.repeat(own_vouch, block.lengths, axis=1))
-    if not candidate.any():
+    kept, rows, has = _vouched_by_episode(first, block, candidate, pooled, own_steps, noise)
+    if not kept.any():
         return
-    dims, local = np.nonzero(candidate)
+    dims, at = np.nonzero(kept)  # ``at``: position in ``rows``
+    local = rows[at]
     size = np.abs(first)
     out.rows.append(local + block.rows.start)
     out.dims.append(dims)
     out.heights.append(np.minimum(size[dims, local], size[dims, local + 1]))
-    left = left_out_steps(candidate)
-    out.n_left[block.episodes] = np.add.reduceat(left, starts, axis=1).T
     with np.errstate(invalid="ignore"):
         moving = size > noise[:, None]
-    out.n_moving[block.episodes] = np.add.reduceat(moving, starts, axis=1).T
-    size[~moving | left] = np.nan
-    block_order_stats(size, block, out.rest)
+    left = left_out_steps(kept)  # never past an episode's end: its last sample is no suspect
+    starts = offsets_from_lengths(block.lengths[has])[:-1]
+    episodes = block.episodes.start + np.flatnonzero(has)
+    out.n_left[episodes] = np.add.reduceat(left, starts, axis=1).T
+    out.n_moving[episodes] = np.add.reduceat(moving[:, rows], starts, axis=1).T
+    moving[:, rows] &= ~left
+    size[~moving] = np.nan
+    # only the suspects' own rows are read (_suspect_impulses): sort those, not the block
+    episode = np.searchsorted(block.offsets[:-1], local, side="right") - 1
+    pair_order_stats(size, block, episode, dims, out.rest)
 
 
 def _suspect_impulses(
