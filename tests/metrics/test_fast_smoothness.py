@@ -22,6 +22,7 @@ from calibra_engine.metrics import _blocks, _columns, _segments
 from calibra_engine.metrics import smoothness as new
 from calibra_engine.metrics._segments import step_diff
 from calibra_engine.metrics.scales import dataset_scales, episode_quantile, moving_steps
+from calibra_engine.metrics.smoothness.scales import OWN_STEP_QUANTILE
 from calibra_engine.package_data import demo_dir
 from tests.conftest import shared_dataset
 from tests.metrics import smoothness_before_13 as old
@@ -109,11 +110,11 @@ def assert_same_as_before(batch: EpisodeBatch, column: str = "action") -> None:
     _same(compute(stored, batch.offsets, pooled_new.step), shared, "step_speed")
     _check(expected, _kernels(new, batch, scales, pooled_new, column))
     # jerk_spikes remembered each episode's p95 moving step, as the scales' quantile would be
-    key = _columns.moving_step_key(batch.offsets, pooled_new.noise, new.OWN_STEP_QUANTILE)
+    key = _columns.moving_step_key(batch.offsets, pooled_new.noise, OWN_STEP_QUANTILE)
     remembered = _segments.memo(stored, key, _not_computed)
     cleaned = np.where(np.isfinite(stored), stored, np.nan)
     moving = moving_steps(cleaned, batch.offsets, pooled_new.noise)
-    expected_step = episode_quantile(moving, batch.offsets, new.OWN_STEP_QUANTILE)
+    expected_step = episode_quantile(moving, batch.offsets, OWN_STEP_QUANTILE)
     _same(expected_step, remembered, "p95 moving step")
     values = np.asarray(batch.action, np.float64)
     values[~np.isfinite(values)] = np.nan  # as the kernels pass it
