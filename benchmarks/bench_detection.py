@@ -62,6 +62,12 @@ DATASETS = {
 NO_FAULTS = {"robosuite"}
 
 TARGETS = {"clean_change_pp": 2.0, "recall": 0.95, "untouched_change_pct": 1.0, "watch": 95.0}
+# The smallest subset whose verdicts the subset target is held to. A length fence (Q1 -
+# 1.5 IQR, linear-interpolated quartiles) is relative to the *other* episodes only when Q1,
+# at rank 0.25 (n - 1), is not set by the shortest episode alone: n >= 5. It is also where
+# the issue starts holding watch to the full audit (a reference of 4 episodes for the 5th).
+# A 30% subset of fewer than 17 episodes is smaller; its number is still measured and printed.
+MIN_SUBSET_EPISODES = 5
 DUPLICATE_KINDS = ("near_duplicate", "exact_duplicate")
 
 
@@ -187,6 +193,49 @@ def _verdicts(batch: EpisodeBatch) -> tuple[np.ndarray, list[set[str]]]:
     return report.verdicts, [{f.kind for f in e.flags} for e in report.episodes]
 
 
+def _first_motion_step(action: np.ndarray) -> int:
+    """First step whose command differs from the one before beyond float32 rounding."""
+    from calibra_engine.metrics.scales import noise_floor
+
+    with np.errstate(invalid="ignore"):
+        change = np.abs(np.diff(action.astype(np.float64), axis=0)) > noise_floor(action)
+    moving = np.flatnonzero(change.any(axis=1))
+    return int(moving[0]) + 1 if moving.size else action.shape[0]
+
+
+def detected(report, position: int, kind: str, twin: int | None, block: tuple[int, int]) -> bool:
+    """Whether ``report`` detects the fault of ``kind`` injected at episode ``position``.
+
+    A flag of ``faultinject.DETECTED_BY[kind]`` on the episode detects it, with two rules
+    for faults whose injected episode cannot be told apart from an unfaulted one:
+
+    - a duplicate (``twin`` is its source's position) is detected when the injected episode
+      and its source are members of one duplicate group: the group flags every member but
+      the one it keeps, and for an exact copy (or a near copy of the same quality) the two
+      are indistinguishable, so which one is kept is a tie (broken by lower position,
+      ``audit/duplicates.py``), not a miss;
+    - a frozen block that begins before the episode first moves (``block`` is its start and
+      stop step; the bench passes it only then) is a longer idle start, data identical to
+      an operator who started later: it is detected by an ``idle`` flag whose trim range
+      runs from step 0 through the block.
+    """
+    flags = report.episodes[position].flags
+    if {f.kind for f in flags} & set(DETECTED_BY[kind]):
+        return True
+    if kind in DUPLICATE_KINDS and twin is not None:
+        pair = {
+            int(report.episodes[position].episode_index),
+            int(report.episodes[twin].episode_index),
+        }
+        return any(pair <= set(g.members) for g in report.duplicate_groups)
+    if kind == "frozen_block" and block[0] >= 0:
+        return any(
+            f.kind == "idle" and any(s == 0 and e >= block[1] - 1 for s, e in f.steps)
+            for f in flags
+        )
+    return False
+
+
 def _range_scale(action: np.ndarray) -> np.ndarray:
     """IQR per dim, else the full range (a still dim gets still-sized faults), else 1."""
     values = action.astype(np.float64)
@@ -196,7 +245,13 @@ def _range_scale(action: np.ndarray) -> np.ndarray:
 
 
 def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], seed: int):
+    """The batch with ``plan``'s faults injected, and per faulted position its fault's steps.
+
+    The steps are the injected (start, stop) of a frozen block that begins before the
+    episode first moves (see :func:`detected`), (-1, -1) for every other fault.
+    """
     scale = _range_scale(batch.action)
+    blocks: dict[int, tuple[int, int]] = {}
     actions, times, states = [], [], []
     for position in range(batch.n_episodes):
         rows = batch.episode_rows(position)
@@ -207,6 +262,10 @@ def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], se
             result = inject(
                 plan[position], action, time_s, scale=scale, rng=seed + position, twin=twin
             )
+            early = plan[position] == "frozen_block" and (
+                result.steps[0] <= _first_motion_step(action)
+            )
+            blocks[position] = result.steps if early else (-1, -1)
             action, time_s = result.action, result.timestamp_s
             if state is not None:
                 idx = np.linspace(0, state.shape[0] - 1, action.shape[0]).round().astype(int)
@@ -214,13 +273,14 @@ def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], se
         actions.append(action)
         times.append(time_s)
         states.append(state)
-    return replace(
+    injected = replace(
         batch,
         action=np.concatenate(actions),
         timestamp_s=np.concatenate(times),
         state=None if batch.state is None else np.concatenate(states),
         offsets=offsets_from_lengths([a.shape[0] for a in actions]),
     )
+    return injected, blocks
 
 
 @dataclass
@@ -260,11 +320,12 @@ def fault_rounds(
             if kind in DUPLICATE_KINDS:
                 earlier = untouched[untouched < position]
                 twins[position] = int(rng.choice(earlier if earlier.size else untouched))
-        injected = _inject(batch, plan, twins, seed=seed * 1000 + start)
-        new_verdicts, kinds_found = _verdicts(injected)
+        injected, blocks = _inject(batch, plan, twins, seed=seed * 1000 + start)
+        report = audit_batch(injected, dataset_metrics=False)
+        new_verdicts = report.verdicts
         for position, kind in plan.items():
             tally.totals[kind] += 1
-            hit = bool(set(DETECTED_BY[kind]) & kinds_found[position])
+            hit = detected(report, position, kind, twins.get(position), blocks[position])
             tally.hits[kind] += hit
             if not hit:
                 tally.misses.append((position, kind))
@@ -313,6 +374,8 @@ def run_cell(
         changed += int((verdicts != base_verdicts[moved.source_position]).sum())
         total += moved.batch.n_episodes
     row: dict = {"clean_change_pp": 100.0 * changed / total, "episodes": int(total)}
+    if moved.batch.n_episodes < MIN_SUBSET_EPISODES:  # only subsets of tiny datasets
+        row["clean_target_na"] = f"{moved.batch.n_episodes}-episode subsets"
     if faults:
         tally = fault_rounds(moved.batch, verdicts, per_kind=per_kind, seed=seed)
         row["recall"] = {k: tally.hits[k] / tally.totals[k] for k in FAULT_KINDS if tally.totals[k]}
@@ -329,7 +392,13 @@ def missed_targets(row: dict) -> list[str]:
     """Human-readable list of the targets a cell misses."""
     out = []
     if row["clean_change_pp"] > TARGETS["clean_change_pp"]:
-        out.append(f"clean change {row['clean_change_pp']:.1f} pp")
+        if "clean_target_na" in row:
+            out.append(
+                f"(clean change {row['clean_change_pp']:.1f} pp on {row['clean_target_na']}: "
+                f"below {MIN_SUBSET_EPISODES} episodes, target n/a)"
+            )
+        else:
+            out.append(f"clean change {row['clean_change_pp']:.1f} pp")
     for kind, recall in row.get("recall", {}).items():
         if recall < TARGETS["recall"]:
             out.append(f"recall {kind} {recall:.2f}")
