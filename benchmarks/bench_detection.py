@@ -374,7 +374,7 @@ def run_cell(
         changed += int((verdicts != base_verdicts[moved.source_position]).sum())
         total += moved.batch.n_episodes
     row: dict = {"clean_change_pp": 100.0 * changed / total, "episodes": int(total)}
-    if moved.batch.n_episodes < MIN_SUBSET_EPISODES:  # only subsets of tiny datasets
+    if transform == "subset_30%" and moved.batch.n_episodes < MIN_SUBSET_EPISODES:
         row["clean_target_na"] = f"{moved.batch.n_episodes}-episode subsets"
     if faults:
         tally = fault_rounds(moved.batch, verdicts, per_kind=per_kind, seed=seed)

@@ -43,6 +43,11 @@ KNOWN_MISSES: dict[tuple[str, str, str], str] = {
     ("so101_bimanual_cloth", "identity", "recall"): "small_jerk_spikes recall 0/2",
     ("so101_bimanual_cloth", "quantize_0.1", "recall"): "small_jerk_spikes recall 0/2",
     ("so101_bimanual_cloth", "static_arm", "recall"): "small_jerk_spikes recall 0/2",
+    # a copy replacing one of 4 near-equal lengths (373/374/372/373) leaves an IQR of 0.25
+    # step: the untouched 372-step episode falls below the fence (short + truncated)
+    ("so101_record_test", "identity", "untouched"): "2.2% (2 of 93 verdicts: a length fence on a "
+    "sub-step IQR; docs/detection.md)",
+    ("so101_record_test", "shuffle", "untouched"): "1.1% (1 of 93: the same sub-step fence)",
 }
 
 
@@ -93,6 +98,26 @@ def test_injected_faults_are_found_and_leave_the_others_alone(dataset, transform
     if changed > bench.TARGETS["untouched_change_pct"]:
         _maybe_xfail(dataset, transform, "untouched")
     assert changed <= bench.TARGETS["untouched_change_pct"], (tally.changed, tally.untouched)
+
+
+@pytest.mark.parametrize("transform", ("identity", "shuffle"))
+def test_faults_in_a_four_episode_dataset(transform):
+    """The bench's so101_record_test cells (one fault is 25% of the dataset).
+
+    Under ``shuffle`` the bench's seed copies an episode onto an *earlier* position, so the
+    duplicate group keeps the copy (a tie between identical members) and a frozen block
+    starts before the episode first moves (a longer idle start): both count as detected
+    only by the bench's group and idle rules (``bench.detected``); before them recall was
+    0.33 (exact) and 0.67 (near, frozen).
+    """
+    dataset = "so101_record_test"
+    batch, units, base = _loaded(dataset)
+    row = bench.run_cell(batch, base, transform, units, per_kind=3, watch=False)
+    missed = {k: r for k, r in row["recall"].items() if r < bench.TARGETS["recall"]}
+    assert not missed, (missed, row["misses"])
+    if row["untouched_change_pct"] > bench.TARGETS["untouched_change_pct"]:
+        _maybe_xfail(dataset, transform, "untouched")
+    assert row["untouched_change_pct"] <= bench.TARGETS["untouched_change_pct"], row
 
 
 @pytest.mark.parametrize("dataset", DATASETS[:3])
