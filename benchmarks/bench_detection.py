@@ -9,14 +9,17 @@ frame rate, shuffling episode order, a float64 pipeline (one-ULP float32 roundin
 random 30% subsets — and for each dataset x transform it measures:
 
 - ``clean_change_pp``: percentage of episodes whose verdict differs from the untransformed
-  audit (target <= 2 points). For subsets: episodes of the subset vs their full-dataset verdict.
+  audit (target <= 2 points). For subsets: episodes of the subset vs their full-dataset verdict
+  (the target holds from ``MIN_SUBSET_EPISODES`` = 5 episodes; smaller subsets are printed).
 - ``recall[kind]``: fraction of episodes with an injected fault (``calibra_engine.faultinject``)
-  that carry a flag detecting it (target >= 95%). Faults go into at most 10% of the episodes
+  that carry a flag detecting it (target >= 95%; for duplicates and frozen blocks before the
+  first motion see :func:`detected`). Faults go into at most 10% of the episodes
   per round (at least one), always into episodes that PASS the clean audit of that transform.
 - ``untouched_change_pct``: percentage of the *other* episodes whose verdict changed when the
   faults were injected (target <= 1%).
-- ``watch_agree_pct``: episode k scored against the reference measured on episodes < k (what
-  ``calibra watch`` does), from the 5th episode on, vs the full audit (target >= 95%).
+- ``watch_agree_pct``: every episode from the 5th on, fed one at a time and in order through
+  ``calibra watch``'s scorer (its reference refreshes included), vs the full audit (target
+  >= 95%).
 
 Nothing here is tuned: transforms and targets come from issue #11; rounds are seeded.
 """
@@ -38,7 +41,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calibra_engine.audit import audit_batch, measure_reference  # noqa: E402
+from calibra_engine.audit import audit_batch  # noqa: E402
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths  # noqa: E402
 from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject  # noqa: E402
 
@@ -336,19 +339,22 @@ def fault_rounds(
     return tally
 
 
-def watch_agreement(batch: EpisodeBatch, verdicts: np.ndarray, *, max_samples: int) -> float:
-    """Percent of episodes k >= 4 whose verdict against the prefix < k equals the full one."""
-    positions = np.arange(4, batch.n_episodes)
-    if positions.size == 0:
+def watch_agreement(batch: EpisodeBatch, verdicts: np.ndarray) -> float:
+    """Percent of episodes k >= 4 whose ``calibra watch`` verdict equals the full audit's.
+
+    The episodes go, one at a time and in order, through the watch driver itself
+    (:class:`~calibra_engine.watch.scorer.IncrementalScorer`, its reference refreshes and
+    duplicate index included), not a model of it; every episode from the 5th on counts.
+    """
+    from calibra_engine.watch.scorer import IncrementalScorer
+
+    if batch.n_episodes <= 4:
         return float("nan")
-    if positions.size > max_samples:
-        positions = np.unique(np.linspace(4, batch.n_episodes - 1, max_samples).round()).astype(int)
-    agree = 0
-    for k in positions.tolist():
-        reference = measure_reference(batch.select(np.arange(k)))
-        report = audit_batch(batch.select([k]), reference=reference, dataset_metrics=False)
-        agree += report.verdicts[0] == verdicts[k]
-    return 100.0 * agree / positions.size
+    scorer = IncrementalScorer()
+    watched = np.array(
+        [scorer.score(batch.select([k]))[0].result.verdict for k in range(batch.n_episodes)]
+    )
+    return 100.0 * float((watched[4:] == np.asarray(verdicts)[4:]).mean())
 
 
 def run_cell(
@@ -360,7 +366,6 @@ def run_cell(
     seed: int = 0,
     per_kind: int = 2,
     subset_rounds: int = 5,
-    watch_samples: int = 15,
     faults: bool = True,
     watch: bool = True,
 ) -> dict:
@@ -384,7 +389,7 @@ def run_cell(
         )
         row["misses"] = tally.misses
     if watch:
-        row["watch_agree_pct"] = watch_agreement(moved.batch, verdicts, max_samples=watch_samples)
+        row["watch_agree_pct"] = watch_agreement(moved.batch, verdicts)
     return row
 
 
@@ -423,12 +428,12 @@ def _format_row(name: str, transform: str, row: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer rounds and watch samples")
+    parser.add_argument("--quick", action="store_true", help="one fault round per kind")
     parser.add_argument("--datasets", nargs="*", default=list(DATASETS))
     parser.add_argument("--transforms", nargs="*", default=list(TRANSFORMS))
     parser.add_argument("--json", type=Path, help="write every cell as JSON")
     args = parser.parse_args(argv)
-    per_kind, watch_samples = (1, 8) if args.quick else (3, 20)
+    per_kind = 1 if args.quick else 3
     print("| dataset | transform | clean Δ pp | worst recall | untouched Δ % | watch % | missed |")
     print("|---|---|---|---|---|---|---|")
     cells = {}
@@ -446,7 +451,6 @@ def main(argv: list[str] | None = None) -> int:
                 transform,
                 units,
                 per_kind=per_kind,
-                watch_samples=watch_samples,
                 faults=name not in NO_FAULTS,
             )
             cells[f"{name}/{transform}"] = row

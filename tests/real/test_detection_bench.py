@@ -32,9 +32,11 @@ CLEAN_TRANSFORMS = (
 )
 # cells that miss a target today, with the measured value (see docs/detection.md)
 KNOWN_MISSES: dict[tuple[str, str, str], str] = {
-    ("g1_inspire", "identity", "watch"): "watch agrees on 88-92% (prefix reference of 4-15 "
-    "episodes underestimates hand-dim jerk; docs/detection.md)",
-    ("so101_bimanual_cloth", "identity", "watch"): "watch agrees on 88-92% (docs/detection.md)",
+    # watch measured through IncrementalScorer on every episode from the 5th on
+    ("g1_inspire", "identity", "watch"): "watch agrees on 90% (hand-dim jerk vs a reference "
+    "of 4-15 episodes that barely moved it; docs/detection.md)",
+    ("piper_pickplace", "identity", "watch"): "watch agrees on 94% (3 of 51: a length fence of "
+    "5 tightly clustered first episodes, two jerk spikes; docs/detection.md)",
     ("piper_pickplace", "subset_30%", "clean"): "2.5 pp (2 of 80: a Tukey length fence and "
     "one jerk spike move with a 16-episode reference)",
     # small_jerk_spikes (3x the episode's largest step) on a dim with few moving steps: the
@@ -123,7 +125,7 @@ def test_faults_in_a_four_episode_dataset(transform):
 @pytest.mark.parametrize("dataset", DATASETS[:3])
 def test_watch_agrees_with_the_full_audit(dataset):
     batch, _, base = _loaded(dataset)
-    agree = bench.watch_agreement(batch, base, max_samples=12)
+    agree = bench.watch_agreement(batch, base)
     if agree < bench.TARGETS["watch"]:
         _maybe_xfail(dataset, "identity", "watch")
     assert agree >= bench.TARGETS["watch"], agree
