@@ -15,7 +15,9 @@ Reference refresh: when the dataset grew by ``refresh_growth_rate`` (25%) since 
 refresh or ``refresh_every_n`` (20) episodes arrived, whichever comes first, the reference
 is re-measured on the dataset so far including the new batch (on an evenly spaced subset of
 at most ``max_reference_episodes`` episodes, which bounds the refresh cost at ~0.7 s for
-300-step episodes).
+300-step episodes). The length fence alone is re-measured for every new episode, over the
+lengths of every episode so far and the new one (the full audit's fence includes the episode
+it judges too).
 """
 
 from __future__ import annotations
@@ -185,7 +187,8 @@ class IncrementalScorer:
             concat_batches([self._parts[0], batch])  # raises SchemaError naming both widths
         if self._refresh_due(batch.n_episodes):
             self._refresh(batch)
-        metrics = compute_episode_metrics(batch, reference=self.reference, claims=self.claims)
+        reference = self._with_length_fence(batch)
+        metrics = compute_episode_metrics(batch, reference=reference, claims=self.claims)
         fingerprints = trajectory_fingerprint(
             batch, n_points=N_FINGERPRINT_POINTS, scales=self.reference.scales, center=self._center
         )
@@ -209,6 +212,26 @@ class IncrementalScorer:
             scores.append(EpisodeScore(result, values, f"{int(hashes[position]):016x}"))
             self.record(result, values)
         return scores
+
+    def _with_length_fence(self, batch: EpisodeBatch) -> AuditReference:
+        """The reference with its length fence over every episode so far and ``batch``.
+
+        The full audit judges an episode's length against a fence measured on the whole
+        dataset, the episode included; watch does the same with the dataset so far (lengths
+        are all it needs, so this costs nothing between reference refreshes). Measured on
+        the earlier episodes alone, the fence of a few tightly clustered first episodes
+        calls the next ordinary one "much shorter than the others": Piper's first five are
+        274-314 steps, fence 295, and its 6th (257 steps) FAILed ``truncated`` in watch and
+        PASSes in the full audit (fence 240.6 with it, 134 over all 55). A fixed reference
+        (``reference=``) is used as given.
+        """
+        from calibra_engine.metrics.task import episode_length_flags
+
+        if self._fixed_reference is not None:
+            return self.reference
+        lengths = np.concatenate([*(part.lengths for part in self._parts), batch.lengths])
+        _, fence = episode_length_flags(lengths)
+        return replace(self.reference, length_fence_steps=fence)
 
     def record(self, result: EpisodeResult, values: dict[str, float]) -> None:
         """Count a verdict and its jerk spike rate in the running summary."""

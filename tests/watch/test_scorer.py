@@ -72,3 +72,27 @@ def test_a_different_action_width_is_an_error_naming_both():
     scorer.score(_batch(smooth_episode(0), 0))
     with pytest.raises(SchemaError, match="action has 6 dims in the first batch and 4"):
         scorer.score(_batch(smooth_episode(1, n_dims=4), 1))
+
+
+def _kinds(scored):
+    return {f.kind for f in scored.result.flags}
+
+
+def test_the_length_fence_counts_the_new_episode_like_the_full_audit():
+    # Piper's first six lengths: against the first five alone (fence 295 steps) the 6th would
+    # be "much shorter than the others"; the full audit of these six (fence 240.6) says not
+    from calibra_engine.audit import audit_batch
+    from calibra_engine.batch import concat_batches
+
+    lengths = (274, 314, 304, 310, 305, 257)
+    episodes = [_batch(smooth_episode(k, n_steps=n), k) for k, n in enumerate(lengths)]
+    scorer = IncrementalScorer()
+    watched = [scorer.score(e)[0] for e in episodes]
+    full = audit_batch(concat_batches(episodes), dataset_metrics=False)
+    assert "short_episode" not in _kinds(watched[5])
+    assert [_kinds(w) for w in watched[4:]] == [
+        {f.kind for f in e.flags} for e in full.episodes[4:]
+    ]
+    # a truncated recording is still short against the fence it is part of
+    truncated = scorer.score(_batch(smooth_episode(6, n_steps=60), 6))[0]
+    assert "short_episode" in _kinds(truncated)
