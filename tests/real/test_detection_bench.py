@@ -35,8 +35,6 @@ KNOWN_MISSES: dict[tuple[str, str, str], str] = {
     # watch measured through IncrementalScorer on every episode from the 5th on
     ("g1_inspire", "identity", "watch"): "watch agrees on 90% (hand-dim jerk vs a reference "
     "of 4-15 episodes that barely moved it; docs/detection.md)",
-    ("piper_pickplace", "identity", "watch"): "watch agrees on 94% (3 of 51: a length fence of "
-    "5 tightly clustered first episodes, two jerk spikes; docs/detection.md)",
     ("piper_pickplace", "subset_30%", "clean"): "2.5 pp (2 of 80: a Tukey length fence and "
     "one jerk spike move with a 16-episode reference)",
     # small_jerk_spikes (3x the episode's largest step) on a dim with few moving steps: the
