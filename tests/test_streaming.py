@@ -220,3 +220,40 @@ def test_cli_max_memory_reports_streaming(capsys):
 def test_cli_address_needs_ray_backend(capsys):
     assert main(["audit", str(DEMO), "--address", "auto"]) == 2
     assert "--address needs --backend ray" in capsys.readouterr().err
+
+
+def test_length_fence_is_measured_on_every_episode_even_with_a_sampled_reference():
+    # 36 episodes of 100 steps, three of 140 (all in the 10-episode reference sample) and one
+    # of 85 (not in it): over every length the fence is 100 and the 85-step one is short;
+    # the sample's own quartiles would put the fence at 55
+    n_episodes = 40
+    picks = reference_positions(np.full(n_episodes, 100), max_episodes=10, max_steps=10**6)
+    lengths = np.full(n_episodes, 100)
+    lengths[picks[[1, 4, 7]]] = 140
+    short = int(np.setdiff1d(np.arange(n_episodes), picks)[-1])
+    lengths[short] = 85
+    offsets = offsets_from_lengths(lengths)
+    rng = np.random.default_rng(3)
+    action = np.cumsum(rng.normal(0, 0.01, (int(offsets[-1]), 4)), axis=0).astype(np.float32)
+    step = np.arange(int(offsets[-1])) - np.repeat(offsets[:-1], lengths)
+    batch = EpisodeBatch(
+        action=action,
+        state=None,
+        timestamp_s=step / 30.0,
+        offsets=offsets,
+        episode_index=np.arange(n_episodes),
+        fps_hz=30.0,
+    )
+    whole = audit_batch(batch, claims=CLAIMS)
+    streamed = audit_streaming(
+        BatchSource(batch),
+        claims=CLAIMS,
+        max_chunk_steps=1000,
+        max_reference_episodes=10,
+        max_reference_steps=10**6,
+    )
+    assert streamed.dataset["streaming"]["n_reference_episodes"] == 10
+    assert whole.per_episode["short_episode"][short] == 1.0
+    np.testing.assert_array_equal(
+        streamed.per_episode["short_episode"], whole.per_episode["short_episode"]
+    )

@@ -13,7 +13,8 @@ Two passes over the data, never holding all steps:
    in :func:`calibra_engine.audit.audit_batch`.
 
 Where it can differ from the in-memory audit: the reference (scales, fences, histogram
-range) comes from the sample, so when the sample does not hold every episode, values
+range) comes from the sample — except the length fence, measured on every episode's length
+from the source's index — so when the sample does not hold every episode, values
 that compare an episode with the dataset can move slightly; exact duplicates are matched
 by 64-bit hash without an element-wise check; PCA-reduced fingerprints (huge datasets)
 make near-duplicate distances those of the projection. With every episode in the sample,
@@ -157,6 +158,19 @@ def _budget(max_memory_bytes: int, n_episodes: int, n_dims: int, n_state_dims: i
     return _Budget(max(_MIN_CHUNK_STEPS, int(left / step_bytes)), components)
 
 
+def _with_length_fence(context: ChunkContext, lengths: NDArray[np.int64]) -> ChunkContext:
+    """``context`` with its reference's length fence measured on every episode's length.
+
+    The lengths come from the source's index without reading a step, so the fence the
+    short-episode and truncation flags use is the in-memory audit's even when the
+    reference sample holds only some of the episodes.
+    """
+    from calibra_engine.metrics.task import episode_length_flags
+
+    _, fence = episode_length_flags(lengths)
+    return replace(context, reference=replace(context.reference, length_fence_steps=fence))
+
+
 def chunk_bounds(lengths: NDArray[np.int64], *, max_steps: int) -> NDArray[np.int64]:
     """Episode positions where chunks start, plus the end: shape (n_chunks + 1,).
 
@@ -285,6 +299,7 @@ def audit_streaming(
     context = measure_context(
         sample, claims, n_fingerprint_components=budget.n_fingerprint_components
     )
+    context = _with_length_fence(context, lengths)
     bounds = chunk_bounds(lengths, max_steps=chunk_steps)
     pairs = list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
     summaries = (map_chunks or map_chunks_locally)(source, pairs, context)
