@@ -266,7 +266,7 @@ def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], se
                 plan[position], action, time_s, scale=scale, rng=seed + position, twin=twin
             )
             early = plan[position] == "frozen_block" and (
-                result.steps[0] <= _first_motion_step(action)
+                result.steps[0] < _first_motion_step(action)
             )
             blocks[position] = result.steps if early else (-1, -1)
             action, time_s = result.action, result.timestamp_s
