@@ -43,11 +43,6 @@ KNOWN_MISSES: dict[tuple[str, str, str], str] = {
     ("so101_bimanual_cloth", "identity", "recall"): "small_jerk_spikes recall 0/2",
     ("so101_bimanual_cloth", "quantize_0.1", "recall"): "small_jerk_spikes recall 0/2",
     ("so101_bimanual_cloth", "static_arm", "recall"): "small_jerk_spikes recall 0/2",
-    # a copy replacing one of 4 near-equal lengths (373/374/372/373) leaves an IQR of 0.25
-    # step: the untouched 372-step episode falls below the fence (short + truncated)
-    ("so101_record_test", "identity", "untouched"): "2.2% (2 of 93 verdicts: a length fence on a "
-    "sub-step IQR; docs/detection.md)",
-    ("so101_record_test", "shuffle", "untouched"): "1.1% (1 of 93: the same sub-step fence)",
 }
 
 
@@ -108,15 +103,15 @@ def test_faults_in_a_four_episode_dataset(transform):
     duplicate group keeps the copy (a tie between identical members) and a frozen block
     starts before the episode first moves (a longer idle start): both count as detected
     only by the bench's group and idle rules (``bench.detected``); before them recall was
-    0.33 (exact) and 0.67 (near, frozen).
+    0.33 (exact) and 0.67 (near, frozen). The untouched change was 2.2% (identity) and 1.1%
+    (shuffle) before the length fence's one-step IQR floor (a copy over one of the lengths
+    373/374/372/373 left an IQR of 0.25 step and the untouched 372-step episode "short").
     """
     dataset = "so101_record_test"
     batch, units, base = _loaded(dataset)
     row = bench.run_cell(batch, base, transform, units, per_kind=3, watch=False)
     missed = {k: r for k, r in row["recall"].items() if r < bench.TARGETS["recall"]}
     assert not missed, (missed, row["misses"])
-    if row["untouched_change_pct"] > bench.TARGETS["untouched_change_pct"]:
-        _maybe_xfail(dataset, transform, "untouched")
     assert row["untouched_change_pct"] <= bench.TARGETS["untouched_change_pct"], row
 
 
