@@ -109,13 +109,20 @@ def _audit(args: argparse.Namespace) -> DiagnosticReport:
 
 
 def _warn_ratio_rule() -> None:
-    """A warning on stderr while the claims outnumber their profiled reference datasets."""
-    from calibra_engine.claims import load_claims
-    from calibra_engine.predict.certify import ratio_rule_problem
+    """A warning on stderr while the claims outnumber their profiled reference datasets.
 
-    problem = ratio_rule_problem(load_claims())
-    if problem:
-        sys.stderr.write(f"calibra: warning: {problem}\n")
+    The rule of :func:`calibra_engine.predict.certify.ratio_rule_problem`, checked here
+    without importing ``calibra_engine.predict`` (its package imports the whole predictor:
+    ~0.1-0.3 s of every audit).
+    """
+    from calibra_engine.claims import load_claims, load_profiles
+    from calibra_engine.claims.evidence import check_ratio_rule
+    from calibra_engine.errors import ClaimError
+
+    try:
+        check_ratio_rule(load_claims(), load_profiles())
+    except ClaimError as err:
+        sys.stderr.write(f"calibra: warning: {err}\n")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -126,14 +133,15 @@ def run(args: argparse.Namespace) -> int:
         raise OptionError(f"--n-resamples must be at least 10; got {args.n_resamples}")
     _warn_ratio_rule()
     report = _audit(args)
+    text = report.to_json() + "\n" if args.out or args.json else ""
     if args.out:
-        write_text_atomic(args.out, report.to_json() + "\n")
+        write_text_atomic(args.out, text)
     if args.markdown:
         write_text_atomic(args.markdown, report.to_markdown(n_worst=args.worst))
     if args.episodes_csv:
         write_text_atomic(args.episodes_csv, report.episodes_csv())
     if args.json:
-        sys.stdout.write(report.to_json() + "\n")
+        sys.stdout.write(text)
     else:
         from calibra_engine.cli.render import print_audit
 

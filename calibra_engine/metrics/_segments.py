@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Iterator
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -17,6 +17,7 @@ __all__ = [
     "dtype_limit",
     "memo",
     "rows_all",
+    "rows_within",
     "segment_count",
     "segment_extent",
     "segment_max",
@@ -26,6 +27,7 @@ __all__ = [
     "step_diff",
     "step_episode",
     "step_speed",
+    "transposed",
 ]
 
 T = TypeVar("T")
@@ -94,19 +96,89 @@ def step_speed(
     return memo(values, key, lambda: _step_speed(values, offsets, step))
 
 
+NARROW_DIMS = 16  # up to this width, row sums of per-step values go column by column
+
+
 def _step_speed(
     values: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     if not np.isfinite(values).all():
         values = values.astype(np.float64)
         values[~np.isfinite(values)] = np.nan
-    with np.errstate(invalid="ignore", divide="ignore"):
-        diff = step_diff(values, offsets)
-        diff /= step
-        diff *= diff
-        speed = np.sqrt(np.sum(diff, axis=1))
+    n_steps, n_dims = values.shape
+    if n_dims > NARROW_DIMS:  # wide rows: numpy's own row sums are fast enough
+        with np.errstate(invalid="ignore", divide="ignore"):
+            diff = step_diff(values, offsets)
+            diff /= step
+            diff *= diff
+            speed = np.sqrt(np.sum(diff, axis=1))
+        speed.flags.writeable = False
+        return speed
+    by_dim = transposed(values)  # (d, n): each dim's difference is one run
+    starts = offsets[:-1]
+
+    def squares() -> Iterator[NDArray[np.float64]]:
+        for j in range(n_dims):
+            scaled = np.empty(n_steps)
+            np.subtract(by_dim[j, 1:], by_dim[j, :-1], out=scaled[1:], dtype=np.float64)
+            scaled[starts] = np.nan
+            with np.errstate(invalid="ignore", divide="ignore"):
+                scaled /= step[j]
+                scaled *= scaled
+            yield scaled
+
+    if n_dims == 0 or n_steps == 0:
+        speed = np.zeros(n_steps)
+        speed[starts[starts < n_steps]] = np.nan
+    else:
+        speed = np.sqrt(_pairwise_sum(squares(), n_dims))
     speed.flags.writeable = False
     return speed
+
+
+def _pairwise_sum(terms: Iterator[NDArray[np.float64]], n_terms: int) -> NDArray[np.float64]:
+    """Elementwise sum of ``n_terms`` arrays in numpy's pairwise order (``np.sum(axis=1)``).
+
+    numpy sums a row of n values as: n < 8 one by one; n <= 128 into 8 interleaved partial
+    sums combined as ((0+1)+(2+3))+((4+5)+(6+7)), then the remainder; above, the two
+    halves (split at a multiple of 8) recursively. Summing whole columns in the same order
+    gives the same bits, without the slow d-wide row reduction (tests check it).
+    """
+    if n_terms < 8:
+        total = next(terms)
+        for _ in range(n_terms - 1):
+            total += next(terms)
+        return total
+    if n_terms <= 128:
+        partial = [next(terms) for _ in range(8)]
+        done = 8
+        while done + 8 <= n_terms:
+            for k in range(8):
+                partial[k] += next(terms)
+            done += 8
+        total = (partial[0] + partial[1]) + (partial[2] + partial[3])
+        total += (partial[4] + partial[5]) + (partial[6] + partial[7])
+        for _ in range(done, n_terms):
+            total += next(terms)
+        return total
+    half = n_terms // 2
+    half -= half % 8
+    first = _pairwise_sum(terms, half)
+    return first + _pairwise_sum(terms, n_terms - half)
+
+
+def transposed(values: NDArray) -> NDArray:
+    """A C-contiguous (d, n) copy of a (n, d) array, copied in cache-sized row blocks.
+
+    numpy's own transposing copy of a tall array walks memory with a d-element stride
+    (~3x slower at d = 100 or 7); blocks of ~64k values stay in cache. Same dtype.
+    """
+    values = np.asarray(values)
+    out = np.empty(values.shape[::-1], dtype=values.dtype)
+    rows = max(64, 65_536 // max(values.shape[1], 1))
+    for start in range(0, values.shape[0], rows):
+        out[:, start : start + rows] = values[start : start + rows].T
+    return out
 
 
 def column_reduce(ufunc: np.ufunc, values: NDArray) -> NDArray:
@@ -146,9 +218,43 @@ def dtype_limit(limit: NDArray[np.float64], dtype: np.dtype) -> NDArray:
     return rounded
 
 
+def rows_within(
+    values: NDArray, limit: NDArray[np.float64], *, steps: bool = False
+) -> NDArray[np.bool_]:
+    """Rows where every ``|values[t, j]| <= limit[j]`` (``steps``: ``|values[t] - values[t-1]|``).
+
+    Exactly ``(np.abs(values) <= limit).all(axis=1)`` (``steps``: of ``np.diff(values,
+    axis=0)`` in the column's dtype, row 0 False), NaN never within, but dimension by
+    dimension on the rows still in the running: the first finite limit usually leaves few
+    (a zeroed or frozen step is rare), so the rest costs little.
+    """
+    n_steps = values.shape[0]
+    out = np.zeros(n_steps, dtype=bool)
+    if n_steps <= int(steps):
+        return out
+    near = dtype_limit(limit, values.dtype)
+    rows = None
+    with np.errstate(invalid="ignore", over="ignore"):
+        for j in np.argsort(np.isinf(near), kind="stable"):  # finite limits filter first
+            column = values[:, j]
+            if rows is None:
+                x = column[1:] - column[:-1] if steps else column
+                rows = np.flatnonzero(np.abs(x) <= near[j]) + int(steps)
+            else:
+                x = column[rows] - column[rows - 1] if steps else column[rows]
+                rows = rows[np.abs(x) <= near[j]]
+            if rows.size == 0:
+                return out
+    if rows is None:  # no dimensions: every row is within
+        out[int(steps) :] = True
+        return out
+    out[rows] = True
+    return out
+
+
 def rows_all(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """``mask.all(axis=1)`` for (n_steps, d), column by column when d is small (faster)."""
-    if mask.ndim != 2 or not 0 < mask.shape[1] <= 16:
+    if mask.ndim != 2 or not 0 < mask.shape[1] <= NARROW_DIMS:
         return mask.all(axis=1)
     out = mask[:, 0].copy()
     for j in range(1, mask.shape[1]):
@@ -173,8 +279,11 @@ def _extent(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     starts = offsets[:-1]
     if np.isfinite(values).all():  # max/min in the column's own dtype: exact either way
-        high = np.maximum.reduceat(values, starts, axis=0).astype(np.float64)
-        low = np.minimum.reduceat(values, starts, axis=0).astype(np.float64)
+        if values.ndim == 2 and values.shape[1] >= WIDE_DIMS:
+            high, low = _wide_extent(values, offsets)
+        else:
+            high = np.maximum.reduceat(values, starts, axis=0).astype(np.float64)
+            low = np.minimum.reduceat(values, starts, axis=0).astype(np.float64)
         count = np.broadcast_to(np.diff(offsets)[:, None], high.shape).copy()
     else:
         clean = values.astype(np.float64)
@@ -185,6 +294,32 @@ def _extent(
     for array in (high, low, count):
         array.flags.writeable = False
     return high, low, count
+
+
+WIDE_DIMS = 32  # from this width, per-episode max/min run on (episodes, steps, d) blocks
+
+
+def _wide_extent(
+    values: NDArray, offsets: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-episode max and min of a wide finite column, one length bucket at a time.
+
+    ``reduceat`` down the rows of a wide column is ~15x slower than a reduction over the
+    step axis of a (n_group, width, d) block; shorter episodes are padded with their own
+    last step, which changes neither max nor min.
+    """
+    from calibra_engine.metrics._order_stats import _length_buckets
+
+    n_episodes, n_dims = offsets.size - 1, values.shape[1]
+    high = np.full((n_episodes, n_dims), np.nan)
+    low = np.full((n_episodes, n_dims), np.nan)
+    for group in _length_buckets(np.diff(offsets)):
+        width = int((offsets[1:] - offsets[:-1])[group].max())
+        rows = offsets[:-1][group][:, None] + np.arange(width)[None, :]
+        block = np.take(values, np.minimum(rows, offsets[1:][group][:, None] - 1), axis=0)
+        high[group] = block.max(axis=1)
+        low[group] = block.min(axis=1)
+    return high, low
 
 
 def segment_sum(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import OptionError
 from calibra_engine.metrics.fingerprint import column_range, column_values, fingerprint_neighbors
+from calibra_engine.metrics.histograms import _percentile_range, histogram_counts
 from calibra_engine.metrics.principal import top_components
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 from calibra_engine.stats import BootstrapCI, bootstrap_statistic_ci
@@ -33,10 +34,6 @@ __all__ = [
     "pca_explained_variance",
     "state_entropy_bits",
 ]
-
-_PERCENTILES = (0.5, 99.5)
-_BLOCK_ENTRIES = 1 << 21  # steps × dimensions binned per pass (~16 MB per float64 temporary)
-_FEW_STEPS = 4096  # below this, per-dimension call overhead beats the per-step work
 
 
 @dataclass(frozen=True)
@@ -79,78 +76,6 @@ class EntropyCI:
 
     per_dim_bits: BootstrapCI
     mean_bits: BootstrapCI
-
-
-def _percentile_range(values: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    finite = np.isfinite(values)
-    if finite.all() and values.shape[0]:
-        rows = np.ascontiguousarray(values.T)  # (d, n): each dim's partition is one memory run
-        low, high = np.percentile(rows, _PERCENTILES, axis=1)
-        return low.astype(np.float64), high.astype(np.float64)
-    low, high = np.zeros(values.shape[1]), np.zeros(values.shape[1])
-    for dim in range(values.shape[1]):  # loop over dimensions only
-        kept = values[finite[:, dim], dim]
-        if kept.size:
-            low[dim], high[dim] = np.percentile(kept, _PERCENTILES)
-    return low, high
-
-
-def histogram_counts(
-    values: NDArray,
-    offsets: NDArray[np.int64],
-    low: NDArray[np.float64],
-    high: NDArray[np.float64],
-    *,
-    n_bins: int = 32,
-) -> NDArray[np.int32]:
-    """Per-episode counts on ``n_bins`` equal bins over ``[low, high]`` per dimension.
-
-    Outliers land in the edge bins, a dimension with an empty range (constant) in bin 0;
-    non-finite values are not counted. :func:`marginal_histograms` takes the range from the
-    data; the streaming audit passes the range of its reference sample.
-
-    Parameters
-    ----------
-    values : ndarray of shape (n_steps, d)
-    offsets : ndarray of shape (n_episodes + 1,)
-    low, high : ndarray of shape (d,)
-    n_bins : int, default=32
-
-    Returns
-    -------
-    ndarray of shape (n_episodes, d, n_bins), int32
-    """
-    n_episodes, n_dims = offsets.size - 1, values.shape[1]
-    episode = np.repeat(np.arange(n_episodes, dtype=np.int64), np.diff(offsets))
-    counts = np.empty((n_episodes, n_dims, n_bins), dtype=np.int32)
-    # many steps: one dimension per pass is fastest; few steps: a block of dimensions per pass
-    n_steps = max(values.shape[0], 1)
-    block = 1 if n_steps >= _FEW_STEPS else max(1, _BLOCK_ENTRIES // n_steps)
-    for first in range(0, n_dims, block):  # loop over blocks of dimensions; steps vectorized
-        dims = slice(first, min(first + block, n_dims))
-        x = values[:, dims].astype(np.float64)
-        width = high[dims] - low[dims]
-        finite = np.isfinite(x)
-        all_finite = bool(finite.all())
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            x -= low[dims]  # in place, same operations as (x - low) / width * n_bins
-            x /= width
-            x *= n_bins
-        if not (width > 0).all():
-            x[:, ~(width > 0)] = 0.0
-        if not all_finite:
-            x[~finite] = 0.0
-        bins = np.clip(x, 0, n_bins - 1, out=x).astype(np.int64)
-        n_block = x.shape[1]
-        if n_block == 1:
-            bins = bins[:, 0] + episode * n_bins
-            finite = finite[:, 0]
-        else:
-            bins += (episode[:, None] * n_block + np.arange(n_block)) * n_bins
-        kept = bins if all_finite else bins[finite]
-        flat = np.bincount(kept.reshape(-1), minlength=n_episodes * n_block * n_bins)
-        counts[:, dims, :] = flat.reshape(n_episodes, n_block, n_bins)
-    return counts
 
 
 def marginal_histograms(
@@ -204,8 +129,10 @@ def entropy_bits_from_counts(counts: NDArray) -> NDArray[np.float64]:
     total = counts.sum(axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         p = counts / total
-        terms = np.where(p > 0, p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
-    bits = -terms.sum(axis=-1)
+        log_p = np.zeros_like(p)
+        np.log2(p, out=log_p, where=p > 0)  # 0 where p is 0 (or NaN: masked below)
+        p *= log_p  # p log2 p, and 0 where p is 0
+    bits = -p.sum(axis=-1)
     return np.where(total[..., 0] > 0, np.maximum(bits, 0.0), np.nan)
 
 

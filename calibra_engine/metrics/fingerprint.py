@@ -2,23 +2,24 @@
 
 A *trajectory fingerprint* resamples every episode at the same number of evenly spaced
 positions, so episodes of any length become points in one feature space (near-duplicate
-search, novelty, coreset features); :func:`fingerprint_neighbors` finds close points with
-a k-d tree, never an N×N matrix. A *content hash* identifies bit-identical episodes.
+search, novelty, coreset features); :func:`fingerprint_neighbors` finds close points
+(exactly in numpy up to 8,192 rows, with a k-d tree above), never an N×N matrix. A *content hash* identifies bit-identical episodes.
 Everything runs on all episodes at once from the flat columns and ``offsets``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.blas_threads import one_blas_thread
 from calibra_engine.errors import OptionError, SchemaError
+from calibra_engine.metrics.exact_neighbors import EXACT_MAX_ROWS, exact_neighbors
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.metrics.tail_quantiles import selected_median
+from calibra_engine.metrics.tree_search import _nearest, _query, _space
 
 __all__ = [
     "FingerprintNeighbors",
@@ -31,6 +32,7 @@ __all__ = [
 ]
 
 _GOLDEN = 0x9E3779B97F4A7C15  # SplitMix64 increment
+_LONG_COLUMN = 16_384  # from here the median brackets the middle of each column
 
 
 def column_values(batch: EpisodeBatch, column: str) -> NDArray[np.float32]:
@@ -82,6 +84,8 @@ def dataset_median(values: NDArray) -> NDArray[np.float64]:
     if finite.all():
         if not values.shape[0]:
             return np.zeros(values.shape[1])
+        if values.shape[0] >= _LONG_COLUMN:  # bracket the middle: no full partitions
+            return selected_median(values)
         return np.median(values, axis=0).astype(np.float64)
     out = np.zeros(values.shape[1])
     for dim in range(values.shape[1]):  # loop over dimensions only (d is small)
@@ -198,34 +202,71 @@ def content_hash(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.u
     return _mix64(per_episode ^ batch.lengths.astype(np.uint64))
 
 
-def exact_twins(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.int64]:
+def exact_twins(
+    batch: EpisodeBatch,
+    *,
+    column: str = "action",
+    fingerprints: NDArray[np.float64] | None = None,
+) -> NDArray[np.int64]:
     """Earliest bit-identical episode before each episode, or -1.
 
     Episodes with equal :func:`content_hash` and length are grouped, and every later
     member is compared element by element with the group's first episode (one gather,
     no per-episode loop); a 64-bit hash collision therefore never reports a duplicate.
+    Given the episodes' :func:`trajectory_fingerprint` rows (equal for bit-identical
+    episodes) and fewer fingerprint values than steps × dimensions, a hash of those rows
+    groups them first (~6x cheaper at 200 steps: 32 samples instead of every step); the
+    episodes of a group that then holds episodes that differ (equal samples, different
+    steps between them) are grouped again by the content hash.
 
     Parameters
     ----------
     batch : EpisodeBatch
     column : str, default="action"
+    fingerprints : ndarray of shape (n_episodes, n_features) or None, default=None
+        :func:`trajectory_fingerprint` of ``column`` (any origin and scale).
 
     Returns
     -------
     ndarray of shape (n_episodes,), int64
         Episode position of the earliest identical episode; -1 for the first of a group.
     """
-    hashes = content_hash(batch, column=column)
+    n_values = batch.n_steps * column_values(batch, column).shape[1]
+    if fingerprints is None or fingerprints.size >= n_values:  # short episodes: hash steps
+        return _twins_of_key(batch, content_hash(batch, column=column), column)[0]
+    twin, unresolved = _twins_of_key(batch, _row_hash(fingerprints), column)
+    if unresolved.size:  # twins share a fingerprint: these groups are settled alone
+        some = batch.select(unresolved)
+        within = _twins_of_key(some, content_hash(some, column=column), column)[0]
+        twin[unresolved] = np.where(within >= 0, unresolved[within], -1)
+    return twin
+
+
+def _row_hash(rows: NDArray[np.float64]) -> NDArray[np.uint64]:
+    """64-bit hash of each row's float64 bits (``-0.0`` as ``0.0``), shape (n_rows,)."""
+    bits = (np.ascontiguousarray(rows, dtype=np.float64) + 0.0).view(np.uint64)
+    slot = np.arange(bits.shape[1], dtype=np.uint64) + np.uint64(_GOLDEN)
+    return _mix64(_mix64(bits ^ _mix64(slot)[None, :]).sum(axis=1, dtype=np.uint64))
+
+
+def _twins_of_key(
+    batch: EpisodeBatch, keys: NDArray[np.uint64], column: str
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Twins among episodes of equal key and length; members of groups where one failed.
+
+    The second array (ascending positions) lists every member of each group in which some
+    episode differs from the group's first: with a content hash, a 64-bit collision.
+    """
     positions = np.arange(batch.n_episodes)
-    order = np.lexsort((positions, batch.lengths, hashes))
+    order = np.lexsort((positions, batch.lengths, keys))
     key_changes = np.ones(order.size, dtype=bool)
-    key_changes[1:] = (np.diff(hashes[order]) != 0) | (np.diff(batch.lengths[order]) != 0)
+    key_changes[1:] = (np.diff(keys[order]) != 0) | (np.diff(batch.lengths[order]) != 0)
     first = order[np.flatnonzero(key_changes)[np.cumsum(key_changes) - 1]]
     twin = np.full(batch.n_episodes, -1, dtype=np.int64)
     twin[order] = np.where(first != order, first, -1)
     candidates = np.flatnonzero(twin >= 0)
     if candidates.size == 0:
-        return twin
+        return twin, candidates
     bits = (column_values(batch, column) + np.float32(0)).view(np.uint32)  # -0.0 == 0.0
     lengths = batch.lengths[candidates]
     within = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
@@ -234,81 +275,11 @@ def exact_twins(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.in
     mismatch = (bits[rows] != bits[twin_rows]).any(axis=1)
     starts = np.cumsum(lengths) - lengths
     confirmed = np.add.reduceat(mismatch.astype(np.int64), starts) == 0
+    failed_first = np.unique(twin[candidates[~confirmed]])
     twin[candidates[~confirmed]] = -1  # a 64-bit hash collision: not a duplicate
-    return twin
-
-
-def _principal_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
-    """Top right-singular vectors of ``sample`` (m, D) as columns (D, n_components)."""
-    with one_blas_thread():  # a small eigh: OpenBLAS threads only spin (0.9 s at 1M x 7-D)
-        return _top_directions(sample, n_components)
-
-
-def _top_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
-    if sample.shape[0] >= sample.shape[1]:
-        _, vectors = np.linalg.eigh(sample.T @ sample)  # ascending eigenvalues
-        return vectors[:, ::-1][:, :n_components]
-    values, vectors = np.linalg.eigh(sample @ sample.T)  # fewer rows: the Gram matrix
-    values, vectors = values[::-1][:n_components], vectors[:, ::-1][:, :n_components]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(values > 1e-12 * max(values[0], 1e-300), 1.0 / np.sqrt(values), 0.0)
-    return (sample.T @ vectors) * scale
-
-
-class _Space(NamedTuple):
-    rows: NDArray[np.int64]  # positions of the finite fingerprint rows
-    clean: NDArray[np.float64]  # those rows
-    reduced: NDArray[np.float64]  # their PCA projection
-    tree: Any  # scipy.spatial.cKDTree over ``reduced``
-
-
-def _space(points: NDArray[np.float64], n_components: int) -> _Space:
-    from scipy.spatial import cKDTree
-
-    finite = np.isfinite(points).all(axis=1)
-    rows = np.flatnonzero(finite)
-    clean = points if finite.all() else points[rows]  # no copy in the common case
-    mean = clean.mean(axis=0) if rows.size else np.zeros(clean.shape[1])
-    if clean.shape[1] > n_components and rows.size:
-        sample = clean[:: max(1, rows.size // 512)] - mean  # <= ~1024 rows estimate the axes
-        directions = _principal_directions(sample, n_components)
-        reduced = clean @ directions - mean @ directions
-    else:
-        reduced = clean - mean
-    return _Space(rows, clean, reduced, cKDTree(reduced) if rows.size >= 2 else None)
-
-
-def _query(
-    space: _Space, n_rows: int, *, n_neighbors: int, eps: float = 0.0, radius: float = np.inf
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Tree candidates in the reduced space, re-ranked by exact full-space distance."""
-    distance = np.full((n_rows, n_neighbors), np.nan)
-    position = np.full((n_rows, n_neighbors), -1, dtype=np.int64)
-    n_clean = space.rows.size
-    if space.tree is None or n_neighbors == 0:
-        return distance, position
-    n_query = min(n_neighbors + 1, n_clean)
-    _, found = space.tree.query(
-        space.reduced, k=n_query, eps=eps, distance_upper_bound=radius * (1 + 1e-9), workers=-1
-    )
-    found = found.reshape(n_clean, n_query)
-    missing = (found >= n_clean) | (found == np.arange(n_clean)[:, None])
-    found[missing] = 0
-    exact = np.full(found.shape, np.inf)
-    query_row, slot = np.nonzero(~missing)
-    chunk = max(1, (8 << 20) // space.clean.shape[1])  # ~64 MB of float64 per chunk
-    for start in range(0, query_row.size, chunk):  # loop over pair chunks, not episodes
-        part = slice(start, start + chunk)
-        gap = space.clean[found[query_row[part], slot[part]]] - space.clean[query_row[part]]
-        exact[query_row[part], slot[part]] = np.sqrt(np.einsum("ij,ij->i", gap, gap))
-    exact[exact > radius] = np.inf
-    order = np.argsort(exact, axis=1, kind="stable")[:, : min(n_neighbors, n_query)]
-    best = np.take_along_axis(exact, order, axis=1)
-    found_rows = space.rows[np.take_along_axis(found, order, axis=1)]
-    keep = order.shape[1]
-    distance[space.rows, :keep] = np.where(np.isfinite(best), best, np.nan)
-    position[space.rows, :keep] = np.where(np.isfinite(best), found_rows, -1)
-    return distance, position
+    group_first = np.empty(batch.n_episodes, dtype=np.int64)
+    group_first[order] = first
+    return twin, np.flatnonzero(np.isin(group_first, failed_first))
 
 
 @dataclass(frozen=True)
@@ -346,18 +317,24 @@ def fingerprint_neighbors(
 ) -> FingerprintNeighbors:
     """Nearest other row, and all rows within ``radius``, without an N×N distance matrix.
 
-    Rows are projected onto their top ``n_components`` principal directions (estimated on
-    at most ~1024 rows) and indexed by a ``scipy.spatial.cKDTree`` there; k-d trees slow
-    down sharply past ~8 dimensions. Candidates from the tree are re-ranked by their
-    exact distance in the full space.
+    Up to :data:`~calibra_engine.metrics.exact_neighbors.EXACT_MAX_ROWS` finite rows
+    (8,192) the search is **exact** and runs in numpy alone
+    (:func:`~calibra_engine.metrics.exact_neighbors.exact_neighbors`: lower bounds from a
+    32-D orthonormal projection, full distances only for the pairs they do not rule out),
+    unless those bounds leave over 512 candidates per row (thousands of near-identical
+    rows). Above, or then, rows are projected onto their top ``n_components`` principal directions
+    (estimated on at most ~1024 rows) and indexed by a ``scipy.spatial.cKDTree`` there;
+    k-d trees slow down sharply past ~8 dimensions. Candidates from the tree are re-ranked
+    by their exact distance in the full space.
 
-    - *Nearest* (approximate): ``n_candidates`` ``(1 + eps)``-approximate neighbours in
-      the projection; the best in the full space wins. The distance is a true distance to
-      a real row, never below the true nearest distance, and can exceed it when the true
-      neighbour is not proposed (high-dimensional fingerprints of unrelated episodes).
-    - *Within radius* (exact up to the cap): a projection never lengthens a distance, so a
-      radius-bounded query in the projection returns every row that can lie within
-      ``radius``; bounded queries stay fast because the radius prunes the tree.
+    - *Nearest*: exact up to 8,192 rows (lowest row on a tie). Above, ``n_candidates``
+      ``(1 + eps)``-approximate neighbours in the projection, the best in the full space
+      winning: a true distance to a real row, never below the true nearest distance, and
+      above it when the true neighbour is not proposed (high-dimensional fingerprints of
+      unrelated episodes).
+    - *Within radius* (exact up to the cap; nearest first): a projection never lengthens a
+      distance, so a radius-bounded query in the projection returns every row that can lie
+      within ``radius``. Above 8,192 rows, the cap keeps the rows nearest in the projection.
 
     Parameters
     ----------
@@ -368,27 +345,61 @@ def fingerprint_neighbors(
     max_neighbors : int, default=8
         Cap on the rows returned within ``radius``.
     n_candidates : int, default=8
+        Tree search only (above 8,192 rows), as ``n_components`` and ``eps``.
     n_components : int, default=8
     eps : float, default=1.0
-        Approximation factor of the nearest search (scipy ``query(eps=...)``).
+        Approximation factor of the tree's nearest search (scipy ``query(eps=...)``).
 
     Returns
     -------
     FingerprintNeighbors
     """
     points = np.asarray(fingerprints, dtype=np.float64)
+    finite = np.isfinite(points).all(axis=1)
+    if np.count_nonzero(finite) <= EXACT_MAX_ROWS:
+        found = _exact(points, finite, radius=radius, max_neighbors=max_neighbors)
+        if found is not None:
+            return found
     space = _space(points, n_components)
-    nearest_distance, nearest_position = _query(
-        space, points.shape[0], n_neighbors=n_candidates, eps=eps
+    nearest_distance, nearest_position = _nearest(
+        space, points.shape[0], n_candidates=n_candidates, eps=eps
     )
     n_within = 0 if radius is None else max_neighbors
     within_distance, within_position = _query(
         space, points.shape[0], n_neighbors=n_within, radius=np.inf if radius is None else radius
     )
     if n_within:  # the exact radius search can beat the approximate nearest
-        closer = within_distance[:, 0] < nearest_distance[:, 0]
-        nearest_distance[closer, 0] = within_distance[closer, 0]
-        nearest_position[closer, 0] = within_position[closer, 0]
+        closer = within_distance[:, 0] < nearest_distance
+        nearest_distance[closer] = within_distance[closer, 0]
+        nearest_position[closer] = within_position[closer, 0]
     return FingerprintNeighbors(
-        nearest_distance[:, 0], nearest_position[:, 0], within_distance, within_position
+        nearest_distance, nearest_position, within_distance, within_position
     )
+
+
+def _exact(
+    points: NDArray[np.float64],
+    finite: NDArray[np.bool_],
+    *,
+    radius: float | None,
+    max_neighbors: int,
+) -> FingerprintNeighbors | None:
+    """:func:`fingerprint_neighbors` by :func:`exact_neighbors` over the finite rows, or None."""
+    rows = np.flatnonzero(finite)
+    clean = points if rows.size == points.shape[0] else points[rows]
+    n_within = 0 if radius is None or not radius > 0 else max_neighbors
+    found = exact_neighbors(clean, radius=0.0 if radius is None else radius, n_within=n_within)
+    if found is None:
+        return None
+    nearest, nearest_at, within, within_at = found
+    out = FingerprintNeighbors(
+        np.full(points.shape[0], np.nan),
+        np.full(points.shape[0], -1, dtype=np.int64),
+        np.full((points.shape[0], 0 if radius is None else max_neighbors), np.nan),
+        np.full((points.shape[0], 0 if radius is None else max_neighbors), -1, dtype=np.int64),
+    )
+    out.nearest_distance[rows] = nearest
+    out.nearest_position[rows] = np.where(nearest_at >= 0, rows[nearest_at], -1)
+    out.within_distance[rows, :n_within] = within
+    out.within_position[rows, :n_within] = np.where(within_at >= 0, rows[within_at], -1)
+    return out

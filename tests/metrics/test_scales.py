@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -12,8 +14,10 @@ from calibra_engine.metrics._segments import (
     column_reduce,
     dtype_limit,
     memo,
+    rows_within,
     step_diff,
     step_speed,
+    transposed,
 )
 from calibra_engine.metrics.scales import (
     NOISE_ULPS,
@@ -223,3 +227,62 @@ def test_median_scales_read_the_reference_episodes_above_2000() -> None:
     # the fences and dead-dimension tables read every episode
     assert ref.n_episodes == batch.n_episodes
     assert ref.episode_ranges.shape == (batch.n_episodes, 3)
+
+
+@pytest.mark.parametrize("n_dims", [1, 2, 7, 8, 9, 16, 17, 100, 128, 129, 300])
+def test_step_speed_sums_in_numpys_order(n_dims: int) -> None:
+    rng = np.random.default_rng(n_dims)
+    values = (rng.normal(size=(400, n_dims)) * 10 ** rng.uniform(-3, 3, n_dims)).astype(np.float32)
+    values[rng.random(values.shape) < 0.01] = np.nan
+    offsets = np.array([0, 7, 150, 400])
+    step = rng.uniform(0.1, 2.0, n_dims)
+    step[::5] = np.inf
+    with np.errstate(invalid="ignore"):
+        expected = np.sqrt(np.sum((step_diff(values, offsets) / step) ** 2, axis=1))
+    np.testing.assert_array_equal(step_speed(values, offsets, step), expected)
+
+
+@pytest.mark.parametrize("n_dims", [3, 40])
+def test_segment_extent_is_the_per_episode_max_min_and_count(n_dims: int) -> None:
+    rng = np.random.default_rng(n_dims)
+    lengths = rng.integers(1, 60, 30)
+    offsets = offsets_from_lengths(lengths)
+    values = rng.normal(size=(int(offsets[-1]), n_dims)).astype(np.float32)
+    for finite in (True, False):
+        if not finite:
+            values[rng.random(values.shape) < 0.2] = np.nan
+        high, low, count = _segments._extent(values, offsets)
+        for e in range(lengths.size):
+            rows = values[offsets[e] : offsets[e + 1]].astype(np.float64)
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                np.testing.assert_array_equal(high[e], np.nanmax(rows, axis=0))
+                np.testing.assert_array_equal(low[e], np.nanmin(rows, axis=0))
+            np.testing.assert_array_equal(count[e], np.isfinite(rows).sum(axis=0))
+
+
+@pytest.mark.parametrize("shape", [(0, 3), (1, 1), (70_000, 1), (1000, 7), (5000, 100)])
+def test_transposed_is_a_contiguous_transpose(shape: tuple[int, int]) -> None:
+    values = np.random.default_rng(1).normal(size=shape).astype(np.float32)
+    out = transposed(values[::1])
+    assert out.flags.c_contiguous and out.dtype == values.dtype
+    np.testing.assert_array_equal(out, values.T)
+    np.testing.assert_array_equal(transposed(values[::3]), values[::3].T)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_rows_within_equals_the_row_reduction(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n_dims = int(rng.integers(1, 12))
+    values = rng.normal(size=(300, n_dims)).astype(np.float32 if seed % 2 else np.float64)
+    values[rng.random(300) < 0.3] = 0.0  # whole zero rows
+    values[rng.random(values.shape) < 0.05] = np.nan
+    values[100:140] = values[99]  # repeats
+    limit = np.full(n_dims, 1e-3)
+    limit[::3] = np.inf if seed % 3 else 1e-3
+    with np.errstate(invalid="ignore"):
+        within = (np.abs(values) <= limit).all(axis=1)
+        repeats = np.zeros(300, bool)
+        repeats[1:] = (np.abs(np.diff(values, axis=0)).astype(np.float64) <= limit).all(axis=1)
+    np.testing.assert_array_equal(rows_within(values, limit), within)
+    np.testing.assert_array_equal(rows_within(values, limit, steps=True), repeats)
