@@ -32,17 +32,11 @@ CLEAN_TRANSFORMS = (
 )
 # cells that miss a target today, with the measured value (see docs/detection.md)
 KNOWN_MISSES: dict[tuple[str, str, str], str] = {
-    # watch measured through IncrementalScorer on every episode from the 5th on
-    ("g1_inspire", "identity", "watch"): "watch agrees on 90% (hand-dim jerk vs a reference "
-    "of 4-15 episodes that barely moved it; docs/detection.md)",
-    ("piper_pickplace", "subset_30%", "clean"): "2.5 pp (2 of 80: a Tukey length fence and "
-    "one jerk spike move with a 16-episode reference)",
-    # small_jerk_spikes (3x the episode's largest step) on a dim with few moving steps: the
-    # three impulses are >5% of its moving steps and inflate the own-motion scale (p95)
-    ("g1_inspire", "quantize_0.1", "recall"): "small_jerk_spikes recall 0/2 (quantized dims)",
-    ("so101_bimanual_cloth", "identity", "recall"): "small_jerk_spikes recall 0/2",
-    ("so101_bimanual_cloth", "quantize_0.1", "recall"): "small_jerk_spikes recall 0/2",
-    ("so101_bimanual_cloth", "static_arm", "recall"): "small_jerk_spikes recall 0/2",
+    # measured 3363ce6 (main 8b9e68a + ref 8e60224 + watchdet): in this test's seeded rounds
+    # 1 of 2 injected jerk spikes found at half the frame rate (bench: jerk_spikes and
+    # small_jerk_spikes 0.67 each, 3 per kind)
+    ("so101_bimanual_cloth", "half_fps", "recall"): "jerk_spikes recall 1/2 at half fps "
+    "(docs/detection.md)",
 }
 
 
@@ -72,12 +66,12 @@ def test_clean_verdicts_survive_the_transform(dataset, transform):
     if not bench.applies(transform, units):
         pytest.skip(f"{transform} does not apply to {units} data")
     row = bench.run_cell(batch, base, transform, units, subset_rounds=5, faults=False, watch=False)
-    if (dataset, transform, "clean") in KNOWN_MISSES:
-        _maybe_xfail(dataset, transform, "clean")
+    if row["clean_change_pp"] > bench.TARGETS["clean_change_pp"]:
+        _maybe_xfail(dataset, transform, "clean")  # only while it misses
     assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"], row
 
 
-@pytest.mark.parametrize("transform", ("identity", "quantize_0.1", "static_arm"))
+@pytest.mark.parametrize("transform", ("identity", "quantize_0.1", "static_arm", "half_fps"))
 @pytest.mark.parametrize("dataset", DATASETS[:3])
 def test_injected_faults_are_found_and_leave_the_others_alone(dataset, transform):
     batch, units, _ = _loaded(dataset)
