@@ -9,14 +9,17 @@ frame rate, shuffling episode order, a float64 pipeline (one-ULP float32 roundin
 random 30% subsets — and for each dataset x transform it measures:
 
 - ``clean_change_pp``: percentage of episodes whose verdict differs from the untransformed
-  audit (target <= 2 points). For subsets: episodes of the subset vs their full-dataset verdict.
+  audit (target <= 2 points). For subsets: episodes of the subset vs their full-dataset verdict
+  (the target holds from ``MIN_SUBSET_EPISODES`` = 5 episodes; smaller subsets are printed).
 - ``recall[kind]``: fraction of episodes with an injected fault (``calibra_engine.faultinject``)
-  that carry a flag detecting it (target >= 95%). Faults go into at most 10% of the episodes
+  that carry a flag detecting it (target >= 95%; for duplicates and frozen blocks before the
+  first motion see :func:`detected`). Faults go into at most 10% of the episodes
   per round (at least one), always into episodes that PASS the clean audit of that transform.
 - ``untouched_change_pct``: percentage of the *other* episodes whose verdict changed when the
   faults were injected (target <= 1%).
-- ``watch_agree_pct``: episode k scored against the reference measured on episodes < k (what
-  ``calibra watch`` does), from the 5th episode on, vs the full audit (target >= 95%).
+- ``watch_agree_pct``: every episode from the 5th on, fed one at a time and in order through
+  ``calibra watch``'s scorer (its reference refreshes included), vs the full audit (target
+  >= 95%).
 
 Nothing here is tuned: transforms and targets come from issue #11; rounds are seeded.
 """
@@ -38,7 +41,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calibra_engine.audit import audit_batch, measure_reference  # noqa: E402
+from calibra_engine.audit import audit_batch  # noqa: E402
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths  # noqa: E402
 from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject  # noqa: E402
 
@@ -62,6 +65,12 @@ DATASETS = {
 NO_FAULTS = {"robosuite"}
 
 TARGETS = {"clean_change_pp": 2.0, "recall": 0.95, "untouched_change_pct": 1.0, "watch": 95.0}
+# The smallest subset whose verdicts the subset target is held to. A length fence (Q1 -
+# 1.5 IQR, linear-interpolated quartiles) is relative to the *other* episodes only when Q1,
+# at rank 0.25 (n - 1), is not set by the shortest episode alone: n >= 5. It is also where
+# the issue starts holding watch to the full audit (a reference of 4 episodes for the 5th).
+# A 30% subset of fewer than 17 episodes is smaller; its number is still measured and printed.
+MIN_SUBSET_EPISODES = 5
 DUPLICATE_KINDS = ("near_duplicate", "exact_duplicate")
 
 
@@ -187,6 +196,49 @@ def _verdicts(batch: EpisodeBatch) -> tuple[np.ndarray, list[set[str]]]:
     return report.verdicts, [{f.kind for f in e.flags} for e in report.episodes]
 
 
+def _first_motion_step(action: np.ndarray) -> int:
+    """First step whose command differs from the one before beyond float32 rounding."""
+    from calibra_engine.metrics.scales import noise_floor
+
+    with np.errstate(invalid="ignore"):
+        change = np.abs(np.diff(action.astype(np.float64), axis=0)) > noise_floor(action)
+    moving = np.flatnonzero(change.any(axis=1))
+    return int(moving[0]) + 1 if moving.size else action.shape[0]
+
+
+def detected(report, position: int, kind: str, twin: int | None, block: tuple[int, int]) -> bool:
+    """Whether ``report`` detects the fault of ``kind`` injected at episode ``position``.
+
+    A flag of ``faultinject.DETECTED_BY[kind]`` on the episode detects it, with two rules
+    for faults whose injected episode cannot be told apart from an unfaulted one:
+
+    - a duplicate (``twin`` is its source's position) is detected when the injected episode
+      and its source are members of one duplicate group: the group flags every member but
+      the one it keeps, and for an exact copy (or a near copy of the same quality) the two
+      are indistinguishable, so which one is kept is a tie (broken by lower position,
+      ``audit/duplicates.py``), not a miss;
+    - a frozen block that begins before the episode first moves (``block`` is its start and
+      stop step; the bench passes it only then) is a longer idle start, data identical to
+      an operator who started later: it is detected by an ``idle`` flag whose trim range
+      runs from step 0 through the block.
+    """
+    flags = report.episodes[position].flags
+    if {f.kind for f in flags} & set(DETECTED_BY[kind]):
+        return True
+    if kind in DUPLICATE_KINDS and twin is not None:
+        pair = {
+            int(report.episodes[position].episode_index),
+            int(report.episodes[twin].episode_index),
+        }
+        return any(pair <= set(g.members) for g in report.duplicate_groups)
+    if kind == "frozen_block" and block[0] >= 0:
+        return any(
+            f.kind == "idle" and any(s == 0 and e >= block[1] - 1 for s, e in f.steps)
+            for f in flags
+        )
+    return False
+
+
 def _range_scale(action: np.ndarray) -> np.ndarray:
     """IQR per dim, else the full range (a still dim gets still-sized faults), else 1."""
     values = action.astype(np.float64)
@@ -196,7 +248,13 @@ def _range_scale(action: np.ndarray) -> np.ndarray:
 
 
 def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], seed: int):
+    """The batch with ``plan``'s faults injected, and per faulted position its fault's steps.
+
+    The steps are the injected (start, stop) of a frozen block that begins before the
+    episode first moves (see :func:`detected`), (-1, -1) for every other fault.
+    """
     scale = _range_scale(batch.action)
+    blocks: dict[int, tuple[int, int]] = {}
     actions, times, states = [], [], []
     for position in range(batch.n_episodes):
         rows = batch.episode_rows(position)
@@ -207,6 +265,10 @@ def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], se
             result = inject(
                 plan[position], action, time_s, scale=scale, rng=seed + position, twin=twin
             )
+            early = plan[position] == "frozen_block" and (
+                result.steps[0] < _first_motion_step(action)
+            )
+            blocks[position] = result.steps if early else (-1, -1)
             action, time_s = result.action, result.timestamp_s
             if state is not None:
                 idx = np.linspace(0, state.shape[0] - 1, action.shape[0]).round().astype(int)
@@ -214,13 +276,14 @@ def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], se
         actions.append(action)
         times.append(time_s)
         states.append(state)
-    return replace(
+    injected = replace(
         batch,
         action=np.concatenate(actions),
         timestamp_s=np.concatenate(times),
         state=None if batch.state is None else np.concatenate(states),
         offsets=offsets_from_lengths([a.shape[0] for a in actions]),
     )
+    return injected, blocks
 
 
 @dataclass
@@ -260,11 +323,12 @@ def fault_rounds(
             if kind in DUPLICATE_KINDS:
                 earlier = untouched[untouched < position]
                 twins[position] = int(rng.choice(earlier if earlier.size else untouched))
-        injected = _inject(batch, plan, twins, seed=seed * 1000 + start)
-        new_verdicts, kinds_found = _verdicts(injected)
+        injected, blocks = _inject(batch, plan, twins, seed=seed * 1000 + start)
+        report = audit_batch(injected, dataset_metrics=False)
+        new_verdicts = report.verdicts
         for position, kind in plan.items():
             tally.totals[kind] += 1
-            hit = bool(set(DETECTED_BY[kind]) & kinds_found[position])
+            hit = detected(report, position, kind, twins.get(position), blocks[position])
             tally.hits[kind] += hit
             if not hit:
                 tally.misses.append((position, kind))
@@ -275,19 +339,22 @@ def fault_rounds(
     return tally
 
 
-def watch_agreement(batch: EpisodeBatch, verdicts: np.ndarray, *, max_samples: int) -> float:
-    """Percent of episodes k >= 4 whose verdict against the prefix < k equals the full one."""
-    positions = np.arange(4, batch.n_episodes)
-    if positions.size == 0:
+def watch_agreement(batch: EpisodeBatch, verdicts: np.ndarray) -> float:
+    """Percent of episodes k >= 4 whose ``calibra watch`` verdict equals the full audit's.
+
+    The episodes go, one at a time and in order, through the watch driver itself
+    (:class:`~calibra_engine.watch.scorer.IncrementalScorer`, its reference refreshes and
+    duplicate index included), not a model of it; every episode from the 5th on counts.
+    """
+    from calibra_engine.watch.scorer import IncrementalScorer
+
+    if batch.n_episodes <= 4:
         return float("nan")
-    if positions.size > max_samples:
-        positions = np.unique(np.linspace(4, batch.n_episodes - 1, max_samples).round()).astype(int)
-    agree = 0
-    for k in positions.tolist():
-        reference = measure_reference(batch.select(np.arange(k)))
-        report = audit_batch(batch.select([k]), reference=reference, dataset_metrics=False)
-        agree += report.verdicts[0] == verdicts[k]
-    return 100.0 * agree / positions.size
+    scorer = IncrementalScorer()
+    watched = np.array(
+        [scorer.score(batch.select([k]))[0].result.verdict for k in range(batch.n_episodes)]
+    )
+    return 100.0 * float((watched[4:] == np.asarray(verdicts)[4:]).mean())
 
 
 def run_cell(
@@ -299,7 +366,6 @@ def run_cell(
     seed: int = 0,
     per_kind: int = 2,
     subset_rounds: int = 5,
-    watch_samples: int = 15,
     faults: bool = True,
     watch: bool = True,
 ) -> dict:
@@ -313,6 +379,8 @@ def run_cell(
         changed += int((verdicts != base_verdicts[moved.source_position]).sum())
         total += moved.batch.n_episodes
     row: dict = {"clean_change_pp": 100.0 * changed / total, "episodes": int(total)}
+    if transform == "subset_30%" and moved.batch.n_episodes < MIN_SUBSET_EPISODES:
+        row["clean_target_na"] = f"{moved.batch.n_episodes}-episode subsets"
     if faults:
         tally = fault_rounds(moved.batch, verdicts, per_kind=per_kind, seed=seed)
         row["recall"] = {k: tally.hits[k] / tally.totals[k] for k in FAULT_KINDS if tally.totals[k]}
@@ -321,7 +389,7 @@ def run_cell(
         )
         row["misses"] = tally.misses
     if watch:
-        row["watch_agree_pct"] = watch_agreement(moved.batch, verdicts, max_samples=watch_samples)
+        row["watch_agree_pct"] = watch_agreement(moved.batch, verdicts)
     return row
 
 
@@ -329,7 +397,13 @@ def missed_targets(row: dict) -> list[str]:
     """Human-readable list of the targets a cell misses."""
     out = []
     if row["clean_change_pp"] > TARGETS["clean_change_pp"]:
-        out.append(f"clean change {row['clean_change_pp']:.1f} pp")
+        if "clean_target_na" in row:
+            out.append(
+                f"(clean change {row['clean_change_pp']:.1f} pp on {row['clean_target_na']}: "
+                f"below {MIN_SUBSET_EPISODES} episodes, target n/a)"
+            )
+        else:
+            out.append(f"clean change {row['clean_change_pp']:.1f} pp")
     for kind, recall in row.get("recall", {}).items():
         if recall < TARGETS["recall"]:
             out.append(f"recall {kind} {recall:.2f}")
@@ -354,12 +428,12 @@ def _format_row(name: str, transform: str, row: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer rounds and watch samples")
+    parser.add_argument("--quick", action="store_true", help="one fault round per kind")
     parser.add_argument("--datasets", nargs="*", default=list(DATASETS))
     parser.add_argument("--transforms", nargs="*", default=list(TRANSFORMS))
     parser.add_argument("--json", type=Path, help="write every cell as JSON")
     args = parser.parse_args(argv)
-    per_kind, watch_samples = (1, 8) if args.quick else (3, 20)
+    per_kind = 1 if args.quick else 3
     print("| dataset | transform | clean Δ pp | worst recall | untouched Δ % | watch % | missed |")
     print("|---|---|---|---|---|---|---|")
     cells = {}
@@ -377,7 +451,6 @@ def main(argv: list[str] | None = None) -> int:
                 transform,
                 units,
                 per_kind=per_kind,
-                watch_samples=watch_samples,
                 faults=name not in NO_FAULTS,
             )
             cells[f"{name}/{transform}"] = row
