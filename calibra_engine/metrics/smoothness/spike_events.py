@@ -114,15 +114,7 @@ def _impulses(back: NDArray[np.float64], limit: NDArray[np.float64]) -> NDArray[
     ``impulse_heights(...) > limit`` without the heights: min(|a|, |b|) > limit is
     |a| > limit and |b| > limit, and a zero height (no reversal) never exceeds a limit >= 0.
     """
-    out = np.zeros(back.shape[1], dtype=bool)
-    if back.shape[1] > 1:
-        with np.errstate(invalid="ignore"):
-            big = np.abs(back) > limit  # False where missing, as a NaN height
-            hit = back[:, :-1] * back[:, 1:] < 0  # the step in and the step out reverse
-        hit &= big[:, :-1]
-        hit &= big[:, 1:]
-        out[:-1] = hit.any(axis=0)
-    return out
+    return _reversing_above(back, limit).any(axis=0)
 
 
 def _impulse_limits(
@@ -139,3 +131,16 @@ def _impulse_limits(
     own = np.fmax(np.nan_to_num(own_step, nan=0.0), floor)  # (N, d)
     own = np.where(np.isfinite(pooled.step), own, np.inf)
     return own_steps * own
+
+
+def _reversing_above(back: NDArray[np.float64], limit: NDArray) -> NDArray[np.bool_]:
+    """Out-and-back height above ``limit`` at each step and dim, (d, n), from (d, n) Δx rows."""
+    out = np.zeros(back.shape, dtype=bool)
+    if back.shape[1] > 1:
+        with np.errstate(invalid="ignore"):
+            big = np.abs(back) > limit  # False where missing, as a NaN height
+            hit = back[:, :-1] * back[:, 1:] < 0  # the step in and the step out reverse
+        hit &= big[:, :-1]
+        hit &= big[:, 1:]
+        out[:, :-1] = hit
+    return out

@@ -33,7 +33,7 @@ from calibra_engine.metrics.smoothness.scales import (
     _abs_jerk,
     _motion,
 )
-from calibra_engine.metrics.smoothness.spike_events import _impulse_limits
+from calibra_engine.metrics.smoothness.spike_events import _impulse_limits, _reversing_above
 
 
 def _own_scales(
@@ -93,19 +93,6 @@ def _measure_own(
     if step:
         out["step"] = finish_quantile(step_stats, OWN_STEP_QUANTILE)
         out["step"].flags.writeable = False  # shared
-    return out
-
-
-def _reversing_above(back: NDArray[np.float64], limit: NDArray) -> NDArray[np.bool_]:
-    """(d, n) out-and-back height above ``limit`` at each step, from Δx rows (as _impulses)."""
-    out = np.zeros(back.shape, dtype=bool)
-    if back.shape[1] > 1:
-        with np.errstate(invalid="ignore"):
-            big = np.abs(back) > limit  # False where missing, as a NaN height
-            hit = back[:, :-1] * back[:, 1:] < 0  # the step in and the step out reverse
-        hit &= big[:, :-1]
-        hit &= big[:, 1:]
-        out[:, :-1] = hit
     return out
 
 
