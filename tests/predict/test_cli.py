@@ -125,13 +125,13 @@ def test_certify_exit_codes(home, capsys):
 
 @pytest.mark.real_data
 def test_certify_names_the_failed_claims_on_real_data(home, capsys):
-    lift = shared_dataset(
-        "robosuite_v1.0.1/robosuite/models/assets/demonstrations/lift/panda/demo.hdf5"
-    )
-    assert main(["certify", str(lift), "--class", "sim", "--json"]) == 1
+    # so101_record_test's idle starts contradict task.idle_rate; which claims fail follows the
+    # detectors (robosuite lift failed one until delta commands stopped counting as jerk, #11)
+    recorded = shared_dataset("so101_record_test")
+    assert main(["certify", str(recorded), "--class", "real", "--json"]) == 1
     failed = json.loads(capsys.readouterr().out)["failed_claims"]
-    assert failed  # which claims fail follows the detectors (issue #11 changed them)
-    assert main(["certify", str(lift), "--class", "sim"]) == 1
+    assert failed
+    assert main(["certify", str(recorded), "--class", "real"]) == 1
     out = capsys.readouterr().out
     for claim_id in failed:
         assert f"FAILED {claim_id} [" in out
