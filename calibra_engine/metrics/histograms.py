@@ -9,13 +9,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.metrics.tail_quantiles import columns, selected_percentiles
+from calibra_engine.metrics.tail_quantiles import selected_percentiles
 
 __all__ = ["histogram_counts"]
 
 _PERCENTILES = (0.5, 99.5)
 _BLOCK_ENTRIES = 1 << 21  # steps × dimensions binned per pass (~16 MB per float64 temporary)
-_FEW_STEPS = 4096  # below this, per-dimension call overhead beats the per-step work
 _LONG_COLUMN = 16_384  # from here a column's percentiles come from its tails alone
 
 
@@ -62,64 +61,31 @@ def histogram_counts(
     """
     n_episodes, n_dims = offsets.size - 1, values.shape[1]
     episode = np.repeat(np.arange(n_episodes, dtype=np.int64), np.diff(offsets))
-    counts = np.empty((n_episodes, n_dims, n_bins), dtype=np.int32)
-    # many steps: one dimension per pass is fastest; few steps: a block of dimensions per pass
-    n_steps = max(values.shape[0], 1)
-    if n_steps >= _FEW_STEPS:
-        _count_by_dimension(values, episode * n_bins, low, high, counts)
-        return counts
-    block = max(1, _BLOCK_ENTRIES // n_steps)
-    for first in range(0, n_dims, block):  # loop over blocks of dimensions; steps vectorized
-        dims = slice(first, min(first + block, n_dims))
-        x = values[:, dims].astype(np.float64)
-        width = high[dims] - low[dims]
+    counts = np.zeros((n_episodes, n_dims, n_bins), dtype=np.int32)
+    flat = counts.reshape(n_episodes, n_dims * n_bins)
+    width = np.asarray(high, np.float64) - low
+    empty_range = ~(width > 0)
+    bin_base = np.arange(n_dims, dtype=np.int64) * n_bins
+    block = max(1, _BLOCK_ENTRIES // max(n_dims, 1))
+    for start in range(0, values.shape[0], block):  # loop over blocks of steps, all dims
+        x = values[start : start + block].astype(np.float64)
         finite = np.isfinite(x)
         all_finite = bool(finite.all())
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            x -= low[dims]  # in place, same operations as (x - low) / width * n_bins
+            x -= low  # in place, same float64 operations as (x - low) / width * n_bins
             x /= width
             x *= n_bins
-        if not (width > 0).all():
-            x[:, ~(width > 0)] = 0.0
+        if empty_range.any():
+            x[:, empty_range] = 0.0
         if not all_finite:
             x[~finite] = 0.0
         bins = np.clip(x, 0, n_bins - 1, out=x).astype(np.int64)
-        n_block = x.shape[1]
-        if n_block == 1:
-            bins = bins[:, 0] + episode * n_bins
-            finite = finite[:, 0]
-        else:
-            bins += (episode[:, None] * n_block + np.arange(n_block)) * n_bins
-        kept = bins if all_finite else bins[finite]
-        flat = np.bincount(kept.reshape(-1), minlength=n_episodes * n_block * n_bins)
-        counts[:, dims, :] = flat.reshape(n_episodes, n_block, n_bins)
-    return counts
-
-
-def _count_by_dimension(values, episode_bins, low, high, counts) -> None:
-    """:func:`histogram_counts` one dimension at a time into ``counts``, in one buffer.
-
-    The same float64 operations as the block path ((x - low) / width * n_bins, clipped,
-    truncated), with the float32 → float64 conversion fused into the subtraction.
-    """
-    n_episodes, _, n_bins = counts.shape
-    x = np.empty(values.shape[0])
-    all_finite = bool(np.isfinite(values).all())
-    for dim, column in columns(values):  # loop over dimensions only; steps vectorized
-        width = high[dim] - low[dim]
-        finite = None if all_finite else np.isfinite(column)
-        finite = None if finite is None or finite.all() else finite
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            np.subtract(column, low[dim], out=x)
-            x /= width
-            x *= n_bins
-        if not width > 0:
-            x[:] = 0.0
-        if finite is not None:
-            x[~finite] = 0.0
-        bins = np.clip(x, 0, n_bins - 1, out=x).astype(np.int64)
-        bins += episode_bins
-        kept = bins if finite is None else bins[finite]
-        counts[:, dim, :] = np.bincount(kept, minlength=n_episodes * n_bins).reshape(
-            n_episodes, n_bins
+        first, last = int(episode[start]), int(episode[start + x.shape[0] - 1])
+        bins += (episode[start : start + x.shape[0], None] - first) * (n_dims * n_bins)
+        bins += bin_base
+        kept = bins.reshape(-1) if all_finite else bins[finite]
+        span = last - first + 1
+        flat[first : last + 1] += np.bincount(kept, minlength=span * n_dims * n_bins).reshape(
+            span, n_dims * n_bins
         )
+    return counts

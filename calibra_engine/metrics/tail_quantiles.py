@@ -63,6 +63,37 @@ def columns(values: NDArray) -> Iterator[tuple[int, NDArray]]:
             yield first + offset, column
 
 
+def _wide_order_statistics(values: NDArray, ranks: NDArray[np.int64]) -> NDArray:
+    """:func:`_order_statistics` of every column of (n, d) ``values`` at once, shape (2, d).
+
+    The same strided sample, bound and kept values per column as the column-wise path,
+    found with one comparison pass over the rows instead of a transposed copy per block of
+    columns; the kept values are grouped by column (order within a column does not matter
+    to a partition).
+    """
+    n, n_dims = values.shape
+    sample = values[:: max(1, n // _SAMPLE)]
+    from_top = ranks.min() >= n // 2
+    depth = int((n - 1 - ranks.min()) if from_top else ranks.max()) + 1  # values needed
+    at = min(sample.shape[0] - 1, -(-depth * sample.shape[0] // n) * 2 + _MARGIN)
+    at = sample.shape[0] - 1 - at if from_top else at
+    bound = np.partition(sample, at, axis=0)[at]
+    flat = np.flatnonzero(values >= bound if from_top else values <= bound)
+    dims = flat % n_dims
+    small = dims.astype(np.int16) if n_dims <= np.iinfo(np.int16).max else dims
+    order = np.argsort(small, kind="stable")  # a radix sort for 16-bit keys
+    kept_values = values.ravel()[flat[order]]
+    ends = np.cumsum(np.bincount(dims, minlength=n_dims))
+    out = np.empty((ranks.size, n_dims), dtype=values.dtype)
+    for dim in range(n_dims):  # loop over dimensions only; the passes above are vectorized
+        kept = kept_values[ends[dim - 1] if dim else 0 : ends[dim]]
+        if kept.size < depth:  # the sample misled the bound: the whole column
+            kept = np.ascontiguousarray(values[:, dim])
+        inside = ranks - (n - kept.size) if from_top else ranks
+        out[:, dim] = np.partition(kept, inside)[inside]
+    return out
+
+
 def selected_percentiles(values: NDArray, q: Sequence[float]) -> tuple[NDArray[np.float64], ...]:
     """``np.percentile(values, q, axis=0)`` (linear) of finite columns, as float64 rows.
 
@@ -83,6 +114,12 @@ def selected_percentiles(values: NDArray, q: Sequence[float]) -> tuple[NDArray[n
     following = np.minimum(previous + 1, n_rows - 1)
     weight = virtual - previous
     out = np.empty((len(q), n_dims))
+    if n_dims > _NARROW:  # wide rows: select all dimensions at once, no transposed copies
+        for i in range(len(q)):
+            pair = _wide_order_statistics(values, np.array([previous[i], following[i]]))
+            for dim in range(n_dims):  # loop over dimensions only: two values each
+                out[i, dim] = np.quantile(pair[:, dim], weight[i])
+        return tuple(out)
     for dim, column in columns(values):  # loop over dimensions only
         column = np.ascontiguousarray(column)
         for i in range(len(q)):  # each percentile's pair of neighbouring order statistics

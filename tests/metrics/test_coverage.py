@@ -180,7 +180,7 @@ def test_novelty_undefined_when_most_episodes_are_duplicates():
     assert np.isnan(episode_novelty(points)).all()
 
 
-@pytest.mark.parametrize(("n_steps", "n_dims"), [(5_000, 3), (30, 700)])  # per-dim, blocks
+@pytest.mark.parametrize(("n_steps", "n_dims"), [(5_000, 3), (30, 700)])
 def test_histogram_counts_match_a_reference_loop(n_steps, n_dims):
     rng = np.random.default_rng(n_dims)
     values = (rng.normal(size=(n_steps, n_dims)) * 2).astype(np.float32)
@@ -203,7 +203,7 @@ def test_histogram_counts_match_a_reference_loop(n_steps, n_dims):
 
 @given(
     st.integers(1, 20_000),
-    st.sampled_from([1, 2, 3, 18]),  # 18: transposed blocks of 16 dimensions
+    st.sampled_from([1, 2, 3, 17, 18, 120]),  # past 16: all dimensions at once
     st.sampled_from(["normal", "few levels", "sorted", "reversed"]),
     st.integers(0, 2**32 - 1),
 )
@@ -224,28 +224,50 @@ def test_tail_percentiles_equal_numpy_bit_for_bit(n_rows, n_dims, kind, seed):
 
 
 @given(
-    st.lists(st.integers(1, 40), min_size=1, max_size=60),
-    st.sampled_from([1, 2, 3, 18]),
-    st.booleans(),
+    st.lists(st.integers(0, 40), min_size=1, max_size=60),
+    st.sampled_from([1, 2, 3, 7, 18, 120]),
+    st.sampled_from(["normal", "holes", "quantized", "constant"]),
     st.integers(0, 2**32 - 1),
 )
-def test_counts_one_dimension_at_a_time_equal_the_block_path(lengths, n_dims, holes, seed):
-    import calibra_engine.metrics.histograms as histograms_module
+def test_row_block_counts_equal_the_counts_before_13(lengths, n_dims, kind, seed):
+    from tests.metrics.histograms_before_13 import histogram_counts as before_13
 
     rng = np.random.default_rng(seed)
     offsets = np.r_[0, np.cumsum(lengths)]
     values = (3 * rng.standard_normal((offsets[-1], n_dims))).astype(np.float32)
-    values[:, 0] = 1.5 if holes else values[:, 0]  # a constant dimension
-    if holes:
+    if kind == "quantized":  # many values exactly on bin edges
+        values = np.round(values * 4) / 4
+    values[:, 0] = 1.5 if kind != "normal" else values[:, 0]  # a constant dimension
+    if kind == "holes":
         values[rng.random(values.shape) < 0.05] = rng.choice([np.nan, np.inf, -np.inf])
     low, high = np.full(n_dims, -2.0), np.full(n_dims, 2.0)
-    low[0] = high[0] = 1.5 if holes else low[0]
-    blocks = histogram_counts(values, offsets, low, high)  # few steps: the block path
-    by_dimension = np.empty_like(blocks)
-    histograms_module._count_by_dimension(
-        values, np.repeat(np.arange(len(lengths)), lengths) * 32, low, high, by_dimension
+    low[0] = high[0] = 1.5 if kind != "normal" else low[0]
+    if kind == "constant":
+        low[:], high[:] = -1.5, 1.5
+        high[-1] = low[-1]
+    for n_bins in (32, 5):
+        np.testing.assert_array_equal(
+            histogram_counts(values, offsets, low, high, n_bins=n_bins),
+            before_13(values, offsets, low, high, n_bins=n_bins),
+        )
+
+
+@pytest.mark.parametrize(("n_steps", "n_dims"), [(70_000, 3), (5_000, 100), (3_000, 700)])
+def test_long_row_block_counts_equal_the_counts_before_13(n_steps, n_dims):
+    from calibra_engine.metrics.histograms import _percentile_range
+    from tests.metrics.histograms_before_13 import histogram_counts as before_13
+
+    rng = np.random.default_rng(n_steps)
+    values = rng.standard_normal((n_steps, n_dims)).astype(np.float32)
+    values[::7, 1] = np.round(values[::7, 1])
+    values[5, 2] = np.nan
+    lengths = rng.integers(0, 300, size=n_steps // 100)
+    offsets = np.r_[0, np.cumsum(lengths)]
+    offsets = np.r_[offsets[offsets < n_steps], n_steps]
+    low, high = _percentile_range(values)
+    np.testing.assert_array_equal(
+        histogram_counts(values, offsets, low, high), before_13(values, offsets, low, high)
     )
-    np.testing.assert_array_equal(by_dimension, blocks)
 
 
 @given(
