@@ -14,7 +14,9 @@ from calibra_engine.metrics.tail_quantiles import selected_percentiles
 __all__ = ["histogram_counts"]
 
 _PERCENTILES = (0.5, 99.5)
-_BLOCK_ENTRIES = 1 << 21  # steps × dimensions binned per pass (~16 MB per float64 temporary)
+_BLOCK_ENTRIES = 1 << 17  # steps × dimensions binned per pass (1 MB float64 temporaries, in cache)
+_NARROW = 16  # up to this many dimensions, rows are binned one strided column at a time
+_CHUNK_ROWS = 1 << 15  # rows per pass of the narrow path: its temporaries stay in cache
 _LONG_COLUMN = 16_384  # from here a column's percentiles come from its tails alone
 
 
@@ -62,17 +64,22 @@ def histogram_counts(
     n_episodes, n_dims = offsets.size - 1, values.shape[1]
     episode = np.repeat(np.arange(n_episodes, dtype=np.int64), np.diff(offsets))
     counts = np.zeros((n_episodes, n_dims, n_bins), dtype=np.int32)
-    flat = counts.reshape(n_episodes, n_dims * n_bins)
     width = np.asarray(high, np.float64) - low
+    if n_dims <= _NARROW and values.shape[0] > _CHUNK_ROWS:
+        _count_narrow(values, episode, low, width, counts)
+        return counts
+    flat = counts.reshape(n_episodes, n_dims * n_bins)
     empty_range = ~(width > 0)
     bin_base = np.arange(n_dims, dtype=np.int64) * n_bins
     block = max(1, _BLOCK_ENTRIES // max(n_dims, 1))
+    buffer = np.empty((min(block, values.shape[0]), n_dims))
     for start in range(0, values.shape[0], block):  # loop over blocks of steps, all dims
-        x = values[start : start + block].astype(np.float64)
-        finite = np.isfinite(x)
+        rows = values[start : start + block]
+        x = buffer[: rows.shape[0]]
+        finite = np.isfinite(rows)
         all_finite = bool(finite.all())
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            x -= low  # in place, same float64 operations as (x - low) / width * n_bins
+            np.subtract(rows, low, out=x)  # float64, as (x - low) / width * n_bins
             x /= width
             x *= n_bins
         if empty_range.any():
@@ -89,3 +96,42 @@ def histogram_counts(
             span, n_dims * n_bins
         )
     return counts
+
+
+def _count_narrow(values, episode, low, width, counts) -> None:
+    """:func:`histogram_counts` of few dimensions, in cache-sized chunks of rows.
+
+    A (rows, d) block broadcast against (d,) runs numpy's inner loops d values long; here
+    each dimension's strided column is binned on its own (the same float64 operations),
+    into one (d, rows) index buffer per chunk, counted by one ``bincount``.
+    """
+    n_episodes, n_dims, n_bins = counts.shape
+    flat = counts.reshape(n_episodes, n_dims * n_bins)
+    x = np.empty(_CHUNK_ROWS)
+    index = np.empty((n_dims, _CHUNK_ROWS), dtype=np.int64)
+    dim_base = np.arange(n_dims, dtype=np.int64)[:, None] * n_bins
+    for start in range(0, values.shape[0], _CHUNK_ROWS):  # loop over chunks of rows
+        rows = values[start : start + _CHUNK_ROWS]
+        m = rows.shape[0]
+        finite = np.isfinite(rows)
+        all_finite = bool(finite.all())
+        for dim in range(n_dims):  # loop over dimensions only; steps vectorized
+            out = x[:m]
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                np.subtract(rows[:, dim], low[dim], out=out)
+                out /= width[dim]
+                out *= n_bins
+            if not width[dim] > 0:
+                out[:] = 0.0
+            if not all_finite:
+                out[~finite[:, dim]] = 0.0
+            index[dim, :m] = np.clip(out, 0, n_bins - 1, out=out)  # truncated, as astype
+        first, last = int(episode[start]), int(episode[start + m - 1])
+        chunk = index[:, :m]
+        chunk += (episode[start : start + m] - first) * (n_dims * n_bins)
+        chunk += dim_base
+        kept = chunk.reshape(-1) if all_finite else chunk[finite.T]
+        span = last - first + 1
+        flat[first : last + 1] += np.bincount(kept, minlength=span * n_dims * n_bins).reshape(
+            span, n_dims * n_bins
+        )

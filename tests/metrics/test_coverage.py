@@ -252,7 +252,9 @@ def test_row_block_counts_equal_the_counts_before_13(lengths, n_dims, kind, seed
         )
 
 
-@pytest.mark.parametrize(("n_steps", "n_dims"), [(70_000, 3), (5_000, 100), (3_000, 700)])
+@pytest.mark.parametrize(
+    ("n_steps", "n_dims"), [(70_000, 3), (40_000, 16), (5_000, 100), (3_000, 700)]
+)
 def test_long_row_block_counts_equal_the_counts_before_13(n_steps, n_dims):
     from calibra_engine.metrics.histograms import _percentile_range
     from tests.metrics.histograms_before_13 import histogram_counts as before_13
@@ -260,7 +262,8 @@ def test_long_row_block_counts_equal_the_counts_before_13(n_steps, n_dims):
     rng = np.random.default_rng(n_steps)
     values = rng.standard_normal((n_steps, n_dims)).astype(np.float32)
     values[::7, 1] = np.round(values[::7, 1])
-    values[5, 2] = np.nan
+    values[5, 2], values[9, 0], values[40_000 % n_steps, 1] = np.nan, np.inf, -np.inf
+    values[:, -1] = 0.25  # a constant dimension
     lengths = rng.integers(0, 300, size=n_steps // 100)
     offsets = np.r_[0, np.cumsum(lengths)]
     offsets = np.r_[offsets[offsets < n_steps], n_steps]
