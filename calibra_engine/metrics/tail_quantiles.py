@@ -117,8 +117,7 @@ def selected_percentiles(values: NDArray, q: Sequence[float]) -> tuple[NDArray[n
     if n_dims > _NARROW:  # wide rows: select all dimensions at once, no transposed copies
         for i in range(len(q)):
             pair = _wide_order_statistics(values, np.array([previous[i], following[i]]))
-            for dim in range(n_dims):  # loop over dimensions only: two values each
-                out[i, dim] = np.quantile(pair[:, dim], weight[i])
+            out[i] = np.quantile(pair, weight[i], axis=0)  # the same interpolation per column
         return tuple(out)
     for dim, column in columns(values):  # loop over dimensions only
         column = np.ascontiguousarray(column)
