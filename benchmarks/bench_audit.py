@@ -304,6 +304,18 @@ def _reference(big: dict) -> float:
     return seconds
 
 
+def _compile_package() -> None:
+    """Byte-compile calibra_engine once, as ``pip install`` does for a wheel.
+
+    An editable checkout run with ``PYTHONDONTWRITEBYTECODE=1`` (as these machines set it)
+    would otherwise compile ~50 modules from source in every timed process (~0.08 s), a
+    cost no installed copy pays; calibra-robotics, pip-installed, is compiled already.
+    """
+    import compileall
+
+    compileall.compile_dir(REPO / "calibra_engine", quiet=1)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10x smaller size cases")
@@ -311,6 +323,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1, help="runs per process (best time)")
     args = parser.parse_args()
     print(f"start: {_load()}; {os.cpu_count()} CPUs", flush=True)
+    _compile_package()
     with tempfile.TemporaryDirectory() as tmp:
         sizes = _size_cases(Path(tmp), args.quick, args.repeat)
         reference_s = None
