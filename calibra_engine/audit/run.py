@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +103,13 @@ def audit_batch(
         raise OptionError(f"n_resamples must be at least 10; got {n_resamples}")
     claims = load_claims() if claims is None else claims
     reference = measure_reference(batch) if reference is None else reference
+    coverage = None
+    if dataset_metrics:  # independent of the per-episode work: the second core takes it
+        pool = ThreadPoolExecutor(max_workers=1)
+        coverage = pool.submit(
+            coverage_summaries, batch, scales=reference.scales, n_resamples=n_resamples, rng=rng
+        )
+        pool.shutdown(wait=False)
     metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
     links = batch_links(batch, reference.scales, claims)
     metrics.values["novelty"] = novelty(links.nearest_distance)
@@ -116,9 +124,7 @@ def audit_batch(
     summaries = {}
     if dataset_metrics:
         summaries = summarize_episode_values(values, n_resamples=n_resamples, rng=rng)
-        summaries.update(
-            coverage_summaries(batch, scales=reference.scales, n_resamples=n_resamples, rng=rng)
-        )
+        summaries.update(coverage.result())
     return DiagnosticReport(
         dataset=_with_warnings(
             dataset_facts(batch), static_warnings(reference, batch.action_names)
