@@ -51,8 +51,9 @@ def memo(values: NDArray, key: Hashable, compute: Callable[[], T]) -> T:
     if hit is not None and hit[0]() is values:
         return hit[1]  # type: ignore[return-value]
     result = compute()
-    if len(_MEMO) >= MEMO_ENTRIES:
-        _MEMO.pop(next(iter(_MEMO)))
+    if len(_MEMO) >= MEMO_ENTRIES:  # list(): one atomic copy, safe beside other threads
+        for oldest in list(_MEMO)[:1]:
+            _MEMO.pop(oldest, None)
     _MEMO[slot] = (weakref.ref(values, lambda _, slot=slot: _MEMO.pop(slot, None)), result)
     return result
 
