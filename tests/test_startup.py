@@ -13,8 +13,8 @@ NOT_FOR_HELP = {"numpy", "scipy", "sklearn", "pandas", "rich", "pyarrow", "h5py"
 NOT_FOR_AUDIT = {"sklearn", "pandas", "rich", "h5py", "mcap", "torch", "matplotlib"}
 
 
-def _imported(*args: str) -> set[str]:
-    """Top-level packages that ``python -X importtime -m calibra_engine.cli ARGS`` imported."""
+def _imported_modules(*args: str) -> set[str]:
+    """Dotted module names that ``python -X importtime -m calibra_engine.cli ARGS`` imported."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     out = subprocess.run(
         [sys.executable, "-X", "importtime", "-m", "calibra_engine.cli", *args],
@@ -27,7 +27,12 @@ def _imported(*args: str) -> set[str]:
     assert out.returncode in (0, 1), out.stderr[-2000:]
     lines = [line for line in out.stderr.splitlines() if line.startswith("import time:")]
     assert lines, "no -X importtime output"
-    return {line.rsplit("|", 1)[1].strip().split(".")[0] for line in lines}
+    return {line.rsplit("|", 1)[1].strip() for line in lines}
+
+
+def _imported(*args: str) -> set[str]:
+    """Top-level packages that ``python -X importtime -m calibra_engine.cli ARGS`` imported."""
+    return {name.split(".")[0] for name in _imported_modules(*args)}
 
 
 def test_help_imports_no_heavy_library():
@@ -45,17 +50,7 @@ def test_audit_of_a_lerobot_dataset_imports_neither_pandas_nor_sklearn():
 def test_audit_of_a_few_thousand_episodes_needs_no_scipy_nor_the_predictor():
     # the duplicate search is exact numpy up to 8,192 episodes; the ratio-rule warning
     # reads the claims and profiles without importing calibra_engine.predict
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    out = subprocess.run(
-        [sys.executable, "-X", "importtime", "-m", "calibra_engine.cli", "audit", str(DEMO)],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-        env=env,
-        check=False,
-    )
-    assert out.returncode in (0, 1), out.stderr[-2000:]
-    names = {line.rsplit("|", 1)[1].strip() for line in out.stderr.splitlines() if "|" in line}
+    names = _imported_modules("audit", str(DEMO))
     assert "calibra_engine.audit.duplicates" in names
     assert not {n for n in names if n.split(".")[0] == "scipy"}
     assert "calibra_engine.predict" not in names
