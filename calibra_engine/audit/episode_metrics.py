@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.background import beside
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.metrics import faults, smoothness, task, temporal
@@ -76,8 +77,8 @@ def _ranges_for(batch: EpisodeBatch, ref: AuditReference) -> NDArray[np.float64]
     return _episode_ranges(batch)
 
 
-def measure_reference(batch: EpisodeBatch) -> AuditReference:
-    """Measure the :class:`AuditReference` of ``batch``.
+def measure_reference(batch: EpisodeBatch, scales: DatasetScales | None = None) -> AuditReference:
+    """Measure the :class:`AuditReference` of ``batch`` (given its ``dataset_scales``, if known).
 
     Scales that are medians of per-episode statistics (step, quantum, jerk, speed) read the
     evenly spaced :func:`~calibra_engine.metrics.scales.reference_episodes` (every episode up
@@ -87,7 +88,10 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
     Every scale is a median over per-episode statistics or a quartile fence (bounded
     influence of any one episode); see docs/metrics.md, "Scales".
     """
-    scales = dataset_scales(batch)
+    scales = dataset_scales(batch) if scales is None else scales
+    picks = reference_episodes(batch.n_episodes)  # the median scales' episodes (all <= 2,000)
+    sample = batch if picks is None else batch.select(picks)
+    smoothing = beside(smoothness.smoothness_scales, sample, scales=scales)  # the other core
     gripper_values, _ = task.gripper_channel(batch)
     _, fence = task.episode_length_flags(batch.lengths)
     everything_short = np.ones(batch.n_episodes, dtype=bool)
@@ -99,11 +103,10 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
     moves = _moves(ranges, scales)
     n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
     typical = nan_median_rows(np.where(moves, ranges, np.nan))
-    picks = reference_episodes(batch.n_episodes)  # the median scales' episodes (all <= 2,000)
-    sample = batch if picks is None else batch.select(picks)
+    final_speed_threshold = task.tukey_upper_fence(task.final_speed(batch, scales=scales))
     return AuditReference(
         scales=scales,
-        smoothness=smoothness.smoothness_scales(sample, scales=scales),
+        smoothness=smoothing.result(),
         gripper=None if gripper_values is None else task.gripper_scale(gripper_values),
         length_fence_steps=fence,
         reference_final=truncation.reference_final,
@@ -111,7 +114,7 @@ def measure_reference(batch: EpisodeBatch) -> AuditReference:
         moving_rate=dead.moving_rate,
         dataset_dead=dead.dataset_dead,
         n_episodes=batch.n_episodes,
-        final_speed_threshold=task.tukey_upper_fence(task.final_speed(batch, scales=scales)),
+        final_speed_threshold=final_speed_threshold,
         n_moving=n_moving,
         n_eligible=n_eligible,
         measured_on=id(batch.action),

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +17,12 @@ from calibra_engine.audit.episode_metrics import (
     measure_reference,
 )
 from calibra_engine.audit.scoring import score_episodes
+from calibra_engine.background import beside
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.errors import OptionError
+from calibra_engine.metrics.scales import dataset_scales
 from calibra_engine.reports import DiagnosticReport
 
 __all__ = [
@@ -102,16 +103,18 @@ def audit_batch(
     if dataset_metrics and n_resamples < 10:
         raise OptionError(f"n_resamples must be at least 10; got {n_resamples}")
     claims = load_claims() if claims is None else claims
-    reference = measure_reference(batch) if reference is None else reference
+    scales = dataset_scales(batch) if reference is None else reference.scales
+    # the duplicate search and the coverage summaries need only the scales: they run beside
+    # the rest of the reference and the per-episode kernels (numpy releases the GIL)
+    searching = beside(batch_links, batch, scales, claims)
     coverage = None
-    if dataset_metrics:  # independent of the per-episode work: the second core takes it
-        pool = ThreadPoolExecutor(max_workers=1)
-        coverage = pool.submit(
-            coverage_summaries, batch, scales=reference.scales, n_resamples=n_resamples, rng=rng
+    if dataset_metrics:
+        coverage = beside(
+            coverage_summaries, batch, scales=scales, n_resamples=n_resamples, rng=rng
         )
-        pool.shutdown(wait=False)
+    reference = measure_reference(batch, scales) if reference is None else reference
     metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
-    links = batch_links(batch, reference.scales, claims)
+    links = searching.result()
     metrics.values["novelty"] = novelty(links.nearest_distance)
     scored = score_episodes(
         batch,

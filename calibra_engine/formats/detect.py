@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import sys
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -189,4 +190,19 @@ def load_dataset(
         require_exists(path)
     module_name, function_name = FORMATS[chosen]
     loader = getattr(importlib.import_module(module_name), function_name)
-    return loader(path, action_key=action_key, state_key=state_key, progress=progress)
+    batch = loader(path, action_key=action_key, state_key=state_key, progress=progress)
+    _release_arrow_memory()
+    return batch
+
+
+def _release_arrow_memory() -> None:
+    """Hand the memory Arrow's allocator kept from reading back to the OS.
+
+    After a parquet read, mimalloc holds several times the bytes still in use (630 MB RSS
+    for 106 MB live at 2M steps). Released, that memory is what the audit's own arrays
+    reuse: fresh pages cost ~1 ms per MB to fault in on a virtual machine, pages the
+    process just gave back almost nothing (a 480 MB array 0.58 s -> 0.06 s).
+    """
+    arrow = sys.modules.get("pyarrow")  # only when an adapter read with it
+    if arrow is not None:
+        arrow.default_memory_pool().release_unused()

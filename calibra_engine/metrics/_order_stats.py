@@ -112,7 +112,7 @@ def _bucket_quantiles(
     picked = [np.full((n_episodes, n_dims), np.nan) for _ in quantiles]
     low, high = np.full(n_dims, np.nan), np.full(n_dims, np.nan)
     with np.errstate(all="ignore"):
-        for group in _length_buckets(np.diff(offsets), episodes):
+        for group in _blocks(_length_buckets(np.diff(offsets), episodes), offsets, n_dims):
             width = int(offsets[group[-1] + 1] - offsets[group[-1]]) - shrink
             if width <= 0:
                 continue
@@ -135,6 +135,24 @@ def _bucket_quantiles(
 
 
 PAD_RATIO = 1.25  # a length bucket pads its episodes by at most 25% (NaN, sorted last)
+BLOCK_VALUES = 1 << 20  # values per sorted block (8 MB of float64): cache-sized, not O(n_steps)
+
+
+def _blocks(
+    buckets: list[NDArray[np.int64]], offsets: NDArray[np.int64], n_dims: int
+) -> list[NDArray[np.int64]]:
+    """The buckets cut into runs of episodes whose padded block holds <= BLOCK_VALUES values.
+
+    Every episode's order statistics are those of its own row, so cutting changes no value;
+    it bounds the temporaries (a 200 x 1,000 x 100-D column was one 160 MB block).
+    """
+    lengths = np.diff(offsets)
+    out = []
+    for bucket in buckets:
+        per_episode = max(1, int(lengths[bucket[-1]]) * n_dims)
+        size = max(1, BLOCK_VALUES // per_episode)
+        out.extend(bucket[start : start + size] for start in range(0, bucket.size, size))
+    return out
 
 
 def _length_buckets(
@@ -175,8 +193,10 @@ def _gathered(
     """
     dtype = values.dtype if values.dtype in (np.float32, np.float64) else np.float64
     n_steps = values.shape[0]
-    if group.size * width == n_steps and (np.diff(offsets) == width).all():  # one length
-        whole = values.reshape(group.size, width, -1)
+    first, last = int(group[0]), int(group[-1])
+    consecutive = last - first + 1 == group.size  # stored back to back: a slice, no gather
+    if consecutive and (np.diff(offsets[first : last + 2]) == width).all():  # one length
+        whole = values[offsets[first] : offsets[last + 1]].reshape(group.size, width, -1)
         return np.array(whole, dtype=dtype) if pad else np.asarray(whole, dtype=dtype)
     rows = offsets[:-1][group][:, None] + np.arange(width)[None, :]
     block = np.take(values, np.minimum(rows, n_steps - 1), axis=0).astype(dtype, copy=False)

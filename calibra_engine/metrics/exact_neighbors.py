@@ -22,7 +22,7 @@ __all__ = ["EXACT_MAX_ROWS", "exact_neighbors", "pair_distances"]
 
 EXACT_MAX_ROWS = 8192  # above this, the O(n²) projection costs more than a k-d tree
 _BLOCK_VALUES = 1 << 20  # float64 values per (rows x rows) block: 8 MB
-_PAIR_VALUES = 1 << 23  # float64 values per chunk of pair differences: 64 MB
+_PAIR_VALUES = 1 << 16  # float64 values per chunk of pair differences: 512 KB, cache-sized
 _FULL_MAX_ROWS = 512  # up to here the bounds come from the full rows (n² F <= 512 n F)
 _N_COMPONENTS = 32  # projection width (fewer surviving pairs than 16 or 24)
 _MAX_PAIRS_PER_ROW = 512  # past this the search gives up (degenerate data: use the tree)
@@ -32,7 +32,7 @@ _SLACK = {np.float32: 1e-5, np.float64: 1e-9}  # relative margins for the score'
 def pair_distances(
     rows: NDArray[np.float64], first: NDArray[np.int64], second: NDArray[np.int64]
 ) -> NDArray[np.float64]:
-    """Euclidean distance between ``rows[first]`` and ``rows[second]``, in ~64 MB chunks.
+    """Euclidean distance between ``rows[first]`` and ``rows[second]``, in cache-sized chunks.
 
     Parameters
     ----------

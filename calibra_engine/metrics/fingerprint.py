@@ -33,6 +33,8 @@ __all__ = [
 
 _GOLDEN = 0x9E3779B97F4A7C15  # SplitMix64 increment
 _LONG_COLUMN = 16_384  # from here the median brackets the middle of each column
+_CHUNK_VALUES = 1 << 16  # float64 values per chunk of fingerprint temporaries (512 KB)
+_KEY_TABLE_VALUES = 1 << 20  # content-hash slot keys precomputed up to 8 MB
 
 
 def column_values(batch: EpisodeBatch, column: str) -> NDArray[np.float32]:
@@ -145,23 +147,41 @@ def trajectory_fingerprint(
     values = column_values(batch, column)
     n_dims = values.shape[1]
     scales = dataset_scales(batch) if scales is None else scales
-    last = (batch.lengths - 1).astype(np.float64)
-    within = last[:, None] * np.linspace(0.0, 1.0, n_points)[None, :]  # step within episode
+    origin = dataset_median(values) if center is None else center
+    unit = column_range(scales, column, n_dims)
+    out = np.empty((batch.n_episodes, n_points, n_dims))
+    positions = np.linspace(0.0, 1.0, n_points)[None, :]
+    rows = max(1, _CHUNK_VALUES // (n_points * max(n_dims, 1)))
+    for start in range(0, batch.n_episodes, rows):  # chunks of episodes: cache-sized temporaries
+        part = slice(start, start + rows)
+        _resample(values, batch.offsets[start : start + rows + 1], positions, out[part])
+        with np.errstate(invalid="ignore", over="ignore"):
+            out[part] -= origin
+            out[part] /= unit
+    return out.reshape(batch.n_episodes, n_points * n_dims)
+
+
+def _resample(
+    values: NDArray, offsets: NDArray[np.int64], positions: NDArray[np.float64], out: NDArray
+) -> None:
+    """Linear interpolation of each episode at ``positions`` (fractions) into ``out`` (e, k, d).
+
+    A row is all NaN when a step it interpolates between is non-finite.
+    """
+    last = (offsets[1:] - offsets[:-1] - 1).astype(np.float64)
+    within = last[:, None] * positions  # step within episode
     below = np.floor(within)
     fraction = (within - below)[..., None]  # independent of where the episode is stored
-    low = batch.offsets[:-1, None] + below.astype(np.int64)
-    high = np.minimum(low + 1, batch.offsets[1:, None] - 1)
+    low = offsets[:-1, None] + below.astype(np.int64)
+    high = np.minimum(low + 1, offsets[1:, None] - 1)
     low_values = values[low].astype(np.float64)
-    samples = values[high].astype(np.float64)
-    bad = ~(np.isfinite(low_values) & np.isfinite(samples)).all(axis=(1, 2))
+    out[...] = values[high]
+    bad = ~(np.isfinite(low_values) & np.isfinite(out)).all(axis=(1, 2))
     with np.errstate(invalid="ignore", over="ignore"):
-        samples -= low_values  # in place: (n_episodes, n_points, d) can be large
-        samples *= fraction
-        samples += low_values
-        samples -= dataset_median(values) if center is None else center
-        samples /= column_range(scales, column, n_dims)
-    samples[bad] = np.nan
-    return samples.reshape(batch.n_episodes, n_points * n_dims)
+        out -= low_values
+        out *= fraction
+        out += low_values
+    out[bad] = np.nan
 
 
 def _mix64(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
@@ -171,6 +191,12 @@ def _mix64(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
     x = x ^ (x >> np.uint64(27))
     x = x * np.uint64(0x94D049BB133111EB)
     return x ^ (x >> np.uint64(31))
+
+
+def _slot_keys(steps: NDArray[np.int64], n_dims: int) -> NDArray[np.uint64]:
+    """The hash key of each (step-in-episode, dimension) slot, shape (n, n_dims)."""
+    slots = steps.astype(np.uint64)[:, None] * np.uint64(n_dims) + np.uint64(_GOLDEN)
+    return _mix64(slots + np.arange(n_dims, dtype=np.uint64)[None, :])
 
 
 def content_hash(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.uint64]:
@@ -190,14 +216,21 @@ def content_hash(batch: EpisodeBatch, *, column: str = "action") -> NDArray[np.u
     -------
     ndarray of shape (n_episodes,), uint64
     """
-    values = np.ascontiguousarray(column_values(batch, column), dtype=np.float32) + np.float32(0)
+    values = column_values(batch, column)
     n_dims = values.shape[1]
-    bits = values.view(np.uint32)
-    slot = batch.step_in_episode.astype(np.uint64) * np.uint64(n_dims) + np.uint64(_GOLDEN)
+    longest = int(batch.lengths.max()) if batch.n_episodes else 0
+    table = longest * n_dims <= _KEY_TABLE_VALUES  # else the keys are mixed chunk by chunk
+    keys = _slot_keys(np.arange(longest), n_dims) if table else None
+    step_in_episode = batch.step_in_episode  # computed on each access
     per_step = np.zeros(batch.n_steps, dtype=np.uint64)
-    for dim in range(n_dims):  # loop over dimensions only: keeps temporaries at (n_steps,)
-        key = _mix64(slot + np.uint64(dim))
-        per_step += _mix64((bits[:, dim].astype(np.uint64) << np.uint64(32)) ^ key)
+    step = max(1, _CHUNK_VALUES // max(n_dims, 1))
+    for start in range(0, batch.n_steps, step):  # chunks of steps: cache-sized temporaries
+        part = slice(start, start + step)
+        chunk = np.ascontiguousarray(values[part], dtype=np.float32) + np.float32(0)
+        bits = chunk.view(np.uint32).astype(np.uint64) << np.uint64(32)
+        steps = step_in_episode[part]
+        mixed = _mix64(bits ^ (keys[steps] if table else _slot_keys(steps, n_dims)))
+        per_step[part] = mixed.sum(axis=1, dtype=np.uint64)  # wraps: the order of terms is free
     per_episode = np.add.reduceat(per_step, batch.offsets[:-1], dtype=np.uint64)
     return _mix64(per_episode ^ batch.lengths.astype(np.uint64))
 
@@ -244,9 +277,13 @@ def exact_twins(
 
 def _row_hash(rows: NDArray[np.float64]) -> NDArray[np.uint64]:
     """64-bit hash of each row's float64 bits (``-0.0`` as ``0.0``), shape (n_rows,)."""
-    bits = (np.ascontiguousarray(rows, dtype=np.float64) + 0.0).view(np.uint64)
-    slot = np.arange(bits.shape[1], dtype=np.uint64) + np.uint64(_GOLDEN)
-    return _mix64(_mix64(bits ^ _mix64(slot)[None, :]).sum(axis=1, dtype=np.uint64))
+    slot = _mix64(np.arange(rows.shape[1], dtype=np.uint64) + np.uint64(_GOLDEN))[None, :]
+    out = np.empty(rows.shape[0], dtype=np.uint64)
+    step = max(1, _CHUNK_VALUES // max(rows.shape[1], 1))
+    for start in range(0, rows.shape[0], step):  # chunks of rows: cache-sized temporaries
+        part = np.ascontiguousarray(rows[start : start + step], dtype=np.float64) + 0.0
+        out[start : start + step] = _mix64(part.view(np.uint64) ^ slot).sum(axis=1, dtype=np.uint64)
+    return _mix64(out)
 
 
 def _twins_of_key(

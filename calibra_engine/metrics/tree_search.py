@@ -115,11 +115,7 @@ def _query(
     found[missing] = 0
     exact = np.full(found.shape, np.inf)
     query_row, slot = np.nonzero(~missing)
-    chunk = max(1, (8 << 20) // space.clean.shape[1])  # ~64 MB of float64 per chunk
-    for start in range(0, query_row.size, chunk):  # loop over pair chunks, not episodes
-        part = slice(start, start + chunk)
-        gap = space.clean[found[query_row[part], slot[part]]] - space.clean[query_row[part]]
-        exact[query_row[part], slot[part]] = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+    exact[query_row, slot] = pair_distances(space.clean, query_row, found[query_row, slot])
     exact[exact > radius] = np.inf
     order = np.argsort(exact, axis=1, kind="stable")[:, : min(n_neighbors, n_query)]
     best = np.take_along_axis(exact, order, axis=1)

@@ -188,8 +188,9 @@ class DiagnosticReport:
         return {v: counts.get(v, 0) for v in ("PASS", "WARN", "FAIL")}
 
     def flag_counts(self) -> dict[str, int]:
-        """Number of episodes carrying each flag kind, most common first."""
-        counts = Counter(kind for e in self.episodes for kind in {f.kind for f in e.flags})
+        """Number of episodes carrying each flag kind, most common first (ties: first seen)."""
+        # dict.fromkeys, not a set: a set's order follows the per-process string hash seed
+        counts = Counter(k for e in self.episodes for k in dict.fromkeys(f.kind for f in e.flags))
         return dict(counts.most_common())
 
     def to_dict(self) -> dict[str, Any]:
