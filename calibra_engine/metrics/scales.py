@@ -19,7 +19,6 @@ Rules (reasons and references in docs/metrics.md, "Scales"):
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -135,12 +134,20 @@ def quantile_sample(values: NDArray) -> NDArray:
 
 
 def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Median over axis 0 ignoring NaN; NaN (silently) for an all-NaN column, shape (d,)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return (
-            np.nanmedian(values, axis=0) if values.shape[0] else np.full(values.shape[1:], np.nan)
-        )
+    """Median over axis 0 ignoring NaN; NaN (silently) for an all-NaN column, shape (d,).
+
+    All-NaN columns are left out of ``np.nanmedian`` instead of silencing its warning:
+    ``warnings.catch_warnings`` is not thread-safe, and the audit runs stages side by side.
+    """
+    values = np.asarray(values)
+    if values.shape[0] and not np.isnan(values).all(axis=0).any():
+        return np.nanmedian(values, axis=0)
+    dtype = values.dtype if np.issubdtype(values.dtype, np.floating) else np.float64
+    out = np.full(values.shape[1:], np.nan, dtype=dtype)
+    if values.shape[0]:
+        has = ~np.isnan(values).all(axis=0)
+        out[has] = np.nanmedian(values[:, has], axis=0)
+    return out
 
 
 def noise_floor(values: NDArray) -> NDArray[np.float64]:
@@ -271,15 +278,18 @@ def _range_scale(
     # (d, m) C-contiguous float64 in one copy: each dim's partition runs over one memory run
     sample = np.array(sample.T, dtype=np.float64, order="C")
     finite = np.isfinite(sample)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN dims -> NaN, handled below
-        if finite.all():  # no steps at all
+    if finite.all():  # no steps at all
+        q25, q50, q75 = (np.full(sample.shape[0], np.nan) for _ in range(3))
+        if sample.shape[1]:
             q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=1)
-            low, high = sample.min(axis=1, initial=np.inf), sample.max(axis=1, initial=-np.inf)
-        else:
-            sample[~finite] = np.nan
-            q25, q50, q75 = np.nanpercentile(sample, [25, 50, 75], axis=1)
-            low, high = np.nanmin(sample, axis=1), np.nanmax(sample, axis=1)
+        low, high = sample.min(axis=1, initial=np.inf), sample.max(axis=1, initial=-np.inf)
+        return _spread(q25, q50, q75, low, high, resolution, static)
+    sample[~finite] = np.nan
+    q25, q50, q75, low, high = (np.full(sample.shape[0], np.nan) for _ in range(5))
+    has = finite.any(axis=1)  # all-NaN dims stay NaN (handled by _spread), with no warning
+    if has.any():
+        q25[has], q50[has], q75[has] = np.nanpercentile(sample[has], [25, 50, 75], axis=1)
+        low[has], high[has] = np.nanmin(sample[has], axis=1), np.nanmax(sample[has], axis=1)
     return _spread(q25, q50, q75, low, high, resolution, static)
 
 
