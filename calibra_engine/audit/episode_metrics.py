@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.background import beside
+from calibra_engine.background import SideBySide
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.metrics import faults, smoothness, task, temporal
@@ -91,7 +92,15 @@ def measure_reference(batch: EpisodeBatch, scales: DatasetScales | None = None) 
     scales = dataset_scales(batch) if scales is None else scales
     picks = reference_episodes(batch.n_episodes)  # the median scales' episodes (all <= 2,000)
     sample = batch if picks is None else batch.select(picks)
-    smoothing = beside(smoothness.smoothness_scales, sample, scales=scales)  # the other core
+    with SideBySide() as side:  # the smoothness scales on the other core
+        smoothing = side.start(smoothness.smoothness_scales, sample, scales=scales)
+        return _reference(batch, scales, smoothing)
+
+
+def _reference(
+    batch: EpisodeBatch, scales: DatasetScales, smoothing: Future[smoothness.SmoothnessScales]
+) -> AuditReference:
+    """:func:`measure_reference` given the scales, with the smoothness scales on their way."""
     gripper_values, _ = task.gripper_channel(batch)
     _, fence = task.episode_length_flags(batch.lengths)
     everything_short = np.ones(batch.n_episodes, dtype=bool)

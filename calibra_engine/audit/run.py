@@ -17,7 +17,7 @@ from calibra_engine.audit.episode_metrics import (
     measure_reference,
 )
 from calibra_engine.audit.scoring import score_episodes
-from calibra_engine.background import beside
+from calibra_engine.background import SideBySide
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.claims.evidence import claim_confidences
@@ -106,35 +106,35 @@ def audit_batch(
     scales = dataset_scales(batch) if reference is None else reference.scales
     # the duplicate search and the coverage summaries need only the scales: they run beside
     # the rest of the reference and the per-episode kernels (numpy releases the GIL)
-    searching = beside(batch_links, batch, scales, claims)
-    coverage = None
-    if dataset_metrics:
-        coverage = beside(
-            coverage_summaries, batch, scales=scales, n_resamples=n_resamples, rng=rng
+    with SideBySide() as side:
+        searching = side.start(batch_links, batch, scales, claims)
+        coverage = None
+        if dataset_metrics:
+            coverage = side.start(
+                coverage_summaries, batch, scales=scales, n_resamples=n_resamples, rng=rng
+            )
+        reference = measure_reference(batch, scales) if reference is None else reference
+        metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
+        links = searching.result()
+        metrics.values["novelty"] = novelty(links.nearest_distance)
+        scored = score_episodes(
+            batch,
+            metrics,
+            claims,
+            assign=lambda rank: group_duplicates(links, rank, np.asarray(batch.episode_index)),
+            confidences=claim_confidences(claims),
         )
-    reference = measure_reference(batch, scales) if reference is None else reference
-    metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
-    links = searching.result()
-    metrics.values["novelty"] = novelty(links.nearest_distance)
-    scored = score_episodes(
-        batch,
-        metrics,
-        claims,
-        assign=lambda rank: group_duplicates(links, rank, np.asarray(batch.episode_index)),
-        confidences=claim_confidences(claims),
-    )
-    values = scored.values
-    summaries = {}
-    if dataset_metrics:
-        summaries = summarize_episode_values(values, n_resamples=n_resamples, rng=rng)
-        summaries.update(coverage.result())
+        summaries = {}
+        if coverage is not None:
+            summaries = summarize_episode_values(scored.values, n_resamples=n_resamples, rng=rng)
+            summaries.update(coverage.result())
     return DiagnosticReport(
         dataset=_with_warnings(
             dataset_facts(batch), static_warnings(reference, batch.action_names)
         ),
         metrics=summaries,
         episodes=scored.episodes,
-        per_episode=values,
+        per_episode=scored.values,
         seed=rng,
         claims_used=[c.id for c in claims.claims] + [c.id for c in claims.checks],
         calibra_version=__version__,

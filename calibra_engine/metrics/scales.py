@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.background import beside
+from calibra_engine.background import SideBySide
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics._order_stats import episode_quantile, moving_step_quantile
 from calibra_engine.metrics._segments import (
@@ -358,12 +358,14 @@ def dataset_scales(batch: EpisodeBatch) -> DatasetScales:
     per-episode statistics over :func:`reference_episodes` (every episode up to 2,000).
     """
     picks = reference_episodes(batch.n_episodes)
-    state = None
-    if batch.state is not None:  # the two columns are independent: the state's on a thread
-        measuring = beside(_column_scales, batch.state, batch.offsets, picks)
-    action = _column_scales(batch.action, batch.offsets, picks)
-    if batch.state is not None:
-        state = measuring.result()
+    with SideBySide() as side:  # the two columns are independent: the state's on a thread
+        state = (
+            None
+            if batch.state is None
+            else side.start(_column_scales, batch.state, batch.offsets, picks)
+        )
+        action = _column_scales(batch.action, batch.offsets, picks)
+        state = None if state is None else state.result()
     return DatasetScales(
         nominal_dt_s=nominal_dt_s(batch),
         action_step=action["step"],
