@@ -280,3 +280,64 @@ def test_a_cloud_of_near_identical_rows_falls_back_to_the_tree():
     assert (found.within_position >= 0).all()
     gaps = _brute_nearest(points)
     assert (found.nearest_distance >= gaps.min(axis=1) - 1e-12).all()
+
+
+def _hash_one_pass(batch):
+    """content_hash as one pass per dimension over every step (the pre-chunking code)."""
+    from calibra_engine.metrics.fingerprint import _GOLDEN, _mix64
+
+    values = np.ascontiguousarray(batch.action, dtype=np.float32) + np.float32(0)
+    bits = values.view(np.uint32)
+    slot = batch.step_in_episode.astype(np.uint64) * np.uint64(values.shape[1]) + np.uint64(_GOLDEN)
+    per_step = np.zeros(batch.n_steps, dtype=np.uint64)
+    for dim in range(values.shape[1]):
+        key = _mix64(slot + np.uint64(dim))
+        per_step += _mix64((bits[:, dim].astype(np.uint64) << np.uint64(32)) ^ key)
+    per_episode = np.add.reduceat(per_step, batch.offsets[:-1], dtype=np.uint64)
+    return _mix64(per_episode ^ batch.lengths.astype(np.uint64))
+
+
+def _fingerprint_one_pass(batch, n_points, scales):
+    """trajectory_fingerprint over all episodes at once (the pre-chunking code)."""
+    from calibra_engine.metrics.fingerprint import dataset_median
+
+    values = batch.action
+    last = (batch.lengths - 1).astype(np.float64)
+    within = last[:, None] * np.linspace(0.0, 1.0, n_points)[None, :]
+    below = np.floor(within)
+    fraction = (within - below)[..., None]
+    low = batch.offsets[:-1, None] + below.astype(np.int64)
+    high = np.minimum(low + 1, batch.offsets[1:, None] - 1)
+    low_values = values[low].astype(np.float64)
+    samples = values[high].astype(np.float64)
+    bad = ~(np.isfinite(low_values) & np.isfinite(samples)).all(axis=(1, 2))
+    with np.errstate(invalid="ignore", over="ignore"):
+        samples = (samples - low_values) * fraction + low_values
+        samples = (samples - dataset_median(values)) / scales.action_range
+    samples[bad] = np.nan
+    return samples.reshape(batch.n_episodes, -1)
+
+
+@given(
+    episode_batches(max_episodes=8, max_length=30),
+    st.integers(2, 9),
+    st.sampled_from([1, 7, 64, 1 << 16]),
+    st.booleans(),
+)
+def test_chunked_hash_and_fingerprint_equal_one_pass_bit_for_bit(
+    batch, n_points, chunk_values, key_table
+):
+    """Cache-sized chunks (and the precomputed slot keys) change no bit of either result."""
+    import calibra_engine.metrics.fingerprint as fingerprint
+
+    scales = dataset_scales(batch)
+    saved = fingerprint._CHUNK_VALUES, fingerprint._KEY_TABLE_VALUES
+    try:
+        fingerprint._CHUNK_VALUES = chunk_values
+        fingerprint._KEY_TABLE_VALUES = saved[1] if key_table else 0
+        hashes = content_hash(batch)
+        rows = trajectory_fingerprint(batch, n_points=n_points, scales=scales)
+    finally:
+        fingerprint._CHUNK_VALUES, fingerprint._KEY_TABLE_VALUES = saved
+    np.testing.assert_array_equal(hashes, _hash_one_pass(batch))
+    np.testing.assert_array_equal(rows, _fingerprint_one_pass(batch, n_points, scales))

@@ -58,8 +58,12 @@ def _naive(values: np.ndarray, offsets: np.ndarray, q: float) -> np.ndarray:
     return out
 
 
+@pytest.mark.parametrize("block_values", [_order_stats.BLOCK_VALUES, 37])  # 37: many cut blocks
 @pytest.mark.parametrize("seed", range(40))
-def test_episode_quantile_matches_a_per_episode_loop(seed: int) -> None:
+def test_episode_quantile_matches_a_per_episode_loop(
+    seed: int, block_values: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(_order_stats, "BLOCK_VALUES", block_values)
     rng = np.random.default_rng(seed)
     n_episodes = int(rng.integers(1, 30))
     longest = 200 if seed % 4 == 3 else 40  # short rows are counted, long ones bisected
