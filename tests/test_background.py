@@ -28,11 +28,10 @@ def test_block_waits_for_tasks_when_the_caller_raises():
     def release_later():
         threading.Timer(0.2, may_finish.set).start()
 
-    with pytest.raises(RuntimeError):
-        with SideBySide() as side:
-            side.start(slow)
-            release_later()
-            raise RuntimeError("the caller fails while the task runs")
+    with pytest.raises(RuntimeError), SideBySide() as side:
+        side.start(slow)
+        release_later()
+        raise RuntimeError("the caller fails while the task runs")
     assert finished.is_set()  # the block did not end before its task
 
 
