@@ -17,10 +17,25 @@ def _blas_threads() -> set[int]:
     return {i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"}
 
 
-def test_limit_holds_until_the_last_thread_leaves():
-    original = _blas_threads()
-    if not original:
-        pytest.skip("no BLAS library loaded through threadpoolctl")
+def test_limit_holds_until_the_last_thread_leaves(monkeypatch):
+    """The first block in sets the limit, the last one out restores it, across threads.
+
+    Checked on the calls made to threadpoolctl, not on OpenBLAS's reported thread count:
+    with OpenBLAS 0.3.31 a count set from one thread is not always the one another thread
+    reads back (after a block on the main thread, a worker's block reads 2), so the count
+    cannot tell whether this module's bookkeeping is right.
+    """
+    calls = []
+
+    class Limit:
+        def restore_original_limits(self):
+            calls.append("restore")
+
+    def limits(**kwargs):
+        calls.append(("set", kwargs["limits"]))
+        return Limit()
+
+    monkeypatch.setattr(threadpoolctl, "threadpool_limits", limits)
     worker_in, worker_may_leave, worker_left = (
         threading.Event(),
         threading.Event(),
@@ -39,9 +54,9 @@ def test_limit_holds_until_the_last_thread_leaves():
     with one_blas_thread():  # entered second, left last
         worker_may_leave.set()
         assert worker_left.wait(10)
-        assert _blas_threads() == {1}  # the worker leaving did not lift this block's limit
+        assert calls == [("set", 1)]  # the worker leaving did not lift this block's limit
     thread.join(10)
-    assert _blas_threads() == original
+    assert calls == [("set", 1), "restore"]
 
 
 def test_nested_blocks_in_one_thread():
