@@ -24,7 +24,8 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
 from calibra_engine.metrics import coverage
 from calibra_engine.metrics._segments import StepRanges
-from calibra_engine.metrics.fingerprint import content_hash, dataset_median, trajectory_fingerprint
+from calibra_engine.metrics.fingerprint import dataset_median, trajectory_fingerprint
+from calibra_engine.metrics.twins import content_hash
 
 __all__ = [
     "N_BINS",

@@ -20,12 +20,9 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
-from calibra_engine.metrics.fingerprint import (
-    exact_twins,
-    fingerprint_neighbors,
-    trajectory_fingerprint,
-)
+from calibra_engine.metrics.fingerprint import fingerprint_neighbors, trajectory_fingerprint
 from calibra_engine.metrics.scales import DatasetScales
+from calibra_engine.metrics.twins import exact_twins
 from calibra_engine.reports.report import DuplicateGroup
 
 __all__ = [

@@ -139,11 +139,8 @@ class IncrementalScorer:
 
     def _refresh(self, batch: EpisodeBatch) -> None:
         from calibra_engine.audit import measure_reference
-        from calibra_engine.metrics.fingerprint import (
-            content_hash,
-            dataset_median,
-            trajectory_fingerprint,
-        )
+        from calibra_engine.metrics.fingerprint import dataset_median, trajectory_fingerprint
+        from calibra_engine.metrics.twins import content_hash
 
         so_far = concat_batches(self._parts) if self._parts else None
         combined = batch if so_far is None else concat_batches([so_far, batch])
@@ -181,7 +178,8 @@ class IncrementalScorer:
         from calibra_engine.audit.episode_metrics import compute_episode_metrics
         from calibra_engine.audit.scoring import score_episodes
         from calibra_engine.claims.evidence import claim_confidences
-        from calibra_engine.metrics.fingerprint import content_hash, trajectory_fingerprint
+        from calibra_engine.metrics.fingerprint import trajectory_fingerprint
+        from calibra_engine.metrics.twins import content_hash
 
         if self._parts and batch.action.shape[1] != self._parts[0].action.shape[1]:
             concat_batches([self._parts[0], batch])  # raises SchemaError naming both widths

@@ -10,13 +10,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from calibra_engine.errors import OptionError, SchemaError
-from calibra_engine.metrics.fingerprint import (
-    content_hash,
-    exact_twins,
-    fingerprint_neighbors,
-    trajectory_fingerprint,
-)
+from calibra_engine.metrics.fingerprint import fingerprint_neighbors, trajectory_fingerprint
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
+from calibra_engine.metrics.twins import content_hash, exact_twins
 from tests.strategies import batch_from_episodes, episode_batches
 
 
@@ -122,14 +118,14 @@ def test_content_hash_identifies_exact_copies_only():
 
 
 def test_exact_twins_verify_hash_collisions(monkeypatch):
-    import calibra_engine.metrics.fingerprint as fingerprint_module
+    import calibra_engine.metrics.twins as twins_module
 
     base = np.arange(12.0).reshape(4, 3)
     batch = batch_from_episodes([base, base + 1, base, base + 1, base * 2])
     np.testing.assert_array_equal(exact_twins(batch), [-1, -1, 0, 1, -1])
     # Force every hash to collide: only the element-wise check can tell them apart.
     monkeypatch.setattr(
-        fingerprint_module, "content_hash", lambda b, column: np.zeros(b.n_episodes, np.uint64)
+        twins_module, "content_hash", lambda b, column: np.zeros(b.n_episodes, np.uint64)
     )
     np.testing.assert_array_equal(exact_twins(batch), [-1, -1, 0, -1, -1])
 
@@ -284,7 +280,7 @@ def test_a_cloud_of_near_identical_rows_falls_back_to_the_tree():
 
 def _hash_one_pass(batch):
     """content_hash as one pass per dimension over every step (the pre-chunking code)."""
-    from calibra_engine.metrics.fingerprint import _GOLDEN, _mix64
+    from calibra_engine.metrics.twins import _GOLDEN, _mix64
 
     values = np.ascontiguousarray(batch.action, dtype=np.float32) + np.float32(0)
     bits = values.view(np.uint32)
@@ -329,15 +325,16 @@ def test_chunked_hash_and_fingerprint_equal_one_pass_bit_for_bit(
 ):
     """Cache-sized chunks (and the precomputed slot keys) change no bit of either result."""
     import calibra_engine.metrics.fingerprint as fingerprint
+    import calibra_engine.metrics.twins as twins
 
     scales = dataset_scales(batch)
-    saved = fingerprint._CHUNK_VALUES, fingerprint._KEY_TABLE_VALUES
+    saved = fingerprint._CHUNK_VALUES, twins._CHUNK_VALUES, twins._KEY_TABLE_VALUES
     try:
-        fingerprint._CHUNK_VALUES = chunk_values
-        fingerprint._KEY_TABLE_VALUES = saved[1] if key_table else 0
+        fingerprint._CHUNK_VALUES = twins._CHUNK_VALUES = chunk_values
+        twins._KEY_TABLE_VALUES = saved[2] if key_table else 0
         hashes = content_hash(batch)
         rows = trajectory_fingerprint(batch, n_points=n_points, scales=scales)
     finally:
-        fingerprint._CHUNK_VALUES, fingerprint._KEY_TABLE_VALUES = saved
+        fingerprint._CHUNK_VALUES, twins._CHUNK_VALUES, twins._KEY_TABLE_VALUES = saved
     np.testing.assert_array_equal(hashes, _hash_one_pass(batch))
     np.testing.assert_array_equal(rows, _fingerprint_one_pass(batch, n_points, scales))
