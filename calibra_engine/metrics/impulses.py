@@ -11,6 +11,10 @@ Two rules of ``metrics.smoothness`` (issue #11), kept apart from its blocked ker
   neighbours) is judged against the episode's own motion *without the suspects*, so three
   impulses on a dimension that moves in only 30 steps cannot vouch for one another by
   inflating the episode's own 95th-percentile step.
+- :func:`median_of_others`: the dataset's fast step that vouches for an episode's
+  out-and-backs is the median over the *other* episodes (leave-one-out), so those
+  out-and-backs cannot vouch for themselves through the episode's own entry in the median
+  either (a 4-episode dataset: one of four values, up to half the median's rank gap).
 
 Arrays are blocks of whole episodes held as (d, n_rows), as in ``metrics._blocks``.
 """
@@ -26,7 +30,9 @@ from numpy.typing import NDArray
 
 __all__ = [
     "SCALE_CONFIDENCE",
+    "least_median_of_others",
     "left_out_steps",
+    "median_of_others",
     "median_rank",
     "median_upper_bound",
     "monotone_steps",
@@ -94,6 +100,92 @@ def median_upper_bound(
         dims = counts == n_values
         out[dims] = ordered[median_rank(int(n_values), confidence), dims]
     return out
+
+
+def median_of_others(ordered: NDArray[np.float64], own: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per episode and dim, the median of a reference column without the episode's own value.
+
+    Parameters
+    ----------
+    ordered : ndarray of shape (n_reference, d)
+        One statistic per reference episode, each column sorted ascending, NaN (unknown)
+        last (``np.sort(per_episode, axis=0)``).
+    own : ndarray of shape (n_episodes, d)
+        The same statistic of the episodes being judged.
+
+    Returns
+    -------
+    ndarray of shape (n_episodes, d)
+        The median of column j with one value equal to ``own[e, j]`` left out (leave-one-out:
+        the episode's own entry when it is part of the reference; an equal value of another
+        episode otherwise, which moves the median by at most one rank, as any one episode
+        can). The plain median where ``own`` is not in the column, is NaN, or is the
+        column's only finite value; NaN where the column has none.
+    """
+    ordered = np.asarray(ordered, dtype=np.float64)
+    own = np.asarray(own, dtype=np.float64)
+    out = np.empty(own.shape)
+    for j in range(ordered.shape[1]):  # loop over dims only (d is small); vectorized over episodes
+        out[:, j] = _median_without(_finite_part(ordered[:, j]), own[:, j])
+    return out
+
+
+def _finite_part(column: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The finite values of a sorted column (NaN and +inf sort last; these are magnitudes)."""
+    return column[: int(np.searchsorted(column, np.inf, side="left"))]
+
+
+def _sorted_median(column: NDArray[np.float64]) -> float:
+    """Median of a sorted finite column (NaN when empty), as ``np.median``."""
+    n = column.size
+    if n == 0:
+        return float("nan")
+    if n % 2:
+        return float(column[n // 2])
+    return float(0.5 * (column[n // 2 - 1] + column[n // 2]))
+
+
+def least_median_of_others(ordered: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per dim, the least value :func:`median_of_others` can take on ``ordered``, shape (d,).
+
+    Leaving out a value above the median: the lower middle value of an even count, the mean
+    of the two values below the middle of an odd one (the plain median when a column holds
+    fewer than 2 finite values; NaN when none). No own value gives less, so it screens
+    whole blocks before any episode's own value is looked up.
+    """
+    ordered = np.asarray(ordered, dtype=np.float64)
+    out = np.full(ordered.shape[1], np.nan)
+    for j in range(ordered.shape[1]):  # loop over dims only
+        column = _finite_part(ordered[:, j])
+        n = column.size
+        if n < 2:
+            out[j] = _sorted_median(column)
+        elif n % 2 == 0:
+            out[j] = column[n // 2 - 1]
+        else:
+            out[j] = 0.5 * (column[(n - 3) // 2] + column[(n - 1) // 2])
+    return out
+
+
+def _median_without(column: NDArray[np.float64], own: NDArray[np.float64]) -> NDArray:
+    """:func:`median_of_others` of one sorted finite ``column`` (n,) for values ``own`` (N,)."""
+    n = column.size
+    if n == 0:
+        return np.full(own.shape, np.nan)
+    plain = _sorted_median(column)
+    at = np.searchsorted(column, own)  # NaN searches to n
+    present = (at < n) & (column[np.minimum(at, n - 1)] == own) & (n >= 2)
+    m = n - 1  # values left after leaving one out
+
+    def rank(j: int) -> NDArray[np.float64]:
+        # j-th smallest of the column without the value at ``at`` (vectorized over own)
+        return column[np.where(j < at, j, np.minimum(j + 1, n - 1))]
+
+    if m % 2:
+        others = rank(m // 2)
+    else:
+        others = 0.5 * (rank(m // 2 - 1) + rank(m // 2)) if m else np.full(own.shape, plain)
+    return np.where(present, others, plain)
 
 
 def monotone_steps(first: NDArray[np.float64], noise: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -58,6 +58,7 @@ class SmoothnessScales:
     noise: NDArray[np.float64] | None = None
     large_step: NDArray[np.float64] | None = None
     velocity_step: NDArray[np.float64] | None = None
+    episode_large_steps: NDArray[np.float64] | None = None
 
 
 def _values(batch: EpisodeBatch, column: str) -> NDArray[np.float64]:
@@ -163,6 +164,7 @@ def smoothness_scales(
         noise=noise,
         large_step=nan_median_rows(own_step),
         velocity_step=velocity_step,
+        episode_large_steps=np.sort(own_step, axis=0),
     )
 
 
@@ -290,6 +292,21 @@ def impulse_heights(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> 
     return height
 
 
+def _others_large_step(pooled: SmoothnessScales, own_step: NDArray) -> NDArray[np.float64]:
+    """(N, d) median of the reference's fast steps with one equal to the episode's left out."""
+    if pooled.episode_large_steps is None:
+        return np.broadcast_to(pooled.large_step, own_step.shape)
+    out = np.empty(own_step.shape)
+    for j in range(own_step.shape[1]):
+        column = [v for v in pooled.episode_large_steps[:, j].tolist() if np.isfinite(v)]
+        for e in range(own_step.shape[0]):
+            rest = list(column)
+            if len(rest) >= 2 and own_step[e, j] in rest:
+                rest.remove(own_step[e, j])
+            out[e, j] = np.median(rest) if rest else np.nan
+    return out
+
+
 def _own_impulses(
     values: NDArray[np.float64],
     batch: EpisodeBatch,
@@ -315,7 +332,7 @@ def _own_impulses(
     first = step_diff(values, offsets)
     monotone = np.nan_to_num(monotone_steps(first.T, noise).T, nan=0.0)
     monotone = np.maximum.reduceat(monotone, offsets[:-1], axis=0)
-    vouch = np.fmax(monotone, np.nan_to_num(pooled.large_step, nan=0.0)[None, :])
+    vouch = np.fmax(monotone, np.nan_to_num(_others_large_step(pooled, own_step), nan=0.0))
     with np.errstate(invalid="ignore"):
         suspect = height > limit(vouch)
     left = left_out_steps(suspect.T).T

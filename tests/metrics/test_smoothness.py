@@ -170,9 +170,19 @@ def _lower_quantile(column, q):
     return finite[int(np.floor(q * (finite.size - 1)))] if finite.size else np.nan
 
 
-def _reference_impulses(x, heights, steps, moving, pooled, own_steps, own):
+def _others_median(column, own):
+    """Median of ``column`` (finite values) with one value equal to ``own`` left out."""
+    rest = [v for v in column.tolist() if np.isfinite(v)]
+    if len(rest) >= 2 and own in rest:
+        rest.remove(own)
+    return np.median(rest) if rest else np.nan
+
+
+def _reference_impulses(x, heights, steps, moving, pooled, own_steps, own, own_step):
     """Loop version of the own-motion impulse rule, suspects left out (one episode)."""
     n, d = x.shape
+    table = pooled.episode_large_steps  # the other episodes' fast steps vouch (leave-one-out)
+    large = [_others_median(table[:, k], own_step[k]) for k in range(d)]
     floor = np.fmax(pooled.resolution, pooled.noise)
     with np.errstate(invalid="ignore"):
         impulse = np.any(heights > own_steps * own, axis=1)
@@ -188,7 +198,7 @@ def _reference_impulses(x, heights, steps, moving, pooled, own_steps, own):
             turns = (i + 1 < n and signed[i] * signed[i + 1] < 0) or signed[i] * signed[i - 1] < 0
             if signed[i] != 0 and not turns:
                 monotone = max(monotone, abs(signed[i]))
-        vouch = own_steps * max(monotone, np.nan_to_num(pooled.large_step[k]), floor[k])
+        vouch = own_steps * max(monotone, np.nan_to_num(large[k]), floor[k])
         suspects = [i for i in range(n) if heights[i, k] > vouch]
         left = {i for t in suspects for i in (t, t + 1)}
         n_moving = int(np.sum(np.isfinite(moving[:, k])))
@@ -236,7 +246,7 @@ def _reference_spikes(batch, pooled, threshold, own_steps):
             with np.errstate(invalid="ignore"):
                 heights[i] = np.where(back * fwd > 0, np.fmin(np.abs(back), np.abs(fwd)), 0.0)
                 heights[i][np.isnan(back) | np.isnan(fwd)] = np.nan
-        impulse = _reference_impulses(x, heights, steps, moving, pooled, own_steps, own)
+        impulse = _reference_impulses(x, heights, steps, moving, pooled, own_steps, own, own_step)
         hot = [False] * n
         for i in range(n):
             row = d3[i]

@@ -66,8 +66,13 @@ class SmoothnessScales:
         Float32 rounding floor per dim (``DatasetScales.noise``).
     large_step : ndarray of shape (d,) or None
         Median over episodes of each episode's 95th-percentile moving |Δx| (column units): a
-        fast step of the dataset, which vouches for an out-and-back no larger than
-        ``impulse_own_steps`` of it. None: unknown (every out-and-back needs the episode).
+        fast step of the dataset. None: unknown (the suspects rule of :func:`jerk_spikes`
+        abstains).
+    episode_large_steps : ndarray of shape (n_reference, d) or None
+        Those per-episode 95th-percentile moving steps, each column sorted ascending (NaN
+        last). An episode's out-and-backs are vouched for by the median of the *other*
+        episodes' (:func:`~calibra_engine.metrics.impulses.median_of_others`). None: by
+        ``large_step``.
     velocity_step : ndarray of shape (d,) or None
         The unit velocities are measured in: the upper 75% bound of the median over episodes
         of each episode's median moving |Δx| (|x| of a velocity command), at least ``step``
@@ -81,6 +86,7 @@ class SmoothnessScales:
     noise: NDArray[np.float64] | None = None
     large_step: NDArray[np.float64] | None = None
     velocity_step: NDArray[np.float64] | None = None
+    episode_large_steps: NDArray[np.float64] | None = None
 
 
 def _column_scales(
@@ -262,4 +268,5 @@ def smoothness_scales(
         noise=noise,
         large_step=nan_median_rows(own_step),
         velocity_step=velocity_step,
+        episode_large_steps=np.sort(own_step, axis=0),
     )

@@ -68,7 +68,8 @@ def jerk_spikes(
       ``own_steps`` x the episode's 95th-percentile moving step on that dim (floored at one
       quantum; a clean out-and-back never exceeds the episode's largest step).
     - **own motion, suspects left out**: an out-and-back that nothing vouches for (above
-      ``own_steps`` x both the dataset's fast step ``pooled.large_step`` and the episode's
+      ``own_steps`` x both the dataset's fast step — the median of the *other* episodes'
+      95th-percentile moving steps, ``pooled.episode_large_steps`` — and the episode's
       largest monotone step) exceeds ``own_steps`` x the episode's 95th-percentile moving step
       measured without every such suspect's two steps, where those are at most half the dim's
       moving steps (:func:`_suspect_impulses`). Three impulses on a dim that moves in 30
@@ -143,7 +144,7 @@ def jerk_spikes(
             magnitude[block.rows] = np.fmax.reduce(jerk, axis=0)  # NaN only if every dim is
             limit = np.repeat(impulse_limit[:, block.episodes], block.lengths, axis=1)
             impulse[block.rows] = _impulses(first, limit)
-            _gather_suspects(first, block, pooled, own_steps, dataset_vouch, found)
+            _gather_suspects(first, block, pooled, own_steps, dataset_vouch, own_step, found)
     impulse[_suspect_impulses(batch, pooled, own_steps, found)] = True
     return _spike_events(batch, magnitude, impulse, spike_magnitude, order)
 

@@ -23,7 +23,9 @@ from calibra_engine.metrics._columns import (
 )
 from calibra_engine.metrics._segments import memo
 from calibra_engine.metrics.impulses import (
+    least_median_of_others,
     left_out_steps,
+    median_of_others,
     monotone_steps,
 )
 from calibra_engine.metrics.smoothness.scales import (
@@ -97,13 +99,33 @@ def _measure_own(
 
 
 def _dataset_vouch(pooled: SmoothnessScales, own_steps: float) -> NDArray[np.float64]:
-    """(d, 1) ``own_steps`` x the dataset's fast step (floored as :func:`_impulse_limits`).
+    """(d, 1) ``own_steps`` x the least fast step :func:`_others_fast_step` can give.
 
-    +inf where the fast step is unknown (``large_step`` None) or the dim is static.
+    Floored as :func:`_impulse_limits`; it screens whole blocks before any episode's own
+    value is looked up. +inf where the fast step is unknown (``large_step`` None) or the dim
+    is static.
     """
     if pooled.large_step is None:
         return np.full((pooled.step.size, 1), np.inf)
-    return _impulse_limits(pooled, own_steps, pooled.large_step[None, :]).T
+    if pooled.episode_large_steps is None:
+        least = pooled.large_step
+    else:
+        least = least_median_of_others(pooled.episode_large_steps)
+    return _impulse_limits(pooled, own_steps, least[None, :]).T
+
+
+def _others_fast_step(pooled: SmoothnessScales, own_step: NDArray[np.float64]) -> NDArray:
+    """(n, d) the dataset fast step that vouches for these episodes' out-and-backs.
+
+    The median of the *other* reference episodes' 95th-percentile moving steps
+    (:func:`median_of_others` of ``pooled.episode_large_steps`` with ``own_step``, the
+    episodes' own, (n, d)); ``large_step`` without the table. An episode whose
+    out-and-backs are its 95th-percentile step would otherwise vouch for them through its
+    own entry in the median.
+    """
+    if pooled.episode_large_steps is None:
+        return np.broadcast_to(pooled.large_step, own_step.shape)
+    return median_of_others(pooled.episode_large_steps, own_step)
 
 
 @dataclass
@@ -132,8 +154,10 @@ def _vouched_by_episode(
     pooled: SmoothnessScales,
     own_steps: float,
     noise: NDArray[np.float64],
+    own_step: NDArray[np.float64],
 ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.bool_]]:
-    """``candidate`` less the out-and-backs its episode's largest monotone step vouches for.
+    """``candidate`` less the out-and-backs its episode's largest monotone step or the other
+    episodes' fast step (:func:`_others_fast_step`; ``own_step`` (N, d)) vouches for.
 
     Only the episodes holding a candidate are looked at (whole episodes, so no step is
     compared across an episode start: their first rows of Δx are NaN). Returns the kept
@@ -148,7 +172,9 @@ def _vouched_by_episode(
     sub = first[:, rows]
     steady = np.nan_to_num(monotone_steps(sub, noise), nan=0.0)
     monotone = np.maximum.reduceat(steady, offsets_from_lengths(lengths)[:-1], axis=1)
-    own_vouch = _impulse_limits(pooled, own_steps, monotone.T).T
+    episodes = block.episodes.start + np.flatnonzero(has)
+    large = _others_fast_step(pooled, own_step[episodes])
+    own_vouch = _impulse_limits(pooled, own_steps, np.fmax(monotone.T, large)).T
     kept = candidate[:, rows] & _reversing_above(sub, np.repeat(own_vouch, lengths, axis=1))
     return kept, rows, has
 
@@ -159,21 +185,25 @@ def _gather_suspects(
     pooled: SmoothnessScales,
     own_steps: float,
     dataset_vouch: NDArray[np.float64],
+    own_step: NDArray[np.float64],
     out: _Suspects,
 ) -> None:
     """Add the block's out-and-backs that nothing vouches for to ``out``.
 
-    A suspect is above ``own_steps`` x both the dataset's fast step (``dataset_vouch``) and
-    its episode's largest monotone step (:func:`~calibra_engine.metrics.impulses.monotone_steps`:
-    a reach, a gripper closing), floored at a quantum. The monotone steps are only looked at
-    in blocks with an out-and-back above the dataset's fast step (rare in clean data), and
-    only in the episodes holding one.
+    A suspect is above ``own_steps`` x both the other episodes' fast step
+    (:func:`_others_fast_step`) and its episode's largest monotone step
+    (:func:`~calibra_engine.metrics.impulses.monotone_steps`: a reach, a gripper closing),
+    floored at a quantum. Those are only looked at in blocks with an out-and-back above the
+    least dataset vouch (``dataset_vouch``, :func:`_dataset_vouch`; rare in clean data), and
+    only in the episodes holding one (``own_step``: every episode's p95 moving step, (N, d)).
     """
     candidate = _reversing_above(first, dataset_vouch)
     if not candidate.any():
         return
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
-    kept, rows, has = _vouched_by_episode(first, block, candidate, pooled, own_steps, noise)
+    kept, rows, has = _vouched_by_episode(
+        first, block, candidate, pooled, own_steps, noise, own_step
+    )
     if not kept.any():
         return
     dims, at = np.nonzero(kept)  # ``at``: position in ``rows``
