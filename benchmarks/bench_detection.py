@@ -43,7 +43,7 @@ if str(REPO) not in sys.path:
 
 from calibra_engine.audit import audit_batch  # noqa: E402
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths  # noqa: E402
-from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject  # noqa: E402
+from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject_episodes  # noqa: E402
 
 DATA_DIR = Path(os.environ.get("CALIBRA_DATA_DIR", REPO.parent / "shared" / "datasets"))
 
@@ -239,51 +239,19 @@ def detected(report, position: int, kind: str, twin: int | None, block: tuple[in
     return False
 
 
-def _range_scale(action: np.ndarray) -> np.ndarray:
-    """IQR per dim, else the full range (a still dim gets still-sized faults), else 1."""
-    values = action.astype(np.float64)
-    q25, q75 = np.nanpercentile(values, [25, 75], axis=0)
-    full = np.nanmax(values, axis=0) - np.nanmin(values, axis=0)
-    return np.where(q75 > q25, q75 - q25, np.where(full > 0, full, 1.0))
-
-
 def _inject(batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], seed: int):
     """The batch with ``plan``'s faults injected, and per faulted position its fault's steps.
 
     The steps are the injected (start, stop) of a frozen block that begins before the
     episode first moves (see :func:`detected`), (-1, -1) for every other fault.
     """
-    scale = _range_scale(batch.action)
-    blocks: dict[int, tuple[int, int]] = {}
-    actions, times, states = [], [], []
-    for position in range(batch.n_episodes):
-        rows = batch.episode_rows(position)
-        action, time_s = batch.action[rows], batch.timestamp_s[rows]
-        state = None if batch.state is None else batch.state[rows]
-        if position in plan:
-            twin = batch.action[batch.episode_rows(twins[position])] if position in twins else None
-            result = inject(
-                plan[position], action, time_s, scale=scale, rng=seed + position, twin=twin
-            )
-            early = plan[position] == "frozen_block" and (
-                result.steps[0] < _first_motion_step(action)
-            )
-            blocks[position] = result.steps if early else (-1, -1)
-            action, time_s = result.action, result.timestamp_s
-            if state is not None:
-                idx = np.linspace(0, state.shape[0] - 1, action.shape[0]).round().astype(int)
-                state = state[idx]
-        actions.append(action)
-        times.append(time_s)
-        states.append(state)
-    injected = replace(
-        batch,
-        action=np.concatenate(actions),
-        timestamp_s=np.concatenate(times),
-        state=None if batch.state is None else np.concatenate(states),
-        offsets=offsets_from_lengths([a.shape[0] for a in actions]),
-    )
-    return injected, blocks
+    result = inject_episodes(batch, plan, twins, seed=seed)
+    blocks = {}
+    for position, injected in result.injected.items():
+        source = batch.action[batch.episode_rows(position)]
+        early = injected.kind == "frozen_block" and injected.steps[0] < _first_motion_step(source)
+        blocks[position] = injected.steps if early else (-1, -1)
+    return result.batch, blocks
 
 
 @dataclass

@@ -8,18 +8,22 @@ injector works on radians and on raw servo ticks.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.audit.registry import detecting_flags
+from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 
 __all__ = [
     "DETECTED_BY",
     "FAULT_KINDS",
     "Injected",
+    "InjectedBatch",
+    "fault_scale",
     "inject",
+    "inject_episodes",
 ]
 
 FAULT_KINDS = (
@@ -223,3 +227,94 @@ def inject(
     return Injected(
         np.asarray(new_action, np.float32), np.asarray(new_time, np.float64), steps, kind
     )
+
+
+def fault_scale(action: NDArray) -> NDArray[np.float64]:
+    """Per-dim fault size unit: the IQR, else the full range (a still dim gets still-sized
+    faults), else 1; shape (d,)."""
+    values = np.asarray(action, dtype=np.float64)
+    q25, q75 = np.nanpercentile(values, [25, 75], axis=0)
+    full = np.nanmax(values, axis=0) - np.nanmin(values, axis=0)
+    return np.where(q75 > q25, q75 - q25, np.where(full > 0, full, 1.0))
+
+
+@dataclass(frozen=True)
+class InjectedBatch:
+    """A copy of a batch with faults injected.
+
+    Attributes
+    ----------
+    batch : EpisodeBatch
+        Untouched episodes are bit-identical to the source's (state and extras too).
+    injected : dict of int to Injected
+        Per faulted episode position, what :func:`inject` did (its ``steps`` are in the
+        new episode's step numbers).
+    """
+
+    batch: EpisodeBatch
+    injected: dict[int, Injected]
+
+
+def inject_episodes(
+    batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], *, seed: int = 0
+) -> InjectedBatch:
+    """Inject ``plan`` (episode position -> fault kind) into a copy of ``batch``.
+
+    Episode ``p`` draws its fault from ``seed + p``; a duplicate copies ``twins[p]``'s
+    action, state and extras. A fault that changes the length changes those columns with it:
+    truncation cuts them, dropped frames resample them to the new length, a copy of another
+    length takes its source's. Sizes are relative to
+    :func:`fault_scale` of the batch's actions.
+
+    Parameters
+    ----------
+    batch : EpisodeBatch
+    plan : dict of int to str
+        Kinds from :data:`FAULT_KINDS`.
+    twins : dict of int to int
+        For every duplicate in ``plan``, the position it copies.
+    seed : int, default=0
+
+    Returns
+    -------
+    InjectedBatch
+    """
+    scale = fault_scale(batch.action)
+    columns = {"state": batch.state} if batch.state is not None else {}
+    columns.update({f"extra:{name}": np.asarray(v) for name, v in batch.extras.items()})
+    actions, times, injected = [], [], {}
+    parts: dict[str, list[NDArray]] = {name: [] for name in columns}
+    for position in range(batch.n_episodes):  # loop over episodes: a test/demo helper
+        rows = batch.episode_rows(position)
+        action, time_s = batch.action[rows], batch.timestamp_s[rows]
+        kind = plan.get(position)
+        result = None
+        if kind is not None:
+            twin = batch.action[batch.episode_rows(twins[position])] if position in twins else None
+            result = inject(kind, action, time_s, scale=scale, rng=seed + position, twin=twin)
+            injected[position] = result
+        for name, values in columns.items():
+            own = values[rows]
+            if result is not None and result.action.shape[0] != action.shape[0]:
+                source = values[batch.episode_rows(twins.get(position, position))]
+                own = _resized(source, kind, result.action.shape[0])
+            parts[name].append(own)
+        actions.append(action if result is None else result.action)
+        times.append(time_s if result is None else result.timestamp_s)
+    joined = {name: np.concatenate(values) for name, values in parts.items()}
+    copy = replace(
+        batch,
+        action=np.concatenate(actions),
+        timestamp_s=np.concatenate(times),
+        state=joined.get("state"),
+        offsets=offsets_from_lengths([a.shape[0] for a in actions]),
+        extras={name[6:]: values for name, values in joined.items() if name.startswith("extra:")},
+    )
+    return InjectedBatch(copy, injected)
+
+
+def _resized(values: NDArray, kind: str, n_steps: int) -> NDArray:
+    """A per-step column of the source episode fitted to ``n_steps`` (see inject_episodes)."""
+    if kind == "dropped_frames" or values.shape[0] < n_steps:
+        return values[np.linspace(0, values.shape[0] - 1, n_steps).round().astype(int)]
+    return values[:n_steps]

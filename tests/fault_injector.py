@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
-from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject
+from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject_episodes
 
 EXPECTED_FLAG = DETECTED_BY
 assert set(EXPECTED_FLAG) == set(FAULT_KINDS)
@@ -23,12 +23,6 @@ class InjectedDataset:
     batch: EpisodeBatch
     plan: dict[int, str]  # episode position -> fault kind
     twins: dict[int, int]  # duplicate position -> original position
-
-
-def _range_scale(action: np.ndarray) -> np.ndarray:
-    q25, q75 = np.nanpercentile(action.astype(np.float64), [25, 75], axis=0)
-    iqr = q75 - q25
-    return np.where(iqr > 0, iqr, 1.0)
 
 
 def plan_injections(
@@ -55,43 +49,9 @@ def plan_injections(
 def inject_faults(
     batch: EpisodeBatch, plan: dict[int, str], twins: dict[int, int], *, seed: int = 0
 ) -> InjectedDataset:
-    """Apply ``plan`` to a copy of ``batch``."""
-    scale = _range_scale(batch.action)
-    actions, times, states = [], [], []
-    for position in range(batch.n_episodes):
-        rows = batch.episode_rows(position)
-        action, time = batch.action[rows], batch.timestamp_s[rows]
-        state = None if batch.state is None else batch.state[rows]
-        kind = plan.get(position)
-        if kind is not None:
-            twin = batch.action[batch.episode_rows(twins[position])] if position in twins else None
-            result = inject(kind, action, time, scale=scale, rng=seed * 1000 + position, twin=twin)
-            if state is not None and result.action.shape[0] != action.shape[0]:
-                state = _resize_state(batch, position, twins, kind, result.action.shape[0])
-            action, time = result.action, result.timestamp_s
-        actions.append(action)
-        times.append(time)
-        states.append(state)
-    new = replace(
-        batch,
-        action=np.concatenate(actions),
-        timestamp_s=np.concatenate(times),
-        state=None if batch.state is None else np.concatenate(states),
-        offsets=offsets_from_lengths([a.shape[0] for a in actions]),
-        extras={},
-    )
-    return InjectedDataset(new, dict(plan), dict(twins))
-
-
-def _resize_state(
-    batch: EpisodeBatch, position: int, twins: dict[int, int], kind: str, n_steps: int
-) -> np.ndarray:
-    source = twins.get(position, position)
-    state = batch.state[batch.episode_rows(source)]
-    if kind == "dropped_frames" or state.shape[0] < n_steps:
-        idx = np.linspace(0, state.shape[0] - 1, n_steps).round().astype(int)
-        return state[idx]
-    return state[:n_steps]
+    """Apply ``plan`` to a copy of ``batch`` (:func:`~calibra_engine.faultinject.inject_episodes`)."""
+    copy = inject_episodes(batch, plan, twins, seed=seed * 1000).batch
+    return InjectedDataset(copy, dict(plan), dict(twins))
 
 
 def _lerp(values: np.ndarray, source: np.ndarray, target: np.ndarray) -> np.ndarray:

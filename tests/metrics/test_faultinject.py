@@ -34,3 +34,43 @@ def test_jerk_spikes_draw_as_before_where_every_dim_moves():
     expected = action.copy()
     expected[rows, dims] += (signs * 0.5 * scale[dims]).astype(np.float32)
     np.testing.assert_array_equal(out.action, expected)
+
+
+def _batch_with_state_and_gripper():
+    from tests.strategies import batch_from_episodes
+
+    rng = np.random.default_rng(3)
+    actions = [np.cumsum(rng.normal(size=(60 + 5 * i, 3)), axis=0) for i in range(6)]
+    states = [a[:, :2] + 0.5 for a in actions]
+    grips = [np.linspace(0, 1, len(a))[:, None] for a in actions]
+    return batch_from_episodes(actions, states=states, extras={"gripper": grips})
+
+
+def test_inject_episodes_keeps_untouched_episodes_and_fits_every_column():
+    from calibra_engine.faultinject import inject_episodes
+
+    batch = _batch_with_state_and_gripper()
+    plan = {1: "truncation", 2: "dropped_frames", 5: "exact_duplicate", 4: "jerk_spikes"}
+    result = inject_episodes(batch, plan, {5: 0}, seed=7)
+    out = result.batch
+    assert sorted(result.injected) == sorted(plan)
+    for position in (0, 3):  # untouched: every column bit-identical
+        old, new = batch.episode_rows(position), out.episode_rows(position)
+        np.testing.assert_array_equal(out.action[new], batch.action[old])
+        np.testing.assert_array_equal(out.state[new], batch.state[old])
+        np.testing.assert_array_equal(out.extras["gripper"][new], batch.extras["gripper"][old])
+    assert out.lengths[1] < batch.lengths[1]  # truncation cuts the state and extras with it
+    cut = out.episode_rows(1)
+    np.testing.assert_array_equal(
+        out.state[cut], batch.state[batch.episode_rows(1)][: out.lengths[1]]
+    )
+    assert out.lengths[5] == batch.lengths[0]  # a copy of another length takes its source's
+    np.testing.assert_array_equal(
+        out.action[out.episode_rows(5)], batch.action[batch.episode_rows(0)]
+    )
+    np.testing.assert_array_equal(
+        out.state[out.episode_rows(5)], batch.state[batch.episode_rows(0)]
+    )
+    assert out.state.shape[0] == out.extras["gripper"].shape[0] == out.n_steps
+    again = inject_episodes(batch, plan, {5: 0}, seed=7).batch  # seeded: reproducible
+    np.testing.assert_array_equal(again.action, out.action)
