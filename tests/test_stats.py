@@ -225,3 +225,14 @@ def test_statistic_evaluated_once_per_distinct_resample_matches_every_resample()
     assert sum(calls) - 1 <= 35  # the estimate, then at most C(7, 4) distinct resamples
     chunked = bootstrap_statistic_ci(table, ratio, n_resamples=500, rng=9, chunk_size=3)
     assert (chunked.low, chunked.high) == (ci.low, ci.high)
+
+
+@pytest.mark.parametrize(("n_rows", "width"), [(2001, 1), (7777, 3), (30_000, 224)])
+def test_block_sums_in_chunks_equal_one_gather_bit_for_bit(n_rows, width):
+    from calibra_engine.stats import block_sums
+
+    table = (np.random.default_rng(n_rows).random((n_rows, width)) * 100).astype(np.float32)
+    order = np.random.default_rng(5).permutation(n_rows)
+    starts = np.linspace(0, n_rows, 2001).astype(np.int64)[:-1]
+    expected = np.add.reduceat(table[order], starts, axis=0)
+    np.testing.assert_array_equal(block_sums(table, rng=np.random.default_rng(5)), expected)

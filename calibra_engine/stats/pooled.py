@@ -28,6 +28,7 @@ _FEW_ROWS = 12  # up to this many rows, distinct resamples are found and evaluat
 _POOLED_BYTES = 16 * 2**20  # pooled rows handed to the statistic per call (temporaries ~5x)
 
 MAX_BOOTSTRAP_UNITS = 2000
+_CHUNK_VALUES = 1 << 17  # gathered values per chunk of block sums (cache-sized)
 
 
 def block_sums(
@@ -57,8 +58,15 @@ def block_sums(
     if n_rows <= max_blocks:
         return table
     order = rng.permutation(n_rows)
-    starts = np.linspace(0, n_rows, max_blocks + 1).astype(np.int64)[:-1]
-    return np.add.reduceat(table[order], starts, axis=0)
+    bounds = np.linspace(0, n_rows, max_blocks + 1).astype(np.int64)
+    per_block = (n_rows // max_blocks + 1) * max(table.shape[1], 1)
+    step = max(1, _CHUNK_VALUES // per_block)
+    parts = []
+    for first in range(0, max_blocks, step):  # chunks of blocks: no (n, m) gathered copy
+        last = min(first + step, max_blocks)
+        rows = table[order[bounds[first] : bounds[last]]]
+        parts.append(np.add.reduceat(rows, bounds[first:last] - bounds[first], axis=0))
+    return np.concatenate(parts)
 
 
 def bootstrap_statistic_ci(
