@@ -190,7 +190,8 @@ class DiagnosticReport:
     def flag_counts(self) -> dict[str, int]:
         """Number of episodes carrying each flag kind, most common first (ties: first seen)."""
         # dict.fromkeys, not a set: a set's order follows the per-process string hash seed
-        counts = Counter(k for e in self.episodes for k in dict.fromkeys(f.kind for f in e.flags))
+        flagged = (e.flags for e in self.episodes if e.flags)
+        counts = Counter(k for flags in flagged for k in dict.fromkeys(f.kind for f in flags))
         return dict(counts.most_common())
 
     def to_dict(self) -> dict[str, Any]:
