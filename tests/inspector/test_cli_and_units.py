@@ -219,8 +219,10 @@ def test_the_rerun_child_dies_when_the_inspector_is_sigkilled(tmp_path):
         while any(_alive(c) for c in children) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not any(_alive(c) for c in children), "the rerun child outlived the inspector"
-        for p in (port, rerun_port, rerun_port + 1):
-            assert port_is_free("127.0.0.1", p)
+        ports = (port, rerun_port, rerun_port + 1)
+        while not all(port_is_free("127.0.0.1", p) for p in ports) and time.monotonic() < deadline:
+            time.sleep(0.1)  # the kernel closes a dead process's listening sockets soon after
+        assert [p for p in ports if not port_is_free("127.0.0.1", p)] == []
     finally:
         if process.poll() is None:
             process.kill()
