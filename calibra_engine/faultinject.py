@@ -280,10 +280,12 @@ def inject_episodes(
     InjectedBatch
     """
     scale = fault_scale(batch.action)
-    columns = {"state": batch.state} if batch.state is not None else {}
-    columns.update({f"extra:{name}": np.asarray(v) for name, v in batch.extras.items()})
+    # the other per-step columns, fitted to each new length: the state (key None) and extras
+    columns: dict[str | None, NDArray] = {name: np.asarray(v) for name, v in batch.extras.items()}
+    if batch.state is not None:
+        columns[None] = batch.state
     actions, times, injected = [], [], {}
-    parts: dict[str, list[NDArray]] = {name: [] for name in columns}
+    parts: dict[str | None, list[NDArray]] = {name: [] for name in columns}
     for position in range(batch.n_episodes):  # loop over episodes: a test/demo helper
         rows = batch.episode_rows(position)
         action, time_s = batch.action[rows], batch.timestamp_s[rows]
@@ -306,9 +308,9 @@ def inject_episodes(
         batch,
         action=np.concatenate(actions),
         timestamp_s=np.concatenate(times),
-        state=joined.get("state"),
+        state=joined.pop(None, None),
         offsets=offsets_from_lengths([a.shape[0] for a in actions]),
-        extras={name[6:]: values for name, values in joined.items() if name.startswith("extra:")},
+        extras=joined,
     )
     return InjectedBatch(copy, injected)
 
