@@ -14,7 +14,13 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.metrics._segments import memo, offsets_key, segment_count, segment_max
+from calibra_engine.metrics._segments import (
+    finite_or_nan,
+    memo,
+    offsets_key,
+    segment_count,
+    segment_max,
+)
 
 __all__ = ["PAD_RATIO", "episode_quantile", "moving_step_quantile", "segment_extent"]
 
@@ -285,8 +291,7 @@ def _extent(
             low = np.minimum.reduceat(values, starts, axis=0).astype(np.float64)
         count = np.broadcast_to(np.diff(offsets)[:, None], high.shape).copy()
     else:
-        clean = values.astype(np.float64)
-        clean[~np.isfinite(clean)] = np.nan
+        clean = finite_or_nan(values)
         count = segment_count(~np.isnan(clean), offsets)
         high = segment_max(clean, offsets)
         low = -segment_max(-clean, offsets)

@@ -15,6 +15,7 @@ __all__ = [
     "boolean_runs",
     "column_reduce",
     "dtype_limit",
+    "finite_or_nan",
     "memo",
     "rows_all",
     "rows_within",
@@ -61,6 +62,13 @@ def memo(values: NDArray, key: Hashable, compute: Callable[[], T]) -> T:
 def offsets_key(offsets: NDArray[np.int64]) -> int:
     """A hashable stand-in for ``offsets`` in a :func:`memo` key."""
     return hash(np.ascontiguousarray(offsets, dtype=np.int64).tobytes())
+
+
+def finite_or_nan(values: NDArray) -> NDArray[np.float64]:
+    """``values`` as a new float64 array, NaN where they are not finite (±inf, NaN)."""
+    out = np.asarray(values).astype(np.float64)
+    out[~np.isfinite(out)] = np.nan
+    return out
 
 
 def step_episode(offsets: NDArray[np.int64]) -> NDArray[np.int64]:

@@ -12,7 +12,12 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import SchemaError
-from calibra_engine.metrics._segments import StepRanges, boolean_runs, segment_count
+from calibra_engine.metrics._segments import (
+    StepRanges,
+    boolean_runs,
+    finite_or_nan,
+    segment_count,
+)
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 
 __all__ = ["GripperEvents", "GripperScale", "gripper_channel", "gripper_events", "gripper_scale"]
@@ -80,14 +85,14 @@ def gripper_channel(
     names = [n.lower() for n in batch.action_names]
     if gripper is None:
         if "gripper" in batch.extras:
-            return _finite(batch.extras["gripper"][:, 0]), "extras:gripper"
+            return finite_or_nan(batch.extras["gripper"][:, 0]), "extras:gripper"
         hits = [i for i, name in enumerate(names) if "gripper" in name]
         if not hits:
             return None, None
         gripper = hits[0]
     if isinstance(gripper, str):
         if gripper in batch.extras:
-            return _finite(batch.extras[gripper][:, 0]), f"extras:{gripper}"
+            return finite_or_nan(batch.extras[gripper][:, 0]), f"extras:{gripper}"
         if gripper.lower() not in names:
             raise SchemaError(
                 f"expected gripper channel '{gripper}' in extras or action names; found "
@@ -98,13 +103,7 @@ def gripper_channel(
         raise SchemaError(
             f"expected gripper action dim in 0..{batch.action.shape[1] - 1}; found {gripper}"
         )
-    return _finite(batch.action[:, gripper]), batch.action_names[gripper]
-
-
-def _finite(values: NDArray) -> NDArray[np.float64]:
-    out = values.astype(np.float64)
-    out[~np.isfinite(out)] = np.nan
-    return out
+    return finite_or_nan(batch.action[:, gripper]), batch.action_names[gripper]
 
 
 def gripper_scale(values: NDArray[np.float64]) -> GripperScale:

@@ -140,12 +140,14 @@ def nan_median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
     ``warnings.catch_warnings`` is not thread-safe, and the audit runs stages side by side.
     """
     values = np.asarray(values)
-    if values.shape[0] and not np.isnan(values).all(axis=0).any():
-        return np.nanmedian(values, axis=0)
     dtype = values.dtype if np.issubdtype(values.dtype, np.floating) else np.float64
     out = np.full(values.shape[1:], np.nan, dtype=dtype)
-    if values.shape[0]:
-        has = ~np.isnan(values).all(axis=0)
+    if not values.shape[0]:
+        return out
+    has = ~np.isnan(values).all(axis=0)
+    if has.all():
+        return np.nanmedian(values, axis=0)
+    if has.any():
         out[has] = np.nanmedian(values[:, has], axis=0)
     return out
 
@@ -275,17 +277,19 @@ def _range_scale(
         q25, q50, q75 = sorted_percentiles(rows, (25.0, 50.0, 75.0))
         low, high = rows[:, 0].astype(np.float64), rows[:, -1].astype(np.float64)
         return _spread(q25, q50, q75, low, high, resolution, static)
+    n_dims = sample.shape[1]
+    if not sample.shape[0]:  # no steps at all: unknown quartiles, empty extremes
+        unknown, low, high = (
+            np.full(n_dims, np.nan),
+            np.full(n_dims, np.inf),
+            np.full(n_dims, -np.inf),
+        )
+        return _spread(unknown, unknown, unknown, low, high, resolution, static)
     # (d, m) C-contiguous float64 in one copy: each dim's partition runs over one memory run
     sample = np.array(sample.T, dtype=np.float64, order="C")
     finite = np.isfinite(sample)
-    if finite.all():  # no steps at all
-        q25, q50, q75 = (np.full(sample.shape[0], np.nan) for _ in range(3))
-        if sample.shape[1]:
-            q25, q50, q75 = np.percentile(sample, [25, 50, 75], axis=1)
-        low, high = sample.min(axis=1, initial=np.inf), sample.max(axis=1, initial=-np.inf)
-        return _spread(q25, q50, q75, low, high, resolution, static)
     sample[~finite] = np.nan
-    q25, q50, q75, low, high = (np.full(sample.shape[0], np.nan) for _ in range(5))
+    q25, q50, q75, low, high = (np.full(n_dims, np.nan) for _ in range(5))
     has = finite.any(axis=1)  # all-NaN dims stay NaN (handled by _spread), with no warning
     if has.any():
         q25[has], q50[has], q75[has] = np.nanpercentile(sample[has], [25, 50, 75], axis=1)
@@ -359,13 +363,11 @@ def dataset_scales(batch: EpisodeBatch) -> DatasetScales:
     """
     picks = reference_episodes(batch.n_episodes)
     with SideBySide() as side:  # the two columns are independent: the state's on a thread
-        state = (
-            None
-            if batch.state is None
-            else side.start(_column_scales, batch.state, batch.offsets, picks)
-        )
+        measuring = None
+        if batch.state is not None:
+            measuring = side.start(_column_scales, batch.state, batch.offsets, picks)
         action = _column_scales(batch.action, batch.offsets, picks)
-        state = None if state is None else state.result()
+    state = None if measuring is None else measuring.result()
     return DatasetScales(
         nominal_dt_s=nominal_dt_s(batch),
         action_step=action["step"],

@@ -14,12 +14,12 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import OptionError, SchemaError
 from calibra_engine.metrics._segments import (
     StepRanges,
+    finite_or_nan,
     step_speed,
 )
 from calibra_engine.metrics.gripper import (
     GripperEvents,
     GripperScale,
-    _finite,
     gripper_channel,
     gripper_events,
     gripper_scale,
@@ -137,7 +137,7 @@ def truncated(
         raise SchemaError("expected a state column for truncation; the batch has none")
     values = batch.action if column == "action" else batch.state
     range_scale = scales.action_range if column == "action" else scales.state_range
-    last = _finite(values[batch.offsets[1:] - 1])
+    last = finite_or_nan(values[batch.offsets[1:] - 1])
     if reference_final is None:
         reference_final = np.array([_finite_median(last[:, d]) for d in range(last.shape[1])])
     distance = np.sqrt(np.mean(((last - reference_final) / range_scale) ** 2, axis=1))

@@ -64,10 +64,11 @@ def _tree_query(space: _Space, **options: Any) -> tuple[NDArray[np.float64], NDA
     Consecutive queries then walk the same nodes (cache-warm): 1.8 -> 1.1 s for 100,000
     rows, with the same answer for every row (each query is independent of the others).
     """
-    order = space.tree.indices
+    order = space.tree.indices  # the query for row order[i] is answer i
     distance, found = space.tree.query(space.reduced[order], workers=-1, **options)
-    distance[order], found[order] = distance.copy(), found.copy()
-    return distance, found
+    answer_of_row = np.empty_like(order)
+    answer_of_row[order] = np.arange(order.size)
+    return distance[answer_of_row], found[answer_of_row]
 
 
 def _nearest(
