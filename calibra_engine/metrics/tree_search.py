@@ -10,8 +10,11 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.background import SideBySide
 from calibra_engine.blas_threads import one_blas_thread
 from calibra_engine.metrics.exact_neighbors import pair_distances
+
+_SPLIT_ROWS = 4096  # from here the re-ranking runs in two halves, one per core
 
 
 def _principal_directions(sample: NDArray[np.float64], n_components: int) -> NDArray[np.float64]:
@@ -96,16 +99,37 @@ def _nearest(
     bound = projected.reshape(n_clean, n_query) / (space.stretch * (1 + 1e-9)) - margin
     best = np.full(n_clean, np.inf)
     best_at = np.zeros(n_clean, dtype=np.int64)
-    for column in range(n_query):  # loop over candidate ranks (<= 9), not rows
-        rows = np.flatnonzero(~missing[:, column] & (bound[:, column] <= best))
-        full = pair_distances(space.clean, rows, found[rows, column])
-        better = full < best[rows]  # strictly: on a tie the earlier candidate stays
-        best[rows[better]] = full[better]
-        best_at[rows[better]] = found[rows[better], column]
+    rerank = (space.clean, found, missing, bound, best, best_at)
+    if n_clean < _SPLIT_ROWS:
+        _rerank(*rerank, slice(0, n_clean))
+    else:  # rows are independent: two halves side by side (the row gathers release the GIL)
+        middle = n_clean // 2
+        with SideBySide() as side:
+            side.start(_rerank, *rerank, slice(0, middle))
+            _rerank(*rerank, slice(middle, n_clean))
     finite = np.isfinite(best)
     distance[space.rows] = np.where(finite, best, np.nan)
     position[space.rows] = np.where(finite, space.rows[best_at], -1)
     return distance, position
+
+
+def _rerank(
+    clean: NDArray[np.float64],
+    found: NDArray[np.int64],
+    missing: NDArray[np.bool_],
+    bound: NDArray[np.float64],
+    best: NDArray[np.float64],
+    best_at: NDArray[np.int64],
+    part: slice,
+) -> None:
+    """Best full distance (into ``best``, ``best_at``) of the rows ``part`` among their candidates."""
+    first = part.start or 0
+    for column in range(found.shape[1]):  # loop over candidate ranks (<= 9), not rows
+        rows = first + np.flatnonzero(~missing[part, column] & (bound[part, column] <= best[part]))
+        full = pair_distances(clean, rows, found[rows, column])
+        better = full < best[rows]  # strictly: on a tie the earlier candidate stays
+        best[rows[better]] = full[better]
+        best_at[rows[better]] = found[rows[better], column]
 
 
 def _query(

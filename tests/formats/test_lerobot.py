@@ -243,6 +243,19 @@ def test_v21_episodes_jsonl_disagrees_warns(tmp_path):
     )
 
 
+def test_v21_episodes_jsonl_same_episodes_other_lengths_warns(tmp_path):
+    root = write_lerobot_v21(tmp_path / "ds", ACTIONS)
+    lengths = load_lerobot(root).lengths.tolist()
+    declared = [lengths[0], lengths[1] + 6, lengths[2] + 1]
+    lines = [{"episode_index": i, "length": n} for i, n in enumerate(declared)]
+    (root / "meta" / "episodes.jsonl").write_text("\n".join(json.dumps(r) for r in lines))
+    assert load_lerobot(root).warnings == (
+        "meta/episodes.jsonl lengths differ from the data for 2 episodes "
+        f"(episode 1: {declared[1]} declared, {lengths[1]} found, "
+        f"episode 2: {declared[2]} declared, {lengths[2]} found)",
+    )
+
+
 def test_v21_broken_episodes_jsonl_line_warns(tmp_path):
     root = write_lerobot_v21(tmp_path / "ds", ACTIONS)
     (root / "meta" / "episodes.jsonl").write_text('{"episode_index": 0, "length": 5}\n{oops\n')

@@ -252,8 +252,16 @@ def test_exact_search_projects_many_rows_and_the_tree_agrees_within_the_radius(m
     assert (np.isfinite(tree.within_distance) == np.isfinite(exact.within_distance)).all()
 
 
-@given(st.integers(2, 300), st.integers(1, 40), st.integers(0, 2**32 - 1))
-def test_tree_nearest_skips_only_candidates_that_cannot_win(n_rows, n_features, seed):
+@given(
+    st.integers(2, 300),
+    st.integers(1, 40),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([2, 4096]),
+)
+def test_tree_nearest_skips_only_candidates_that_cannot_win(n_rows, n_features, seed, split):
+    from unittest import mock
+
+    from calibra_engine.metrics import tree_search
     from calibra_engine.metrics.tree_search import _nearest, _query, _space
 
     rng = np.random.default_rng(seed)
@@ -261,7 +269,8 @@ def test_tree_nearest_skips_only_candidates_that_cannot_win(n_rows, n_features, 
     points[n_rows // 2 :] = points[: n_rows - n_rows // 2] * (1 + 1e-3)  # many close ties
     space = _space(points, 8)
     distance, position = _query(space, n_rows, n_neighbors=8, eps=1.0)
-    pruned_distance, pruned_position = _nearest(space, n_rows, n_candidates=8, eps=1.0)
+    with mock.patch.object(tree_search, "_SPLIT_ROWS", split):  # 2: re-ranked in two halves
+        pruned_distance, pruned_position = _nearest(space, n_rows, n_candidates=8, eps=1.0)
     np.testing.assert_array_equal(pruned_distance, distance[:, 0])
     np.testing.assert_array_equal(pruned_position, position[:, 0])
 

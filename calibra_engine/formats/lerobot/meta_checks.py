@@ -48,6 +48,8 @@ def check_episode_meta(
     if table is None:
         return []
     meta_episodes, meta_lengths = table
+    if np.array_equal(meta_episodes, episodes):  # the usual case: no set operations (100k: 0.1 s)
+        return _length_messages(source, episodes, meta_lengths, lengths, np.arange(episodes.size))
     messages = []
     missing = np.setdiff1d(meta_episodes, episodes)
     if missing.size or meta_episodes.size != episodes.size:
@@ -59,18 +61,27 @@ def check_episode_meta(
     if extra.size:
         messages.append(f"data/ holds episodes not listed in {source}: {_first(extra)}")
     _, meta_at, data_at = np.intersect1d(meta_episodes, episodes, return_indices=True)
-    differ = np.flatnonzero(meta_lengths[meta_at] != lengths[data_at])
-    if differ.size:
-        shown = ", ".join(
-            f"episode {int(episodes[data_at[i]])}: {int(meta_lengths[meta_at[i]])} declared, "
-            f"{int(lengths[data_at[i]])} found"
-            for i in differ[:5]
-        )
-        more = f" and {differ.size - 5} more" if differ.size > 5 else ""
-        messages.append(
-            f"{source} lengths differ from the data for {differ.size} episodes ({shown}{more})"
-        )
-    return messages
+    return messages + _length_messages(source, episodes, meta_lengths[meta_at], lengths, data_at)
+
+
+def _length_messages(
+    source: str,
+    episodes: NDArray[np.int64],
+    declared: NDArray[np.int64],
+    lengths: NDArray[np.int64],
+    data_at: NDArray[np.int64],
+) -> list[str]:
+    """The warning for episodes ``data_at`` whose ``declared`` lengths differ from the data."""
+    differ = np.flatnonzero(declared != lengths[data_at])
+    if not differ.size:
+        return []
+    shown = ", ".join(
+        f"episode {int(episodes[data_at[i]])}: {int(declared[i])} declared, "
+        f"{int(lengths[data_at[i]])} found"
+        for i in differ[:5]
+    )
+    more = f" and {differ.size - 5} more" if differ.size > 5 else ""
+    return [f"{source} lengths differ from the data for {differ.size} episodes ({shown}{more})"]
 
 
 def _first(values: NDArray, n_shown: int = 10) -> str:
