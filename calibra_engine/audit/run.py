@@ -16,7 +16,7 @@ from calibra_engine.audit.episode_metrics import (
     compute_episode_metrics,
     measure_reference,
 )
-from calibra_engine.audit.scoring import score_episodes
+from calibra_engine.audit.scoring import score_before_duplicates, score_episodes
 from calibra_engine.background import SideBySide
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
@@ -105,7 +105,8 @@ def audit_batch(
     claims = load_claims() if claims is None else claims
     scales = dataset_scales(batch) if reference is None else reference.scales
     # the duplicate search and the coverage summaries need only the scales: they run beside
-    # the rest of the reference and the per-episode kernels (numpy releases the GIL)
+    # the rest of the reference, the per-episode kernels and the non-duplicate verdicts
+    # (numpy releases the GIL)
     with SideBySide() as side:
         searching = side.start(batch_links, batch, scales, claims)
         coverage = None
@@ -115,6 +116,8 @@ def audit_batch(
             )
         reference = measure_reference(batch, scales) if reference is None else reference
         metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
+        confidences = claim_confidences(claims)
+        first = score_before_duplicates(batch, metrics, claims, confidences=confidences)
         links = searching.result()
         metrics.values["novelty"] = novelty(links.nearest_distance)
         scored = score_episodes(
@@ -122,7 +125,8 @@ def audit_batch(
             metrics,
             claims,
             assign=lambda rank: group_duplicates(links, rank, np.asarray(batch.episode_index)),
-            confidences=claim_confidences(claims),
+            confidences=confidences,
+            first=first,
         )
         summaries = {}
         if coverage is not None:

@@ -22,6 +22,7 @@ __all__ = [
     "badness",
     "claim_flags",
     "collect_flags",
+    "episode_verdict",
     "episode_verdicts",
     "fill_advice",
     "reduce_verdicts",
@@ -208,28 +209,29 @@ def reduce_verdicts(
     is reported once, not also as the fault it implies (an exact copy is not also a near
     copy, a zeroed block not also a frozen one).
     """
-    results = []
     index = np.asarray(batch.episode_index).tolist()
     lengths = np.asarray(batch.lengths).tolist()
-    for position in range(batch.n_episodes):
-        flags = per_episode.get(position)
-        if not flags:  # most episodes: no flag to filter, rank or sort
-            results.append(EpisodeResult(index[position], lengths[position], "PASS", ()))
-            continue
-        kinds = {f.kind for f in flags}
-        for kind, implied in _IMPLIED.items():
-            if kind in kinds:
-                flags = [f for f in flags if f.kind != implied]
-        verdict = max((f.severity for f in flags), key=VERDICT_RANK.__getitem__, default="PASS")
-        results.append(
-            EpisodeResult(
-                episode_index=int(batch.episode_index[position]),
-                length=int(batch.lengths[position]),
-                verdict=verdict,
-                flags=tuple(sorted(flags, key=lambda f: -VERDICT_RANK[f.severity])),
-            )
-        )
-    return results
+    return [
+        episode_verdict(index[position], lengths[position], per_episode.get(position))
+        for position in range(batch.n_episodes)
+    ]
+
+
+def episode_verdict(episode_index: int, length: int, flags: list[Flag] | None) -> EpisodeResult:
+    """One episode's verdict from its flags (see :func:`reduce_verdicts`)."""
+    if not flags:  # most episodes: no flag to filter, rank or sort
+        return EpisodeResult(episode_index, length, "PASS", ())
+    kinds = {f.kind for f in flags}
+    for kind, implied in _IMPLIED.items():
+        if kind in kinds:
+            flags = [f for f in flags if f.kind != implied]
+    verdict = max((f.severity for f in flags), key=VERDICT_RANK.__getitem__, default="PASS")
+    return EpisodeResult(
+        episode_index=episode_index,
+        length=length,
+        verdict=verdict,
+        flags=tuple(sorted(flags, key=lambda f: -VERDICT_RANK[f.severity])),
+    )
 
 
 def episode_verdicts(

@@ -120,3 +120,33 @@ def test_connected_labels_partition_like_scipy(n_nodes, edges):
     same = label[:, None] == label[None, :]
     np.testing.assert_array_equal(same, expected[:, None] == expected[None, :])
     assert (label[label] == label).all()  # each label is a member of its component
+
+
+def test_verdicts_made_before_the_duplicate_search_change_only_for_the_duplicates():
+    from calibra_engine.audit.duplicates import batch_links
+    from calibra_engine.audit.episode_metrics import compute_episode_metrics, measure_reference
+    from calibra_engine.audit.scoring import score_before_duplicates, score_episodes
+
+    batch = load_dataset(DEMO)
+    reference = measure_reference(batch)
+    links = batch_links(batch, reference.scales, CLAIMS)
+    index = np.asarray(batch.episode_index)
+
+    def scored(early: bool):
+        metrics = compute_episode_metrics(batch, reference=reference, claims=CLAIMS)
+        first = score_before_duplicates(batch, metrics, CLAIMS) if early else None
+        out = score_episodes(
+            batch, metrics, CLAIMS, assign=lambda r: group_duplicates(links, r, index), first=first
+        )
+        return out, first
+
+    late, _ = scored(early=False)
+    early, first = scored(early=True)
+    assert early.episodes == late.episodes and early.groups == late.groups
+    assert early.values.keys() == late.values.keys()
+    for name, values in late.values.items():
+        np.testing.assert_array_equal(early.values[name], values)
+    pairs = enumerate(zip(first.episodes, early.episodes, strict=True))
+    changed = [i for i, (a, b) in pairs if a != b]
+    duplicates = np.flatnonzero(early.values["is_duplicate"] > 0).tolist()
+    assert changed == duplicates and duplicates  # the demo holds copies
