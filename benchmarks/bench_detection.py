@@ -1,6 +1,7 @@
 """Detection bench: do verdicts survive transforms a clean dataset must survive, and faults?
 
     python -m benchmarks.bench_detection [--quick] [--datasets NAME ...] [--json OUT]
+    python -m benchmarks.bench_detection --probes   # held-out transforms, outside the targets
 
 Every shared real dataset (``../shared/datasets``, or ``$CALIBRA_DATA_DIR``) goes through
 transforms that do not change what the data *is* — quantizing actions to 0.1 and 1 unit,
@@ -22,6 +23,9 @@ random 30% subsets — and for each dataset x transform it measures:
   >= 95%).
 
 Nothing here is tuned: transforms and targets come from issue #11; rounds are seeded.
+``--probes`` runs ``PROBE_TRANSFORMS`` instead (per-dim units and offsets, negation, double
+frame rate, sensor noise, no state, float16), added after the detectors were settled and
+never used to choose a threshold (docs/detection.md, "Held-out probes").
 """
 
 from __future__ import annotations
@@ -155,6 +159,80 @@ def _subset(batch, rng, units):
     chosen = np.sort(rng.choice(batch.n_episodes, n_keep, replace=False))
     return Transformed(replace(batch.select(chosen), extras={}), chosen)
 
+
+def _per_dim_units(batch, rng, units):
+    """Every other dim in milli-units (x1000), every dim shifted by up to 50 of its stds."""
+    values = batch.action.astype(np.float64)
+    factor = np.where(np.arange(values.shape[1]) % 2 == 0, 1000.0, 1.0)
+    spread = np.nanstd(values, axis=0).clip(1e-6)
+    values = values * factor + rng.uniform(-50, 50, values.shape[1]) * spread * factor
+    return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
+
+
+def _negate(batch, rng, units):
+    return Transformed(
+        _with_action(batch, -batch.action.astype(np.float64)), np.arange(batch.n_episodes)
+    )
+
+
+def _double_fps(batch, rng, units):
+    """Twice the frame rate: a linearly interpolated step between every two (state dropped)."""
+    lengths = np.diff(batch.offsets)
+    offsets = offsets_from_lengths(2 * lengths - 1)
+    n_steps = int(offsets[-1])
+    step = batch.step_in_episode
+    position = batch.step_episode_position
+    original = offsets[:-1][position] + 2 * step
+    pair = np.flatnonzero(step[1:] > 0)  # rows r, r + 1 of one episode
+    middle = original[pair] + 1
+    action = np.empty((n_steps, batch.action.shape[1]))
+    action[original] = batch.action
+    action[middle] = 0.5 * (batch.action[pair].astype(np.float64) + batch.action[pair + 1])
+    timestamp = np.empty(n_steps)
+    timestamp[original] = batch.timestamp_s
+    timestamp[middle] = 0.5 * (batch.timestamp_s[pair] + batch.timestamp_s[pair + 1])
+    out = replace(
+        batch,
+        action=action.astype(np.float32),
+        state=None,
+        timestamp_s=timestamp,
+        offsets=offsets,
+        fps_hz=None if batch.fps_hz is None else batch.fps_hz * 2,
+        extras={},
+    )
+    return Transformed(out, np.arange(batch.n_episodes))
+
+
+def _sensor_noise(batch, rng, units):
+    """Gaussian noise of 0.1% of each dim's IQR (its full range where the IQR is 0)."""
+    values = batch.action.astype(np.float64)
+    q25, q75 = np.nanpercentile(values, [25, 75], axis=0)
+    spread = np.where(q75 > q25, q75 - q25, np.nanmax(values, 0) - np.nanmin(values, 0))
+    values = values + rng.normal(size=values.shape) * 1e-3 * spread
+    return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
+
+
+def _no_state(batch, rng, units):
+    return Transformed(
+        replace(_with_action(batch, batch.action), state=None), np.arange(batch.n_episodes)
+    )
+
+
+def _float16(batch, rng, units):
+    values = batch.action.astype(np.float16).astype(np.float64)
+    return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
+
+
+# Held out: transforms outside issue #11's list, run with --probes and never used to choose a
+# threshold; their table in docs/detection.md ("Held-out probes") records what breaks.
+PROBE_TRANSFORMS: dict[str, Callable] = {
+    "per_dim_units": _per_dim_units,
+    "negate": _negate,
+    "double_fps": _double_fps,
+    "sensor_noise": _sensor_noise,
+    "no_state": _no_state,
+    "float16": _float16,
+}
 
 TRANSFORMS: dict[str, Callable] = {
     "identity": _identity,
@@ -342,7 +420,7 @@ def run_cell(
     rounds = subset_rounds if transform == "subset_30%" else 1
     changed = total = 0
     for _ in range(rounds):
-        moved = TRANSFORMS[transform](batch, rng, units)
+        moved = {**TRANSFORMS, **PROBE_TRANSFORMS}[transform](batch, rng, units)
         verdicts, _ = _verdicts(moved.batch)
         changed += int((verdicts != base_verdicts[moved.source_position]).sum())
         total += moved.batch.n_episodes
@@ -398,9 +476,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one fault round per kind")
     parser.add_argument("--datasets", nargs="*", default=list(DATASETS))
-    parser.add_argument("--transforms", nargs="*", default=list(TRANSFORMS))
+    parser.add_argument("--transforms", nargs="*", default=None, help="default: all of the issue's")
+    parser.add_argument(
+        "--probes",
+        action="store_true",
+        help="the held-out transforms instead (PROBE_TRANSFORMS: outside the issue's targets)",
+    )
     parser.add_argument("--json", type=Path, help="write every cell as JSON")
     args = parser.parse_args(argv)
+    if args.transforms is None:
+        args.transforms = list(PROBE_TRANSFORMS if args.probes else TRANSFORMS)
     per_kind = 1 if args.quick else 3
     print("| dataset | transform | clean Δ pp | worst recall | untouched Δ % | watch % | missed |")
     print("|---|---|---|---|---|---|---|")
