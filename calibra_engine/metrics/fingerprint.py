@@ -67,15 +67,6 @@ def column_range(scales: DatasetScales, column: str, n_dims: int) -> NDArray[np.
     return np.ones(n_dims)
 
 
-def column_step(scales: DatasetScales, column: str, n_dims: int) -> NDArray[np.float64]:
-    """The dataset step scale for ``column`` (ones for extras, which have no scale)."""
-    if column == "action":
-        return scales.action_step
-    if column == "state" and scales.state_step is not None:
-        return scales.state_step
-    return np.ones(n_dims)
-
-
 def dataset_median(values: NDArray) -> NDArray[np.float64]:
     """Per-dimension median over finite values, shape (d,); 0 where a dimension has none."""
     values = np.asarray(values)
