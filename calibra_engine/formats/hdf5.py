@@ -49,7 +49,6 @@ Policies
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -61,6 +60,7 @@ from numpy.typing import NDArray
 
 from calibra_engine.batch import DatasetSource, EpisodeBatch, offsets_from_lengths
 from calibra_engine.errors import DatasetError, EpisodeError, SchemaError
+from calibra_engine.formats.hdf5_env import FileInfo, file_info
 
 __all__ = ["DEFAULT_CONTROL_FREQ_HZ", "HDF5_SUFFIXES", "is_hdf5", "load_hdf5"]
 
@@ -71,16 +71,6 @@ _PROPRIOCEPTION = re.compile(
     r"^robot\d+_(joint_pos|joint_vel|eef_pos|eef_quat|gripper_qpos|gripper_qvel)$"
     r"|^(joint_pos|joint_vel|eef_pos|eef_quat|gripper_pos)$"  # Isaac Lab (Mimic) obs names
 )
-_CONTROLLER_DIMS = {"OSC_POSE": 6, "OSC_POSITION": 3, "IK_POSE": 6}
-_ROBOT_JOINTS = {"Panda": 7, "Sawyer": 7, "IIWA": 7, "Jaco": 7, "Kinova3": 7, "UR5e": 6}
-
-
-@dataclass(frozen=True)
-class _FileInfo:
-    version: str
-    fps_hz: float | None
-    arm_dims: int | None
-    control: str | None = None
 
 
 @dataclass(frozen=True)
@@ -177,9 +167,9 @@ def _read_file(
     action_key: str | None,
     state_key: str | None,
     counter: _Progress,
-) -> tuple[_FileInfo, list[_Demo]]:
+) -> tuple[FileInfo, list[_Demo]]:
     with h5py.File(file, "r") as h5:
-        info = _file_info(h5["data"], demo_names)
+        info = file_info(h5["data"], demo_names)
         demos = []
         for name in demo_names:
             demos.append(_read_demo(h5["data"][name], name, rel, info, action_key, state_key))
@@ -219,81 +209,6 @@ def _demo_names(file: Path, base: Path) -> list[str]:
                 path=file,
             )
     return sorted(names, key=lambda k: int(_DEMO.match(k).group(1)))
-
-
-def _attr_json(attrs: h5py.AttributeManager, name: str) -> dict:
-    value = attrs.get(name)
-    if isinstance(value, bytes):
-        value = value.decode("utf-8", errors="replace")
-    if not isinstance(value, str):
-        return {}
-    try:
-        parsed = json.loads(value)
-    except ValueError:
-        return {}
-    return parsed if isinstance(parsed, dict) else {}
-
-
-def _file_info(data: h5py.Group, demo_names: list[str]) -> _FileInfo:
-    env_args, env_info = _attr_json(data.attrs, "env_args"), _attr_json(data.attrs, "env_info")
-    demos = [data[name] for name in demo_names]
-    if any(isinstance(demo.get("initial_state"), h5py.Group) for demo in demos):
-        version, config = "isaaclab", env_args.get("env_kwargs", {})  # no control_freq stored
-    elif env_args or any("obs" in demo for demo in demos):
-        version, config = "robomimic", env_args.get("env_kwargs", {})
-    elif not any("actions" in demo for demo in demos):
-        version, config = "robosuite-0.3", env_info
-    else:
-        repository = data.attrs.get("repository_version", "1.x")
-        if isinstance(repository, bytes):
-            repository = repository.decode("utf-8", errors="replace")
-        version, config = f"robosuite-{repository}", env_info
-    freq = config.get("control_freq", data.attrs.get("control_freq"))
-    fps_hz = float(freq) if isinstance(freq, int | float | np.number) and freq > 0 else None
-    control = "velocity" if version == "robosuite-0.3" else _control_mode(config)
-    return _FileInfo(version=version, fps_hz=fps_hz, arm_dims=_arm_dims(config), control=control)
-
-
-def _control_mode(config: dict) -> str | None:
-    """``delta``/``velocity``/``position`` from robosuite/robomimic ``controller_configs``.
-
-    OSC and IK controllers take per-step deltas unless ``control_delta`` is false;
-    ``JOINT_VELOCITY`` takes velocities; ``JOINT_POSITION`` takes deltas by default in
-    robosuite (``control_delta`` absent or true) — the ``input_max``/``input_min`` scaling
-    applies to an offset from the current pose. None when no controller is declared.
-    """
-    controller = config.get("controller_configs")
-    if not isinstance(controller, dict):
-        return None
-    parts = controller.get("body_parts")  # robosuite >= 1.5 composite controllers
-    if isinstance(parts, dict) and parts:
-        controller = next(iter(parts.values()))
-        if not isinstance(controller, dict):
-            return None
-    kind = str(controller.get("type", "")).upper()
-    if kind == "JOINT_VELOCITY":
-        return "velocity"
-    if kind.startswith(("OSC", "IK", "JOINT_POSITION")):
-        return "delta" if controller.get("control_delta", True) else "position"
-    return None
-
-
-def _arm_dims(config: dict) -> int | None:
-    controller = config.get("controller_configs")
-    if not isinstance(controller, dict):
-        return None
-    parts = controller.get("body_parts")  # robosuite >= 1.5 composite controllers
-    if isinstance(parts, dict) and len(parts) == 1:
-        controller = next(iter(parts.values()))
-    robots = config.get("robots")
-    robots = [robots] if isinstance(robots, str) else robots
-    single = isinstance(robots, list) and len(robots) == 1
-    kind = str(controller.get("type", ""))
-    if kind in _CONTROLLER_DIMS:
-        return _CONTROLLER_DIMS[kind]
-    if kind.startswith("JOINT_") and single:
-        return _ROBOT_JOINTS.get(str(robots[0]))
-    return None
 
 
 def _read_keys(group: h5py.Group, keys: list[str], where: str) -> NDArray[np.float64]:
@@ -353,7 +268,7 @@ def _read_demo(
     group: h5py.Group,
     name: str,
     rel: str,
-    info: _FileInfo,
+    info: FileInfo,
     action_key: str | None,
     state_key: str | None,
 ) -> _Demo:
@@ -406,7 +321,7 @@ def _resolve_missing_actions(demos: list[_Demo], rel: str) -> tuple[list[_Demo],
     )
 
 
-def _check_widths(per_file: list[tuple[str, _FileInfo, list[_Demo], list[str]]]) -> None:
+def _check_widths(per_file: list[tuple[str, FileInfo, list[_Demo], list[str]]]) -> None:
     first_rel, _, first_demos, _ = per_file[0]
     expected = first_demos[0].action.shape[1]
     for rel, _, demos, _ in per_file:
@@ -420,7 +335,7 @@ def _check_widths(per_file: list[tuple[str, _FileInfo, list[_Demo], list[str]]])
 
 
 def _assemble(
-    per_file: list[tuple[str, _FileInfo, list[_Demo], list[str]]], root: Path, *, renumber: bool
+    per_file: list[tuple[str, FileInfo, list[_Demo], list[str]]], root: Path, *, renumber: bool
 ) -> EpisodeBatch:
     _check_widths(per_file)
     demos = [d for _, _, file_demos, _ in per_file for d in file_demos]

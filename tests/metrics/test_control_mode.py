@@ -9,7 +9,7 @@ import pytest
 
 from calibra_engine.audit import audit_batch
 from calibra_engine.batch import DatasetSource
-from calibra_engine.formats.hdf5 import _control_mode
+from calibra_engine.formats.hdf5_env import control_mode as _control_mode
 from tests.conftest import shared_dataset
 from tests.strategies import batch_from_episodes, smooth_actions
 
