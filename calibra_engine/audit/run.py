@@ -26,12 +26,13 @@ from calibra_engine.metrics.scales import dataset_scales
 from calibra_engine.reports import DiagnosticReport
 
 __all__ = [
+    "STABLE_REFERENCE_EPISODES",
     "AuditReference",
     "audit_batch",
     "audit_path",
     "dataset_facts",
     "measure_reference",
-    "static_warnings",
+    "reference_warnings",
 ]
 
 
@@ -53,16 +54,42 @@ def dataset_facts(batch: EpisodeBatch) -> dict:
     }
 
 
-def static_warnings(reference: AuditReference, action_names: tuple[str, ...]) -> list[str]:
-    """One dataset warning naming the action dims that never move in the reference (or none)."""
+STABLE_REFERENCE_EPISODES = 5  # from here a length fence's Q1 is not the shortest episode alone
+
+
+def reference_warnings(
+    reference: AuditReference, action_names: tuple[str, ...], n_episodes: int
+) -> list[str]:
+    """Dataset warnings about what episodes are judged against: static dims, too few episodes.
+
+    Below :data:`STABLE_REFERENCE_EPISODES` episodes in the dataset, the checks that judge an
+    episode against the others (length fences, dead dimensions, near copies, the step and
+    jerk references) rest on fewer than four other episodes; they still run, and the report
+    says so (docs/detection.md, "Tiny datasets").
+    """
+    out = []
     static = np.flatnonzero(reference.static_dims)
-    if not static.size:
-        return []
-    names = [action_names[d] if d < len(action_names) else f"action_{d}" for d in static]
-    return [
-        f"{static.size} static action dimension(s) never move beyond float32 rounding: "
-        f"{', '.join(names)} (reported here once, not as a per-episode fault)"
-    ]
+    if static.size:
+        names = [action_names[d] if d < len(action_names) else f"action_{d}" for d in static]
+        out.append(
+            f"{static.size} static action dimension(s) never move beyond float32 rounding: "
+            f"{', '.join(names)} (reported here once, not as a per-episode fault)"
+        )
+    n = n_episodes
+    if n == 1:
+        out.append(
+            "1 episode: there is no other episode to compare it with, so the length, "
+            "dead-dimension and duplicate checks cannot fire and the step and jerk references "
+            f"are its own (they are stable from {STABLE_REFERENCE_EPISODES} episodes)"
+        )
+    elif 1 < n < STABLE_REFERENCE_EPISODES:
+        out.append(
+            f"{n} episodes: the length, dead-dimension, duplicate, step and jerk references "
+            f"compare each episode with {n - 1} {'other' if n == 2 else 'others'}; treat those "
+            "flags as provisional "
+            f"(they are stable from {STABLE_REFERENCE_EPISODES} episodes)"
+        )
+    return out
 
 
 def audit_batch(
@@ -134,7 +161,8 @@ def audit_batch(
             summaries.update(coverage.result())
     return DiagnosticReport(
         dataset=_with_warnings(
-            dataset_facts(batch), static_warnings(reference, batch.action_names)
+            dataset_facts(batch),
+            reference_warnings(reference, batch.action_names, batch.n_episodes),
         ),
         metrics=summaries,
         episodes=scored.episodes,

@@ -112,7 +112,7 @@ def _facts(
     context: ChunkContext,
     streaming: Mapping[str, object],
 ) -> dict:
-    from calibra_engine.audit.run import dataset_facts, static_warnings
+    from calibra_engine.audit.run import dataset_facts, reference_warnings
 
     facts = dataset_facts(sample)
     facts.update(
@@ -124,7 +124,9 @@ def _facts(
             *table.warnings,
             *source.final_warnings(table.episode_index, table.lengths),
             *source_schema_warnings(source, sample),
-            *static_warnings(context.reference, tuple(sample.action_names)),
+            *reference_warnings(
+                context.reference, tuple(sample.action_names), int(table.lengths.size)
+            ),
         ],
         streaming=dict(streaming),
     )

@@ -39,7 +39,9 @@ def test_a_declared_shape_over_other_data_is_a_warning(tmp_path, capsys):
     out = tmp_path / "report.json"
     assert main(["audit", str(root), "--out", str(out)]) == 0
     assert expected in " ".join(capsys.readouterr().out.split())
-    assert json.loads(out.read_text())["dataset"]["warnings"] == [expected]
+    warnings = json.loads(out.read_text())["dataset"]["warnings"]
+    assert len(warnings) == 2 and warnings[0] == expected
+    assert warnings[1].startswith("4 episodes: ")  # the fixture is a 4-episode dataset
 
 
 def test_a_declared_dtype_over_other_data_is_a_warning(tmp_path):
@@ -84,5 +86,5 @@ def test_the_streamed_audit_reports_the_same_warnings(tmp_path):
     whole = audit_batch(load_lerobot(root), n_resamples=10)
     streamed = audit_streaming(open_source(root), n_resamples=10, max_chunk_steps=80)
     assert streamed.dataset["streaming"]["n_chunks"] == 2
-    assert len(whole.dataset["warnings"]) == 2  # shape and fps
+    assert len(whole.dataset["warnings"]) == 3  # shape, fps and only 4 episodes
     assert streamed.dataset["warnings"] == whole.dataset["warnings"]
