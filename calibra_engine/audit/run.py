@@ -75,17 +75,17 @@ def reference_warnings(
             f"{static.size} static action dimension(s) never move beyond float32 rounding: "
             f"{', '.join(names)} (reported here once, not as a per-episode fault)"
         )
-    n = n_episodes
-    if n == 1:
+    if n_episodes == 1:
         out.append(
             "1 episode: there is no other episode to compare it with, so the length, "
             "dead-dimension and duplicate checks cannot fire and the step and jerk references "
             f"are its own (they are stable from {STABLE_REFERENCE_EPISODES} episodes)"
         )
-    elif 1 < n < STABLE_REFERENCE_EPISODES:
+    elif 1 < n_episodes < STABLE_REFERENCE_EPISODES:
         out.append(
-            f"{n} episodes: the length, dead-dimension, duplicate, step and jerk references "
-            f"compare each episode with {n - 1} {'other' if n == 2 else 'others'}; treat those "
+            f"{n_episodes} episodes: the length, dead-dimension, duplicate, step and jerk "
+            f"references compare each episode with {n_episodes - 1} "
+            f"{'other' if n_episodes == 2 else 'others'}; treat those "
             "flags as provisional "
             f"(they are stable from {STABLE_REFERENCE_EPISODES} episodes)"
         )
