@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.errors import SchemaError
 from calibra_engine.metrics._blocks import Block, episode_blocks, step_diff_rows, sum_of_squares
-from calibra_engine.metrics._segments import memo, offsets_key
+from calibra_engine.metrics._segments import memo, offsets_key, step_speed_key
 
 __all__ = [
     "Column",
@@ -120,8 +120,7 @@ def share_step_speed(
     Final speed and idle spans read that; the blocks computed it here already.
     """
     speed.flags.writeable = False
-    key = ("step_speed", offsets_key(offsets), np.asarray(step, np.float64).tobytes())
-    memo(stored, key, lambda: speed)
+    memo(stored, step_speed_key(offsets, step), lambda: speed)
 
 
 def moving_step_key(

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable, Hashable, Iterator
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
+
+from calibra_engine.metrics._blocks import episode_blocks, step_diff_rows, sum_of_squares
 
 __all__ = [
     "StepRanges",
@@ -27,6 +29,7 @@ __all__ = [
     "step_diff",
     "step_episode",
     "step_speed",
+    "step_speed_key",
     "transposed",
 ]
 
@@ -100,8 +103,12 @@ def step_speed(
     idle spans and the smoothness speeds all use it. The result is read-only.
     """
     step = np.asarray(step, dtype=np.float64)
-    key = ("step_speed", offsets_key(offsets), step.tobytes())
-    return memo(values, key, lambda: _step_speed(values, offsets, step))
+    return memo(values, step_speed_key(offsets, step), lambda: _step_speed(values, offsets, step))
+
+
+def step_speed_key(offsets: NDArray[np.int64], step: NDArray[np.float64]) -> tuple:
+    """:func:`memo` key of :func:`step_speed` (kernels that computed it store it under this)."""
+    return ("step_speed", offsets_key(offsets), np.asarray(step, np.float64).tobytes())
 
 
 NARROW_DIMS = 16  # up to this width, row sums of per-step values go column by column
@@ -111,8 +118,7 @@ def _step_speed(
     values: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     if not np.isfinite(values).all():
-        values = values.astype(np.float64)
-        values[~np.isfinite(values)] = np.nan
+        values = finite_or_nan(values)
     n_steps, n_dims = values.shape
     if n_dims > NARROW_DIMS:  # wide rows: numpy's own row sums are fast enough
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -123,56 +129,15 @@ def _step_speed(
         speed.flags.writeable = False
         return speed
     by_dim = transposed(values)  # (d, n): each dim's difference is one run
+    speed = np.empty(n_steps)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for block in episode_blocks(offsets, n_dims):  # cache-sized runs of whole episodes
+            first = step_diff_rows(by_dim[:, block.rows], block.offsets)
+            speed[block.rows] = np.sqrt(sum_of_squares(first / step[:, None]))
     starts = offsets[:-1]
-
-    def squares() -> Iterator[NDArray[np.float64]]:
-        for j in range(n_dims):
-            scaled = np.empty(n_steps)
-            np.subtract(by_dim[j, 1:], by_dim[j, :-1], out=scaled[1:], dtype=np.float64)
-            scaled[starts] = np.nan
-            with np.errstate(invalid="ignore", divide="ignore"):
-                scaled /= step[j]
-                scaled *= scaled
-            yield scaled
-
-    if n_dims == 0 or n_steps == 0:
-        speed = np.zeros(n_steps)
-        speed[starts[starts < n_steps]] = np.nan
-    else:
-        speed = np.sqrt(_pairwise_sum(squares(), n_dims))
+    speed[starts[starts < n_steps]] = np.nan  # also with no dimensions to difference
     speed.flags.writeable = False
     return speed
-
-
-def _pairwise_sum(terms: Iterator[NDArray[np.float64]], n_terms: int) -> NDArray[np.float64]:
-    """Elementwise sum of ``n_terms`` arrays in numpy's pairwise order (``np.sum(axis=1)``).
-
-    numpy sums a row of n values as: n < 8 one by one; n <= 128 into 8 interleaved partial
-    sums combined as ((0+1)+(2+3))+((4+5)+(6+7)), then the remainder; above, the two
-    halves (split at a multiple of 8) recursively. Summing whole columns in the same order
-    gives the same bits, without the slow d-wide row reduction (tests check it).
-    """
-    if n_terms < 8:
-        total = next(terms)
-        for _ in range(n_terms - 1):
-            total += next(terms)
-        return total
-    if n_terms <= 128:
-        partial = [next(terms) for _ in range(8)]
-        done = 8
-        while done + 8 <= n_terms:
-            for k in range(8):
-                partial[k] += next(terms)
-            done += 8
-        total = (partial[0] + partial[1]) + (partial[2] + partial[3])
-        total += (partial[4] + partial[5]) + (partial[6] + partial[7])
-        for _ in range(done, n_terms):
-            total += next(terms)
-        return total
-    half = n_terms // 2
-    half -= half % 8
-    first = _pairwise_sum(terms, half)
-    return first + _pairwise_sum(terms, n_terms - half)
 
 
 def transposed(values: NDArray) -> NDArray:

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from calibra_engine.background import SideBySide
 from calibra_engine.batch import EpisodeBatch
+from calibra_engine.metrics._columns import moving_step_key
 from calibra_engine.metrics._order_stats import episode_quantile, moving_step_quantile
 from calibra_engine.metrics._segments import (
     column_reduce,
@@ -38,13 +39,13 @@ from calibra_engine.metrics._segments import (
 __all__ = [
     "DEAD_MIN_RANGE_QUANTA",
     "NOISE_ULPS",
+    "OWN_STEP_QUANTILE",
     "RANGE_FLOOR_QUANTA",
     "REFERENCE_EPISODES",
     "RESOLUTION_QUANTILE",
     "DatasetScales",
     "dataset_scales",
     "episode_quantile",
-    "moving_step_key",
     "moving_step_quantile",
     "moving_steps",
     "nan_median_rows",
@@ -191,19 +192,9 @@ def reference_episodes(n_episodes: int) -> NDArray[np.int64] | None:
     return np.unique(picks)
 
 
-SHARED_STEP_QUANTILES = (RESOLUTION_QUANTILE, 0.5, 0.95)  # 0.95: smoothness' own step
-
-
-def moving_step_key(
-    offsets: NDArray[np.int64], noise: NDArray[np.float64], quantile: float
-) -> tuple:
-    """:func:`~calibra_engine.metrics._segments.memo` key of one moving-step quantile table.
-
-    The table is ``moving_step_quantile(column, offsets, noise, quantile)`` of a read-only
-    column, (n_episodes, d); the same key as ``metrics._columns.moving_step_key``.
-    """
-    noise_bytes = np.asarray(noise, np.float64).tobytes()
-    return ("moving_step_quantile", offsets_key(offsets), noise_bytes, float(quantile))
+OWN_STEP_QUANTILE = 0.95  # an episode's own motion: 95th percentile of its moving steps
+# measured in one sort with the reference scales, read by the smoothness rules (memo)
+SHARED_STEP_QUANTILES = (RESOLUTION_QUANTILE, 0.5, OWN_STEP_QUANTILE)
 
 
 def _shared_moving_quantiles(

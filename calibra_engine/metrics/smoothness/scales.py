@@ -28,6 +28,7 @@ from calibra_engine.metrics._columns import (
 from calibra_engine.metrics._segments import memo
 from calibra_engine.metrics.impulses import median_upper_bound
 from calibra_engine.metrics.scales import (
+    OWN_STEP_QUANTILE,
     DatasetScales,
     dataset_scales,
     nan_median_rows,
@@ -36,7 +37,6 @@ from calibra_engine.metrics.scales import (
 JERK_QUANTILE = 0.90  # per-episode jerk scale: bulk of |Δ³a|, robust to <~2% spike-affected steps
 SPEED_QUANTILE = 0.95  # per-episode speed scale: a "fast" step of the episode
 OWN_JERK_QUANTILE = 0.50  # an episode's own jerk: median |Δ³|, robust to spikes on < 50% of rows
-OWN_STEP_QUANTILE = 0.95  # an episode's own motion: 95th percentile of its moving steps
 DITHER_JERK_QUANTA = 8.0  # |Δ³| of a one-quantum dither is <= 4 quanta; 8 allows two quanta
 LEVEL_CHANGE_JERK_STEPS = 2.0  # |Δ³| of a level change of h is 2h: one typical step is motion
 DITHER_IMPULSE_QUANTA = 1.0  # an out-and-back of one quantum is dither, never an impulse
