@@ -22,7 +22,7 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
 from calibra_engine.metrics.fingerprint import fingerprint_neighbors, trajectory_fingerprint
 from calibra_engine.metrics.scales import DatasetScales
-from calibra_engine.metrics.twins import exact_twins
+from calibra_engine.metrics.twins import exact_twins, hash_twins
 from calibra_engine.reports.report import DuplicateGroup
 
 __all__ = [
@@ -126,22 +126,6 @@ def batch_links(batch: EpisodeBatch, scales: DatasetScales, claims: ClaimSet) ->
     fingerprints = trajectory_fingerprint(batch, n_points=N_FINGERPRINT_POINTS, scales=scales)
     twins = exact_twins(batch, fingerprints=fingerprints)
     return duplicate_links(twins, fingerprints, radius=near_radius(claims))
-
-
-def hash_twins(hashes: NDArray[np.uint64], lengths: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Earliest episode with the same content hash and length, or -1 (no element check).
-
-    Used where the twins may sit in different chunks: two distinct episodes collide with
-    probability about n_episodes² / 2⁶⁵ (1e-9 at 200k episodes).
-    """
-    positions = np.arange(hashes.size)
-    order = np.lexsort((positions, lengths, hashes))
-    key_changes = np.ones(order.size, dtype=bool)
-    key_changes[1:] = (np.diff(hashes[order]) != 0) | (np.diff(lengths[order]) != 0)
-    first = order[np.flatnonzero(key_changes)[np.cumsum(key_changes) - 1]]
-    twin = np.full(hashes.size, -1, dtype=np.int64)
-    twin[order] = np.where(first != order, first, -1)
-    return twin
 
 
 def novelty(nearest_distance: NDArray[np.float64], typical: float | None = None) -> NDArray:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from concurrent.futures import Future
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,7 +22,13 @@ from calibra_engine.metrics.scales import (
     reference_episodes,
 )
 
-__all__ = ["AuditReference", "EpisodeMetrics", "compute_episode_metrics", "measure_reference"]
+__all__ = [
+    "AuditReference",
+    "EpisodeMetrics",
+    "compute_episode_metrics",
+    "measure_reference",
+    "with_length_fence",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +61,18 @@ class AuditReference:
         """Action dims that never change beyond float32 rounding in the reference, (d,)."""
         static = self.scales.action_static
         return np.zeros(self.scales.action_step.shape, bool) if static is None else static
+
+
+def with_length_fence(reference: AuditReference, lengths: NDArray[np.int64]) -> AuditReference:
+    """``reference`` with its length fence measured on ``lengths``.
+
+    The full audit's fence is measured on every episode, the judged one included; the
+    drivers whose reference comes from a sample (streamed: every episode's length is in the
+    source's index) or from earlier episodes (watch: the lengths so far and the new batch)
+    measure it on those lengths, which costs nothing more than the lengths.
+    """
+    _, fence = task.episode_length_flags(np.asarray(lengths, dtype=np.int64))
+    return replace(reference, length_fence_steps=fence)
 
 
 def _episode_ranges(batch: EpisodeBatch) -> NDArray[np.float64]:

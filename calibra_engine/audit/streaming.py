@@ -158,19 +158,6 @@ def _budget(max_memory_bytes: int, n_episodes: int, n_dims: int, n_state_dims: i
     return _Budget(max(_MIN_CHUNK_STEPS, int(left / step_bytes)), components)
 
 
-def _with_length_fence(context: ChunkContext, lengths: NDArray[np.int64]) -> ChunkContext:
-    """``context`` with its reference's length fence measured on every episode's length.
-
-    The lengths come from the source's index without reading a step, so the fence the
-    short-episode and truncation flags use is the in-memory audit's even when the
-    reference sample holds only some of the episodes.
-    """
-    from calibra_engine.metrics.task import episode_length_flags
-
-    _, fence = episode_length_flags(lengths)
-    return replace(context, reference=replace(context.reference, length_fence_steps=fence))
-
-
 def chunk_bounds(lengths: NDArray[np.int64], *, max_steps: int) -> NDArray[np.int64]:
     """Episode positions where chunks start, plus the end: shape (n_chunks + 1,).
 
@@ -283,6 +270,7 @@ def audit_streaming(
         ``n_resamples`` < 10, or a budget too small for the per-episode tables.
     """
     from calibra_engine.audit.chunk_scoring import measure_context
+    from calibra_engine.audit.episode_metrics import with_length_fence
 
     if n_resamples < 10:
         raise OptionError(f"n_resamples must be at least 10; got {n_resamples}")
@@ -299,7 +287,8 @@ def audit_streaming(
     context = measure_context(
         sample, claims, n_fingerprint_components=budget.n_fingerprint_components
     )
-    context = _with_length_fence(context, lengths)
+    # the length fence over every episode's length (the source's index), not the sample's
+    context = replace(context, reference=with_length_fence(context.reference, lengths))
     bounds = chunk_bounds(lengths, max_steps=chunk_steps)
     pairs = list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
     summaries = (map_chunks or map_chunks_locally)(source, pairs, context)

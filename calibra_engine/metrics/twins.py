@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics.fingerprint import column_values
 
-__all__ = ["content_hash", "exact_twins"]
+__all__ = ["content_hash", "exact_twins", "hash_twins"]
 
 _GOLDEN = 0x9E3779B97F4A7C15  # SplitMix64 increment
 _CHUNK_VALUES = 1 << 16  # values per chunk of hash temporaries (512 KB of uint64)
@@ -131,13 +131,8 @@ def _twins_of_key(
     The second array (ascending positions) lists every member of each group in which some
     episode differs from the group's first: with a content hash, a 64-bit collision.
     """
-    positions = np.arange(batch.n_episodes)
-    order = np.lexsort((positions, batch.lengths, keys))
-    key_changes = np.ones(order.size, dtype=bool)
-    key_changes[1:] = (np.diff(keys[order]) != 0) | (np.diff(batch.lengths[order]) != 0)
-    first = order[np.flatnonzero(key_changes)[np.cumsum(key_changes) - 1]]
-    twin = np.full(batch.n_episodes, -1, dtype=np.int64)
-    twin[order] = np.where(first != order, first, -1)
+    twin = hash_twins(keys, batch.lengths)
+    group_first = np.where(twin >= 0, twin, np.arange(batch.n_episodes))
     candidates = np.flatnonzero(twin >= 0)
     if candidates.size == 0:
         return twin, candidates
@@ -151,6 +146,21 @@ def _twins_of_key(
     confirmed = np.add.reduceat(mismatch.astype(np.int64), starts) == 0
     failed_first = np.unique(twin[candidates[~confirmed]])
     twin[candidates[~confirmed]] = -1  # a 64-bit hash collision: not a duplicate
-    group_first = np.empty(batch.n_episodes, dtype=np.int64)
-    group_first[order] = first
     return twin, np.flatnonzero(np.isin(group_first, failed_first))
+
+
+def hash_twins(hashes: NDArray[np.uint64], lengths: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Earliest episode with the same hash and length, or -1 (no element check).
+
+    :func:`exact_twins` confirms these candidates value by value; the streamed audit, whose
+    twins may sit in different chunks, takes them as they are: two distinct episodes
+    collide with probability about n_episodes² / 2⁶⁵ (1e-9 at 200k episodes).
+    """
+    positions = np.arange(hashes.size)
+    order = np.lexsort((positions, lengths, hashes))
+    key_changes = np.ones(order.size, dtype=bool)
+    key_changes[1:] = (np.diff(hashes[order]) != 0) | (np.diff(lengths[order]) != 0)
+    first = order[np.flatnonzero(key_changes)[np.cumsum(key_changes) - 1]]
+    twin = np.full(hashes.size, -1, dtype=np.int64)
+    twin[order] = np.where(first != order, first, -1)
+    return twin

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.audit.duplicates import DuplicateAssignment, near_radius
-from calibra_engine.audit.episode_metrics import AuditReference
+from calibra_engine.audit.episode_metrics import AuditReference, with_length_fence
 from calibra_engine.batch import EpisodeBatch, concat_batches
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.reports import EpisodeResult
@@ -223,13 +223,10 @@ class IncrementalScorer:
         PASSes in the full audit (fence 240.6 with it, 134 over all 55). A fixed reference
         (``reference=``) is used as given.
         """
-        from calibra_engine.metrics.task import episode_length_flags
-
         if self._fixed_reference is not None:
             return self.reference
         lengths = np.concatenate([*(part.lengths for part in self._parts), batch.lengths])
-        _, fence = episode_length_flags(lengths)
-        return replace(self.reference, length_fence_steps=fence)
+        return with_length_fence(self.reference, lengths)
 
     def record(self, result: EpisodeResult, values: dict[str, float]) -> None:
         """Count a verdict and its jerk spike rate in the running summary."""
