@@ -341,6 +341,43 @@ def test_permutation_and_concatenation(a, b):
         np.testing.assert_array_equal(kernel(a.select(order)), kernel(a)[order], err_msg=name)
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="known gap (issue #11 note): the suspects rule leaves the episode's own fast step "
+    "out of the dataset median by exact value, and a per-episode order statistic's last bits "
+    "depend on the batch it is computed in (the key round trip uses the column's extremes)",
+)
+def test_a_fixed_reference_scores_an_episode_alike_in_any_batch():
+    # found by hypothesis in test_permutation_and_concatenation (dev profile): episode b's
+    # own 95th-percentile step is 3.6e-15 lower alone than inside ``joined``, so alone it no
+    # longer matches its own entry in the reference and is vouched for by the plain median
+    inf = np.inf
+    a = batch_from_episodes(
+        [
+            np.array([[-0.0421666, inf, 8.625737]]),
+            np.array([[-0.6168692, -0.35251364, 0.10627471], [0.25764385, -0.6676401, 0.2067964]]),
+        ]
+    )
+    b = batch_from_episodes(
+        [
+            np.array(
+                [
+                    [2.78705, 0.66173023, 0.08968735],
+                    [11.24801, 0.7880041, -0.0598261],
+                    [3.6981692, 0.9574713, 0.15672551],
+                    [-8.573543, 1.06854, 0.5467339],
+                    [-7.605211, 1.0455792, 0.7472412],
+                ]
+            )
+        ]
+    )
+    joined = concat_batches([a, b])
+    pooled = smoothness_scales(joined, scales=batch_scales(joined))
+    in_joined = jerk_spikes(joined, pooled=pooled, **SPIKES).rate[2]
+    alone = jerk_spikes(b, pooled=pooled, **SPIKES).rate[0]
+    assert in_joined == alone
+
+
 def test_options_and_columns_are_validated():
     batch = batch_from_episodes([_smooth(20)])
     with pytest.raises(OptionError, match="window_s must be > 0 seconds; found 0"):
