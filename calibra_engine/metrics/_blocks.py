@@ -8,11 +8,9 @@ contiguous memory. Every value is computed exactly as on the whole (n_steps, d) 
 step difference never crosses an episode start, a block never splits one, and sums over
 dimensions add in numpy's order.
 
-:func:`block_order_stats` with :func:`finish_quantile` reproduces
-:func:`calibra_engine.metrics.scales.episode_quantile` bit for bit (see there for the
-mapping of each value into [e, e + 0.5]): that mapping is monotone, so the order statistic of
-the mapped keys is the mapped order statistic of the values; only the chosen value goes
-through the round trip, after the column's extremes are known.
+:func:`block_order_stats` with :func:`finish_quantile` equals
+:func:`calibra_engine.metrics.scales.episode_quantile` bit for bit: both pick an episode's
+own value, so neither depends on the block, the batch or the column's extremes.
 """
 
 from __future__ import annotations
@@ -105,14 +103,11 @@ class OrderStats:
     """Per-episode order statistics of one column, gathered block by block.
 
     ``values[q]`` (n_episodes, d) holds each episode's lower order statistic at quantile q
-    of its finite values, ``counts`` (n_episodes, d) how many finite values it has, and
-    ``low`` / ``high`` (d,) the column's finite extremes so far (NaN when none).
+    of its finite values, ``counts`` (n_episodes, d) how many finite values it has.
     """
 
     values: dict[float, NDArray[np.float64]]
     counts: NDArray[np.int64]
-    low: NDArray[np.float64]
-    high: NDArray[np.float64]
 
     @staticmethod
     def empty(n_episodes: int, n_dims: int, quantiles: tuple[float, ...]) -> OrderStats:
@@ -120,8 +115,6 @@ class OrderStats:
         return OrderStats(
             values={q: np.full((n_episodes, n_dims), np.nan) for q in quantiles},
             counts=np.zeros((n_episodes, n_dims), np.int64),
-            low=np.full(n_dims, np.nan),
-            high=np.full(n_dims, np.nan),
         )
 
 
@@ -134,7 +127,7 @@ def block_order_stats(
     """Add the order statistics of ``values`` (the block's rows, (d, n_rows)) to ``out``.
 
     Non-finite values are missing. One sort of the padded (d, episodes, width) layout, NaN
-    last; every quantile and both extremes are read from it. The padding is gathered from
+    last; every quantile is read from it. The padding is gathered from
     the block's first step when that is NaN (a step difference's first step always is). ``counts`` (d, episodes), when
     the caller knows them, are the finite values per row; ``values`` then holds no ±inf.
     """
@@ -161,12 +154,6 @@ def block_order_stats(
     # clipped to its first slot and masked by its count
     flat = pad.reshape(-1)
     base = np.arange(n_dims * n_block).reshape(n_dims, n_block) * block.width
-    last = np.maximum(counts - 1, 0)
-    has = counts > 0
-    with np.errstate(invalid="ignore"):
-        out.low = np.fmin(out.low, np.fmin.reduce(np.where(has, flat[base], np.nan), axis=1))
-        high = np.where(has, flat[base + last], np.nan)
-        out.high = np.fmax(out.high, np.fmax.reduce(high, axis=1))
     for q, chosen in out.values.items():
         pick = np.floor(q * (counts - 1)).astype(np.int64)
         np.maximum(pick, 0, out=pick)
@@ -184,7 +171,7 @@ def _one_pick(
     When the caller knows the counts, they are equal and positive in every row, and the
     block has one quantile and no padding (equal episode lengths), that rank's value is
     the same with ``np.partition`` (NaN last, like sort) as with a sort, at about half the
-    cost; the extremes are NaN-ignoring reductions. False (nothing done) otherwise.
+    cost. False (nothing done) otherwise.
     """
     n_dims, n_rows = values.shape
     n_block = block.lengths.size
@@ -198,9 +185,6 @@ def _one_pick(
     pad = values.reshape(n_dims, n_block, block.width).copy()
     pad.partition(pick, axis=2)
     out.counts[block.episodes] = counts.T
-    with np.errstate(invalid="ignore"):
-        out.low = np.fmin(out.low, np.fmin.reduce(values, axis=1))
-        out.high = np.fmax(out.high, np.fmax.reduce(values, axis=1))
     chosen[block.episodes] = pad[:, :, pick].T
     return True
 
@@ -214,16 +198,10 @@ def pair_order_stats(
 ) -> None:
     """:func:`block_order_stats` of ``values`` read only at (block episode, dim) pairs.
 
-    The extremes ``out.low`` / ``out.high`` take in the whole block, exactly as there (they
-    fix :func:`finish_quantile`'s mapping); counts and quantiles are set only for the
-    unique pairs ``(episodes[i], dims[i])`` (block-local episodes): the others stay as they
-    were. For a caller that reads the quantiles of a few rows, at the cost of one sort of
-    those rows instead of the whole block.
+    Counts and quantiles are set only for the unique pairs ``(episodes[i], dims[i])``
+    (block-local episodes): the others stay as they were. For a caller that reads the
+    quantiles of a few rows, at the cost of one sort of those rows instead of the whole block.
     """
-    finite = np.isfinite(values)
-    with np.errstate(invalid="ignore"):
-        out.low = np.fmin(out.low, np.fmin.reduce(np.where(finite, values, np.nan), axis=1))
-        out.high = np.fmax(out.high, np.fmax.reduce(np.where(finite, values, np.nan), axis=1))
     pairs = np.unique(dims.astype(np.int64) * block.lengths.size + episodes)
     dim, episode = np.divmod(pairs, block.lengths.size)
     step = np.arange(block.width)[None, :]
@@ -255,16 +233,7 @@ def _row_counts(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
 
 def finish_quantile(stats: OrderStats, quantile: float) -> NDArray[np.float64]:
     """``episode_quantile`` of the gathered column at ``quantile``, bit for bit, (N, d)."""
-    with np.errstate(all="ignore"):
-        span = stats.high - stats.low
-    low = np.where(np.isfinite(stats.low), stats.low, 0.0)
-    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
-    n_episodes = stats.counts.shape[0]
-    episode = np.arange(n_episodes, dtype=np.float64)[:, None]
-    with np.errstate(invalid="ignore"):
-        keys = (stats.values[quantile] - low) * (0.5 / span) + episode
-        chosen = keys - np.arange(n_episodes)[:, None]
-        return np.where(stats.counts > 0, low + 2.0 * chosen * span, np.nan)
+    return np.where(stats.counts > 0, stats.values[quantile], np.nan)
 
 
 def step_diff_rows(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64]:

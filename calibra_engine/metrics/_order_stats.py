@@ -37,12 +37,10 @@ def episode_quantile(
     bucket is sorted as one (n_group, width, d) block along the step axis, rows padded with
     NaN (sorted last): n log(L) work, no Python loop per episode, one sort serving every
     quantile asked. The q-quantile of a row with ``c`` finite values is its
-    ``floor(q (c - 1))``-th smallest; NaN when c = 0.
-
-    Each value is then rounded once through the affine key map of the earlier single-sort
-    implementation (v -> e + (v - low) * 0.5 / span -> back, ~1e-10 of the dimension's
-    range), so results stay bit-identical to it: the map is monotone, so the order
-    statistic of the keys it sorted is the key of the order statistic.
+    ``floor(q (c - 1))``-th smallest, exactly (one of the episode's own values, as float64);
+    NaN when c = 0. It depends on the episode's values alone: not on its position, the
+    other episodes or the column's extremes, so an episode scored alone, in a chunk or in
+    the whole dataset gets the same bits.
 
     Parameters
     ----------
@@ -116,7 +114,6 @@ def _bucket_quantiles(
     n_episodes = offsets.size - 1
     quantiles = quantile if isinstance(quantile, tuple) else (quantile,)
     picked = [np.full((n_episodes, n_dims), np.nan) for _ in quantiles]
-    low, high = np.full(n_dims, np.nan), np.full(n_dims, np.nan)
     with np.errstate(all="ignore"):
         for group in _blocks(_length_buckets(np.diff(offsets), episodes), offsets, n_dims):
             width = int(offsets[group[-1] + 1] - offsets[group[-1]]) - shrink
@@ -126,18 +123,9 @@ def _bucket_quantiles(
             start, stop = block.finite_bounds()  # a row: -inf, finite | +inf, NaN
             counts = stop - start  # finite values per (episode, dim), (n_group, d)
             has = counts > 0
-            low = np.fmin(low, np.fmin.reduce(block.at(start, has), axis=0))
-            high = np.fmax(high, np.fmax.reduce(block.at(stop - 1, has), axis=0))
             for q, out in zip(quantiles, picked, strict=True):
                 out[group] = block.at(start + np.floor(q * (counts - 1)).astype(np.int64), has)
-        span = high - low
-    if episodes is None:
-        rounded = [_key_round_trip(value, low, span) for value in picked]
-    else:  # keys numbered as in the selected batch, so results equal its own
-        rounded = [np.full_like(value, np.nan) for value in picked]
-        for value, out in zip(picked, rounded, strict=True):
-            out[episodes] = _key_round_trip(value[episodes], low, span)
-    return tuple(rounded) if isinstance(quantile, tuple) else rounded[0]
+    return tuple(picked) if isinstance(quantile, tuple) else picked[0]
 
 
 PAD_RATIO = 1.25  # a length bucket pads its episodes by at most 25% (NaN, sorted last)
@@ -253,18 +241,6 @@ class _Sorted:
                 lo = np.where(inside, mid + 1, lo)
                 hi = np.where(inside | (mid >= hi), hi, mid)
         return lo
-
-
-def _key_round_trip(
-    value: NDArray[np.float64], low: NDArray[np.float64], span: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """(N, d) order statistics rounded as the keys e + (v - low) * (0.5 / span) were."""
-    low = np.where(np.isfinite(low), low, 0.0)
-    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
-    episode = np.arange(value.shape[0], dtype=np.float64)[:, None]
-    with np.errstate(all="ignore"):
-        chosen = ((value - low) * (0.5 / span) + episode) - episode
-        return low + 2.0 * chosen * span  # NaN stays NaN
 
 
 def segment_extent(

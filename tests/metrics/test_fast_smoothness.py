@@ -306,8 +306,6 @@ def test_pair_order_stats_equal_block_order_stats_at_its_pairs(
             dims = rng.integers(0, n_dims, n_pairs)
             _blocks.pair_order_stats(rows, block, episodes, dims, picked)
             read[block.episodes.start + episodes, dims] = True
-    _same(every.low, picked.low, "low")
-    _same(every.high, picked.high, "high")
     _same(every.counts[read], picked.counts[read], "counts")
     for q in quantiles:
         full, pairs = _blocks.finish_quantile(every, q), _blocks.finish_quantile(picked, q)

@@ -38,23 +38,16 @@ from calibra_engine.metrics.smoothness import smoothness_scales
 
 
 def _naive(values: np.ndarray, offsets: np.ndarray, q: float) -> np.ndarray:
-    """Per episode and dim: the floor(q (c - 1))-th smallest finite value, key-rounded."""
+    """Per episode and dim: the floor(q (c - 1))-th smallest finite value, exactly."""
     values = values.reshape(values.shape[0], -1).astype(np.float64)
     values = np.where(np.isfinite(values), values, np.nan)
-    with np.errstate(all="ignore"):
-        low = np.fmin.reduce(values, axis=0)
-        span = np.fmax.reduce(values, axis=0) - low
-    low = np.where(np.isfinite(low), low, 0.0)
-    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
     out = np.full((offsets.size - 1, values.shape[1]), np.nan)
     for e in range(offsets.size - 1):
         for j in range(values.shape[1]):
             finite = np.sort(values[offsets[e] : offsets[e + 1], j])
             finite = finite[np.isfinite(finite)]
             if finite.size:
-                v = finite[int(np.floor(q * (finite.size - 1)))]
-                key = (v - low[j]) * (0.5 / span[j]) + float(e)
-                out[e, j] = low[j] + 2.0 * (key - float(e)) * span[j]
+                out[e, j] = finite[int(np.floor(q * (finite.size - 1)))]
     return out
 
 

@@ -341,16 +341,12 @@ def test_permutation_and_concatenation(a, b):
         np.testing.assert_array_equal(kernel(a.select(order)), kernel(a)[order], err_msg=name)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known gap (issue #11 note): the suspects rule leaves the episode's own fast step "
-    "out of the dataset median by exact value, and a per-episode order statistic's last bits "
-    "depend on the batch it is computed in (the key round trip uses the column's extremes)",
-)
 def test_a_fixed_reference_scores_an_episode_alike_in_any_batch():
-    # found by hypothesis in test_permutation_and_concatenation (dev profile): episode b's
-    # own 95th-percentile step is 3.6e-15 lower alone than inside ``joined``, so alone it no
-    # longer matches its own entry in the reference and is vouched for by the plain median
+    # found by hypothesis in test_permutation_and_concatenation: when per-episode order
+    # statistics went through a key map built from the column's extremes and the episode's
+    # position, episode b's own 95th-percentile step was 3.6e-15 lower alone than inside
+    # ``joined``, so alone it no longer matched its own entry in the reference (the suspects
+    # rule leaves that entry out by value) and was vouched for by the plain median
     inf = np.inf
     a = batch_from_episodes(
         [
