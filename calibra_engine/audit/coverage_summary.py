@@ -13,7 +13,7 @@ from calibra_engine.metrics.fingerprint import column_values
 from calibra_engine.metrics.principal import top_components
 from calibra_engine.metrics.scales import DatasetScales
 from calibra_engine.reports import MetricSummary
-from calibra_engine.stats import bootstrap_statistic_ci
+from calibra_engine.stats import EpisodeBlocks, bootstrap_statistic_ci, episode_blocks
 
 __all__ = ["coverage_summaries", "entropy_summary", "first_component_summary"]
 
@@ -30,11 +30,18 @@ def _row_mean(per_dim: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def entropy_summary(
-    counts: NDArray[np.number], column: str, *, n_resamples: int, rng: int
+    counts: NDArray[np.number],
+    column: str,
+    *,
+    n_resamples: int,
+    rng: int,
+    blocks: EpisodeBlocks | None = None,
 ) -> MetricSummary:
     """``<column>_entropy_bits`` from per-episode histogram counts (n_episodes, d, n_bins).
 
-    The estimate pools every episode's counts. The plug-in entropy of a resample is biased
+    With ``blocks`` (:func:`~calibra_engine.stats.episode_blocks` of ``rng``) the counts are
+    those of the blocks, (n_blocks, d, n_bins), and the result is the same. The estimate
+    pools every episode's counts. The plug-in entropy of a resample is biased
     low (entropy is concave and a resample holds fewer distinct episodes), so the percentile
     interval can sit wholly below the estimate; the reported interval is the bootstrap's
     width centred on the estimate (a bias-shifted percentile interval). The streaming audit
@@ -46,7 +53,7 @@ def entropy_summary(
     def statistic(pooled: NDArray) -> NDArray[np.float64]:
         return _row_mean(coverage.entropy_bits_from_counts(pooled.reshape(-1, n_dims, n_bins)))
 
-    ci = bootstrap_statistic_ci(flat, statistic, n_resamples=n_resamples, rng=rng)
+    ci = bootstrap_statistic_ci(flat, statistic, n_resamples=n_resamples, rng=rng, blocks=blocks)
     estimate = float(ci.estimate)
     half_width = 0.5 * (float(ci.high) - float(ci.low))
     return MetricSummary(
@@ -247,9 +254,16 @@ def coverage_summaries(
     """
     out = {}
     for column in ("action", "state") if batch.state is not None else ("action",):
-        counts = coverage.marginal_histograms(batch, column=column).counts
+        # above 2,000 episodes counted straight into the bootstrap's blocks: no per-episode table
+        blocks = episode_blocks(batch.n_episodes, rng=rng)
+        counts = coverage.marginal_histograms(
+            batch,
+            column=column,
+            groups=None if blocks is None else blocks.of_episode,
+            n_groups=0 if blocks is None else blocks.n_blocks,
+        ).counts
         out[f"{column}_entropy_bits"] = entropy_summary(
-            counts, column, n_resamples=n_resamples, rng=rng
+            counts, column, n_resamples=n_resamples, rng=rng, blocks=blocks
         )
     out["pca_explained_variance_1"] = _pca(batch, scales, n_resamples, rng)
     return out

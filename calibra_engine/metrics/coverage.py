@@ -79,7 +79,12 @@ class EntropyCI:
 
 
 def marginal_histograms(
-    batch: EpisodeBatch, *, n_bins: int = 32, column: str = "action"
+    batch: EpisodeBatch,
+    *,
+    n_bins: int = 32,
+    column: str = "action",
+    groups: NDArray[np.int64] | None = None,
+    n_groups: int = 0,
 ) -> MarginalHistograms:
     """Per-episode counts of each dimension on ``n_bins`` equal bins over a fixed range.
 
@@ -92,12 +97,15 @@ def marginal_histograms(
     batch : EpisodeBatch
     n_bins : int, default=32
     column : str, default="action"
+    groups, n_groups
+        Given, ``counts`` has one row per group of episodes (see
+        :func:`~calibra_engine.metrics.histograms.histogram_counts`).
 
     Returns
     -------
     MarginalHistograms
         ``counts`` takes n_episodes × d × n_bins × 4 bytes (90 MB at 100k episodes, 7
-        dimensions and 32 bins).
+        dimensions and 32 bins), n_groups × d × n_bins × 4 with ``groups``.
 
     Raises
     ------
@@ -108,7 +116,9 @@ def marginal_histograms(
         raise OptionError(f"n_bins must be at least 1; found {n_bins}")
     values = column_values(batch, column)
     low, high = _percentile_range(values)
-    counts = histogram_counts(values, batch.offsets, low, high, n_bins=n_bins)
+    counts = histogram_counts(
+        values, batch.offsets, low, high, n_bins=n_bins, groups=groups, n_groups=n_groups
+    )
     return MarginalHistograms(counts, low, high)
 
 

@@ -43,6 +43,8 @@ def histogram_counts(
     high: NDArray[np.float64],
     *,
     n_bins: int = 32,
+    groups: NDArray[np.int64] | None = None,
+    n_groups: int = 0,
 ) -> NDArray[np.int32]:
     """Per-episode counts on ``n_bins`` equal bins over ``[low, high]`` per dimension.
 
@@ -56,16 +58,34 @@ def histogram_counts(
     offsets : ndarray of shape (n_episodes + 1,)
     low, high : ndarray of shape (d,)
     n_bins : int, default=32
+    groups : ndarray of shape (n_episodes,), int64, or None, default=None
+        Given, the counts of episodes in one group are added into one row: the group's
+        (e.g. a bootstrap block's, :func:`~calibra_engine.stats.episode_blocks`), without
+        an (n_episodes, d, n_bins) table on the narrow path.
+    n_groups : int, default=0
+        Rows of the grouped result (groups lie in [0, n_groups)).
 
     Returns
     -------
-    ndarray of shape (n_episodes, d, n_bins), int32
+    ndarray of shape (n_episodes, d, n_bins), or (n_groups, d, n_bins) with ``groups``, int32
     """
     n_episodes, n_dims = offsets.size - 1, values.shape[1]
     episode = np.repeat(np.arange(n_episodes, dtype=np.int64), np.diff(offsets))
-    counts = np.zeros((n_episodes, n_dims, n_bins), dtype=np.int32)
     width = np.asarray(high, np.float64) - low
-    if n_dims <= _NARROW and values.shape[0] > _CHUNK_ROWS:
+    narrow = n_dims <= _NARROW and values.shape[0] > _CHUNK_ROWS
+    if groups is not None:
+        groups = np.asarray(groups, np.int64)
+        counts = np.zeros((n_groups, n_dims, n_bins), dtype=np.int32)
+        # every chunk of the direct path counts into all n_groups rows; the table path
+        # writes each episode's row about twice (zeroed, then counted into)
+        n_chunks = -(-values.shape[0] // _CHUNK_ROWS)
+        if narrow and n_chunks * n_groups <= 2 * n_episodes:
+            _count_narrow(values, groups[episode], low, width, counts)
+        else:
+            np.add.at(counts, groups, histogram_counts(values, offsets, low, high, n_bins=n_bins))
+        return counts
+    counts = np.zeros((n_episodes, n_dims, n_bins), dtype=np.int32)
+    if narrow:
         _count_narrow(values, episode, low, width, counts)
         return counts
     flat = counts.reshape(n_episodes, n_dims * n_bins)
@@ -98,15 +118,16 @@ def histogram_counts(
     return counts
 
 
-def _count_narrow(values, episode, low, width, counts) -> None:
+def _count_narrow(values, row, low, width, counts) -> None:
     """:func:`histogram_counts` of few dimensions, in cache-sized chunks of rows.
 
     A (rows, d) block broadcast against (d,) runs numpy's inner loops d values long; here
     each dimension's strided column is binned on its own (the same float64 operations),
-    into one (d, rows) index buffer per chunk, counted by one ``bincount``.
+    into one (d, rows) index buffer per chunk, counted by one ``bincount``. ``row`` is the
+    result row of each step: its episode (ascending), or its episode's group (any order).
     """
-    n_episodes, n_dims, n_bins = counts.shape
-    flat = counts.reshape(n_episodes, n_dims * n_bins)
+    n_rows, n_dims, n_bins = counts.shape
+    flat = counts.reshape(n_rows, n_dims * n_bins)
     x = np.empty(_CHUNK_ROWS)
     index = np.empty((n_dims, _CHUNK_ROWS), dtype=np.int64)
     dim_base = np.arange(n_dims, dtype=np.int64)[:, None] * n_bins
@@ -126,9 +147,10 @@ def _count_narrow(values, episode, low, width, counts) -> None:
             if not all_finite:
                 out[~finite[:, dim]] = 0.0
             index[dim, :m] = np.clip(out, 0, n_bins - 1, out=out)  # truncated, as astype
-        first, last = int(episode[start]), int(episode[start + m - 1])
+        step_row = row[start : start + m]
+        first, last = int(step_row.min()), int(step_row.max())  # a run of rows, or all
         chunk = index[:, :m]
-        chunk += (episode[start : start + m] - first) * (n_dims * n_bins)
+        chunk += (step_row - first) * (n_dims * n_bins)
         chunk += dim_base
         kept = chunk.reshape(-1) if all_finite else chunk[finite.T]
         span = last - first + 1

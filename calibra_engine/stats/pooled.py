@@ -8,6 +8,7 @@ episodes the rows are first summed into random blocks (:func:`block_sums`).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,7 +23,13 @@ from calibra_engine.stats.intervals import (
     resample_counts,
 )
 
-__all__ = ["MAX_BOOTSTRAP_UNITS", "block_sums", "bootstrap_statistic_ci"]
+__all__ = [
+    "MAX_BOOTSTRAP_UNITS",
+    "EpisodeBlocks",
+    "block_sums",
+    "bootstrap_statistic_ci",
+    "episode_blocks",
+]
 
 _FEW_ROWS = 12  # up to this many rows, distinct resamples are found and evaluated once
 _POOLED_BYTES = 16 * 2**20  # pooled rows handed to the statistic per call (temporaries ~5x)
@@ -57,8 +64,7 @@ def block_sums(
     n_rows = table.shape[0]
     if n_rows <= max_blocks:
         return table
-    order = rng.permutation(n_rows)
-    bounds = np.linspace(0, n_rows, max_blocks + 1).astype(np.int64)
+    order, bounds = _block_draw(n_rows, rng, max_blocks)
     per_block = (n_rows // max_blocks + 1) * max(table.shape[1], 1)
     step = max(1, _CHUNK_VALUES // per_block)
     parts = []
@@ -69,6 +75,52 @@ def block_sums(
     return np.concatenate(parts)
 
 
+def _block_draw(
+    n_rows: int, rng: np.random.Generator, max_blocks: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The rows in random order and the bounds of ``max_blocks`` equal runs of it."""
+    return rng.permutation(n_rows), np.linspace(0, n_rows, max_blocks + 1).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class EpisodeBlocks:
+    """The random blocks :func:`block_sums` would draw, for tables summed block by block.
+
+    A caller that can add its per-episode rows straight into blocks (integer histogram
+    counts: the order of a block's sum does not matter) never holds the (n_episodes, m)
+    table; :func:`bootstrap_statistic_ci` given these blocks and the (n_blocks, m) block
+    table returns what it returns for the per-episode table.
+
+    Attributes
+    ----------
+    of_episode : ndarray of shape (n_episodes,), int64
+        Block of each episode.
+    n_blocks : int
+    generator : numpy.random.Generator
+        The draw's generator, past the draw: the resamples continue from it (so one
+        bootstrap per ``EpisodeBlocks``).
+    seed : int or None
+    """
+
+    of_episode: NDArray[np.int64]
+    n_blocks: int
+    generator: np.random.Generator
+    seed: int | None
+
+
+def episode_blocks(
+    n_episodes: int, *, rng: np.random.Generator | int = 0, max_blocks: int = MAX_BOOTSTRAP_UNITS
+) -> EpisodeBlocks | None:
+    """The blocks of :func:`block_sums` for ``n_episodes`` rows; None when there are none."""
+    if n_episodes <= max_blocks:
+        return None
+    generator, seed = _generator(rng)
+    order, bounds = _block_draw(n_episodes, generator, max_blocks)
+    of_episode = np.empty(n_episodes, dtype=np.int64)
+    of_episode[order] = np.repeat(np.arange(max_blocks, dtype=np.int64), np.diff(bounds))
+    return EpisodeBlocks(of_episode, max_blocks, generator, seed)
+
+
 def bootstrap_statistic_ci(
     per_episode_counts: NDArray,
     statistic_fn: Callable[[NDArray[np.float64]], NDArray[np.float64]],
@@ -77,6 +129,7 @@ def bootstrap_statistic_ci(
     confidence: float = 0.95,
     rng: np.random.Generator | int = 0,
     chunk_size: int | None = None,
+    blocks: EpisodeBlocks | None = None,
 ) -> BootstrapCI:
     """Percentile bootstrap CI of a statistic of pooled per-episode sums (ratios, entropy).
 
@@ -102,6 +155,10 @@ def bootstrap_statistic_ci(
     chunk_size : int or None, default=None
         Resamples pooled per call of ``statistic_fn`` (None: ~16 MB of pooled rows); the
         draws and the result do not depend on it.
+    blocks : EpisodeBlocks or None, default=None
+        Given, ``per_episode_counts`` is already summed into these blocks ((n_blocks, m),
+        from :func:`episode_blocks` with this ``rng``; ``rng`` is then not read): the same
+        result as the per-episode table, exactly so for integer counts.
 
     Returns
     -------
@@ -114,11 +171,18 @@ def bootstrap_statistic_ci(
         raise OptionError(f"per_episode_counts must be (n_episodes, m); found {counts.shape}")
     if counts.dtype != np.float32:
         counts = counts.astype(np.float64)
-    generator, seed = _generator(rng)
     total = counts.sum(axis=0, dtype=np.float64)[None, :]
     estimate = np.asarray(statistic_fn(total), dtype=np.float64)
-    n_episodes = counts.shape[0]
-    counts = block_sums(counts, rng=generator)
+    if blocks is None:
+        generator, seed = _generator(rng)
+        n_episodes = counts.shape[0]
+        counts = block_sums(counts, rng=generator)
+    else:
+        if counts.shape[0] != blocks.n_blocks:
+            raise OptionError(
+                f"expected a table of {blocks.n_blocks} block rows; found {counts.shape[0]}"
+            )
+        generator, seed, n_episodes = blocks.generator, blocks.seed, blocks.of_episode.size
     squeeze = estimate.ndim == 1
     estimate = estimate.reshape(1, -1)[0]
     weights = np.concatenate(

@@ -292,3 +292,50 @@ def test_bracketed_median_equals_numpy_bit_for_bit(n_rows, n_dims, kind, seed):
         values = np.tile(values[:2], (n_rows, 1))[:n_rows]
     expected = np.median(values, axis=0).astype(np.float64)
     np.testing.assert_array_equal(selected_median(values), expected)
+
+
+@given(
+    st.lists(st.integers(0, 40), min_size=1, max_size=60),
+    st.sampled_from([1, 3, 7, 18]),
+    st.integers(1, 9),
+    st.sampled_from([8, 64, 1 << 15]),
+    st.integers(0, 2**32 - 1),
+)
+def test_grouped_counts_are_the_per_episode_counts_summed_by_group(
+    lengths, n_dims, n_groups, chunk_rows, seed
+):
+    import calibra_engine.metrics.histograms as histograms
+
+    rng = np.random.default_rng(seed)
+    offsets = np.r_[0, np.cumsum(lengths)]
+    values = (3 * rng.standard_normal((offsets[-1], n_dims))).astype(np.float32)
+    values[rng.random(values.shape) < 0.05] = np.nan
+    low, high = np.full(n_dims, -2.0), np.full(n_dims, 2.0)
+    groups = rng.integers(0, n_groups, size=len(lengths))  # any order, empty groups too
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(histograms, "_CHUNK_ROWS", chunk_rows)  # small: the direct path
+        per_episode = histogram_counts(values, offsets, low, high)
+        grouped = histogram_counts(values, offsets, low, high, groups=groups, n_groups=n_groups)
+    expected = np.zeros((n_groups, n_dims, 32), dtype=np.int64)
+    np.add.at(expected, groups, per_episode)
+    assert grouped.shape == (n_groups, n_dims, 32)
+    np.testing.assert_array_equal(grouped, expected)
+
+
+@pytest.mark.parametrize(("n_episodes", "length"), [(6_000, 12), (2_500, 30)])
+def test_entropy_counted_into_bootstrap_blocks_equals_the_per_episode_bootstrap(
+    n_episodes, length
+):
+    from calibra_engine.audit.coverage_summary import coverage_summaries, entropy_summary
+    from calibra_engine.metrics.scales import dataset_scales
+
+    rng = np.random.default_rng(n_episodes)
+    episodes = [
+        np.cumsum(rng.normal(0, 0.1, size=(length, 3)), axis=0).astype(np.float32)
+        for _ in range(n_episodes)
+    ]
+    batch = batch_from_episodes(episodes)
+    counts = marginal_histograms(batch).counts
+    per_episode = entropy_summary(counts, "action", n_resamples=200, rng=0)
+    blocked = coverage_summaries(batch, scales=dataset_scales(batch), n_resamples=200)
+    assert blocked["action_entropy_bits"] == per_episode
