@@ -323,9 +323,7 @@ def test_grouped_counts_are_the_per_episode_counts_summed_by_group(
 
 
 @pytest.mark.parametrize(("n_episodes", "length"), [(6_000, 12), (2_500, 30)])
-def test_entropy_counted_into_bootstrap_blocks_equals_the_per_episode_bootstrap(
-    n_episodes, length
-):
+def test_entropy_counted_into_bootstrap_blocks_equals_the_per_episode_bootstrap(n_episodes, length):
     from calibra_engine.audit.coverage_summary import coverage_summaries, entropy_summary
     from calibra_engine.metrics.scales import dataset_scales
 
