@@ -18,9 +18,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.background import SideBySide
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
-from calibra_engine.metrics.fingerprint import fingerprint_neighbors, trajectory_fingerprint
+from calibra_engine.metrics.fingerprint import (
+    FingerprintNeighbors,
+    fingerprint_neighbors,
+    trajectory_fingerprint,
+)
 from calibra_engine.metrics.scales import DatasetScales
 from calibra_engine.metrics.twins import exact_twins, hash_twins
 from calibra_engine.reports.report import DuplicateGroup
@@ -37,6 +42,7 @@ __all__ = [
     "group_duplicates",
     "hash_twins",
     "near_radius",
+    "neighbor_search",
     "novelty",
 ]
 
@@ -83,6 +89,7 @@ def duplicate_links(
     *,
     radius: float,
     n_features: int | None = None,
+    neighbors: FingerprintNeighbors | None = None,
 ) -> DuplicateLinks:
     """Links between every pair of exact twins or fingerprints closer than ``radius``.
 
@@ -97,14 +104,17 @@ def duplicate_links(
     n_features : int or None, default=None
         Width of the full fingerprint (distances are divided by its square root); ``k``
         when None.
+    neighbors : FingerprintNeighbors or None, default=None
+        :func:`neighbor_search` of these arguments when the caller ran it already.
 
     Returns
     -------
     DuplicateLinks
     """
     n_episodes = exact_twin.size
-    scale = float(np.sqrt(n_features or fingerprints.shape[1]))
-    neighbors = fingerprint_neighbors(fingerprints, radius=radius * scale)
+    scale = _rms_scale(fingerprints, n_features)
+    if neighbors is None:
+        neighbors = neighbor_search(fingerprints, radius=radius, n_features=n_features)
     within = neighbors.within_position
     distance = neighbors.within_distance / scale
     near = (within >= 0) & (distance < radius)
@@ -121,11 +131,30 @@ def duplicate_links(
     )
 
 
+def _rms_scale(fingerprints: NDArray[np.floating], n_features: int | None) -> float:
+    return float(np.sqrt(n_features or fingerprints.shape[1]))
+
+
+def neighbor_search(
+    fingerprints: NDArray[np.floating], *, radius: float, n_features: int | None = None
+) -> FingerprintNeighbors:
+    """The nearest-row and radius search :func:`duplicate_links` runs (raw distances)."""
+    scale = _rms_scale(fingerprints, n_features)
+    return fingerprint_neighbors(fingerprints, radius=radius * scale)
+
+
 def batch_links(batch: EpisodeBatch, scales: DatasetScales, claims: ClaimSet) -> DuplicateLinks:
-    """:func:`duplicate_links` of a batch in memory (exact twins confirmed bit by bit)."""
+    """:func:`duplicate_links` of a batch in memory (exact twins confirmed bit by bit).
+
+    The bit-identical check and the neighbour search read only the fingerprints (and the
+    batch): they run side by side.
+    """
     fingerprints = trajectory_fingerprint(batch, n_points=N_FINGERPRINT_POINTS, scales=scales)
-    twins = exact_twins(batch, fingerprints=fingerprints)
-    return duplicate_links(twins, fingerprints, radius=near_radius(claims))
+    radius = near_radius(claims)
+    with SideBySide() as side:
+        twins = side.start(exact_twins, batch, fingerprints=fingerprints)
+        neighbors = neighbor_search(fingerprints, radius=radius)
+    return duplicate_links(twins.result(), fingerprints, radius=radius, neighbors=neighbors)
 
 
 def novelty(nearest_distance: NDArray[np.float64], typical: float | None = None) -> NDArray:
