@@ -148,8 +148,24 @@ def measure(
 
 def best(command: list[str], repeat: int, **kwargs) -> tuple[float, float, float]:
     """Fastest wall time, largest peak RSS and least CPU time of ``repeat`` runs."""
-    runs = [measure(command, **kwargs) for _ in range(repeat)]
+    return _best([measure(command, **kwargs) for _ in range(repeat)])
+
+
+def _best(runs: list[tuple[float, float, float]]) -> tuple[float, float, float]:
     return min(r[0] for r in runs), max(r[1] for r in runs), min(r[2] for r in runs)
+
+
+def best_pair(
+    baseline: list[str], command: list[str], repeat: int
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """:func:`best` of two commands run alternately (baseline, command, baseline, ...).
+
+    On these shared virtual machines the CPU time lost to neighbours drifts over tens of
+    seconds; alternating puts both commands under the same drift, so their ratio moves less
+    than that of two blocks run one after the other.
+    """
+    runs = [(measure(baseline), measure(command)) for _ in range(repeat)]
+    return _best([r[0] for r in runs]), _best([r[1] for r in runs])
 
 
 def audit_command(path: Path) -> list[str]:
@@ -199,8 +215,9 @@ def _size_cases(root: Path, quick: bool, repeat: int) -> list[dict]:
             n_dims=n_dims,
             fault_rate=0.05,
         )
-        raw_s, raw_mb, raw_cpu = best(raw_command(path), repeat)
-        audit_s, audit_mb, audit_cpu = best(audit_command(path), repeat)
+        (raw_s, raw_mb, raw_cpu), (audit_s, audit_mb, audit_cpu) = best_pair(
+            raw_command(path), audit_command(path), repeat
+        )
         rows.append(
             dict(
                 name=name,
@@ -320,7 +337,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10x smaller size cases")
     parser.add_argument("--no-reference", action="store_true", help="skip calibra-robotics 0.13.1")
-    parser.add_argument("--repeat", type=int, default=1, help="runs per process (best time)")
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="runs per process (best time; raw read and audit alternate)",
+    )
     args = parser.parse_args()
     print(f"start: {_load()}; {os.cpu_count()} CPUs", flush=True)
     _compile_package()
