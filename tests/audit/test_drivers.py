@@ -109,10 +109,15 @@ def assert_same_per_episode(batch) -> None:
         if name not in whole.per_episode:
             continue
         expected = whole.per_episode[name]
-        np.testing.assert_allclose(streamed.per_episode[name], expected, rtol=1e-6, err_msg=name)
         seen = np.array([w.values[name] for w in watched])
-        rows = same if name in DUPLICATE_VALUES else np.ones_like(same)
-        np.testing.assert_allclose(seen[rows], expected[rows], rtol=1e-6, atol=1e-12, err_msg=name)
+        if name in DUPLICATE_VALUES:  # float32 fingerprints; watch sees earlier episodes only
+            np.testing.assert_allclose(streamed.per_episode[name], expected, rtol=1e-6)
+            np.testing.assert_allclose(seen[same], expected[same], rtol=1e-6, atol=1e-12)
+            continue
+        # every other value is a function of the episode and the reference alone (its order
+        # statistics are its own values): the same bits in every driver
+        np.testing.assert_array_equal(streamed.per_episode[name], expected, err_msg=name)
+        np.testing.assert_array_equal(seen, expected, err_msg=name)
     # all drivers fill every value the in-memory audit has
     assert set(streamed.per_episode) == set(whole.per_episode)
     assert set(watched[0].values) == set(whole.per_episode)
