@@ -39,7 +39,6 @@ class _Space(NamedTuple):
     clean: NDArray[np.float64]  # those rows
     reduced: NDArray[np.float64]  # their PCA projection
     tree: Any  # scipy.spatial.cKDTree over ``reduced``
-    stretch: float = 1.0  # bound on |projected gap| / |gap| (1 + rounding of the directions)
 
 
 def _space(points: NDArray[np.float64], n_components: int) -> _Space:
@@ -53,12 +52,10 @@ def _space(points: NDArray[np.float64], n_components: int) -> _Space:
         sample = clean[:: max(1, rows.size // 512)] - mean  # <= ~1024 rows estimate the axes
         directions = _principal_directions(sample, n_components)
         reduced = clean @ directions - mean @ directions
-        off = directions.T @ directions - np.eye(directions.shape[1])
-        stretch = float(np.sqrt(1.0 + np.sqrt(np.square(off).sum())))  # σ_max² ≤ 1 + ‖off‖_F
     else:
-        reduced, stretch = clean - mean, 1.0
+        reduced = clean - mean
     tree = cKDTree(reduced) if rows.size >= 2 else None
-    return _Space(rows, clean, reduced, tree, stretch)
+    return _Space(rows, clean, reduced, tree)
 
 
 def _tree_query(space: _Space, **options: Any) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
@@ -77,13 +74,11 @@ def _tree_query(space: _Space, **options: Any) -> tuple[NDArray[np.float64], NDA
 def _nearest(
     space: _Space, n_rows: int, *, n_candidates: int, eps: float
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Column 0 of :func:`_query` (``radius`` inf), measuring only candidates that can win.
+    """Column 0 of :func:`_query` (``radius`` inf): the best of the tree's candidates.
 
-    The tree's projected distance of a candidate is a lower bound of its full distance
-    (divided by ``space.stretch``, less a rounding margin); candidates are visited in the
-    tree's order and one whose bound exceeds the best full distance so far is skipped, as
-    it could neither beat nor tie-break it: the same winner and distance as ranking all
-    ``n_candidates`` (the first of equal distances), for a fraction of the row gathers.
+    Every candidate's full distance is measured, a chunk of rows at a time (one gather of
+    the candidates' rows per chunk); the winner is the first of equal distances in the
+    tree's order.
     """
     distance = np.full(n_rows, np.nan)
     position = np.full(n_rows, -1, dtype=np.int64)
@@ -91,15 +86,12 @@ def _nearest(
     if space.tree is None or n_candidates == 0:
         return distance, position
     n_query = min(n_candidates + 1, n_clean)
-    projected, found = _tree_query(space, k=n_query, eps=eps, distance_upper_bound=np.inf)
+    _, found = _tree_query(space, k=n_query, eps=eps, distance_upper_bound=np.inf)
     found = found.reshape(n_clean, n_query)
     missing = (found >= n_clean) | (found == np.arange(n_clean)[:, None])
-    norms = np.sqrt(np.einsum("ij,ij->i", space.reduced, space.reduced))
-    margin = 1e-9 * (float(norms.max()) + 1.0)  # rounding of the projected coordinates
-    bound = projected.reshape(n_clean, n_query) / (space.stretch * (1 + 1e-9)) - margin
     best = np.full(n_clean, np.inf)
     best_at = np.zeros(n_clean, dtype=np.int64)
-    rerank = (space.clean, found, missing, bound, best, best_at)
+    rerank = (space.clean, np.where(missing, 0, found), missing, best, best_at)
     if n_clean < _SPLIT_ROWS:
         _rerank(*rerank, slice(0, n_clean))
     else:  # rows are independent: two halves side by side (the row gathers release the GIL)
@@ -113,23 +105,32 @@ def _nearest(
     return distance, position
 
 
+_RERANK_ROWS = 128  # rows re-ranked per chunk: a (128, 9, 224) float64 gather is ~2 MB
+
+
 def _rerank(
     clean: NDArray[np.float64],
     found: NDArray[np.int64],
     missing: NDArray[np.bool_],
-    bound: NDArray[np.float64],
     best: NDArray[np.float64],
     best_at: NDArray[np.int64],
     part: slice,
 ) -> None:
-    """Best full distance (into ``best``, ``best_at``) of the rows ``part`` among their candidates."""
-    first = part.start or 0
-    for column in range(found.shape[1]):  # loop over candidate ranks (<= 9), not rows
-        rows = first + np.flatnonzero(~missing[part, column] & (bound[part, column] <= best[part]))
-        full = pair_distances(clean, rows, found[rows, column])
-        better = full < best[rows]  # strictly: on a tie the earlier candidate stays
-        best[rows[better]] = full[better]
-        best_at[rows[better]] = found[rows[better], column]
+    """Best full distance (into ``best``, ``best_at``) of the rows ``part`` among their candidates.
+
+    ``found`` holds 0 where ``missing`` (no candidate, or the row itself); the gap of each
+    (row, candidate) pair is ``clean[candidate] - clean[row]``, as in :func:`pair_distances`.
+    """
+    for start in range(part.start or 0, part.stop, _RERANK_ROWS):  # chunks of rows
+        stop = min(start + _RERANK_ROWS, part.stop)
+        gap = clean[found[start:stop]]  # (rows, candidates, D)
+        gap -= clean[start:stop, None, :]
+        full = np.sqrt(np.einsum("ijk,ijk->ij", gap, gap))
+        full[missing[start:stop]] = np.inf
+        pick = np.argmin(full, axis=1)  # the first of equal distances
+        rows = np.arange(stop - start)
+        best[start:stop] = full[rows, pick]
+        best_at[start:stop] = found[start + rows, pick]
 
 
 def _query(

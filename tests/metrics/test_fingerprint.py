@@ -257,8 +257,11 @@ def test_exact_search_projects_many_rows_and_the_tree_agrees_within_the_radius(m
     st.integers(1, 40),
     st.integers(0, 2**32 - 1),
     st.sampled_from([2, 4096]),
+    st.sampled_from([3, 128]),
 )
-def test_tree_nearest_skips_only_candidates_that_cannot_win(n_rows, n_features, seed, split):
+def test_tree_nearest_is_the_first_best_of_its_ranked_candidates(
+    n_rows, n_features, seed, split, chunk
+):
     from unittest import mock
 
     from calibra_engine.metrics import tree_search
@@ -269,10 +272,13 @@ def test_tree_nearest_skips_only_candidates_that_cannot_win(n_rows, n_features, 
     points[n_rows // 2 :] = points[: n_rows - n_rows // 2] * (1 + 1e-3)  # many close ties
     space = _space(points, 8)
     distance, position = _query(space, n_rows, n_neighbors=8, eps=1.0)
-    with mock.patch.object(tree_search, "_SPLIT_ROWS", split):  # 2: re-ranked in two halves
-        pruned_distance, pruned_position = _nearest(space, n_rows, n_candidates=8, eps=1.0)
-    np.testing.assert_array_equal(pruned_distance, distance[:, 0])
-    np.testing.assert_array_equal(pruned_position, position[:, 0])
+    with (
+        mock.patch.object(tree_search, "_SPLIT_ROWS", split),  # 2: re-ranked in two halves
+        mock.patch.object(tree_search, "_RERANK_ROWS", chunk),  # 3: many chunk edges
+    ):
+        nearest_distance, nearest_position = _nearest(space, n_rows, n_candidates=8, eps=1.0)
+    np.testing.assert_array_equal(nearest_distance, distance[:, 0])
+    np.testing.assert_array_equal(nearest_position, position[:, 0])
 
 
 def test_a_cloud_of_near_identical_rows_falls_back_to_the_tree():
