@@ -238,16 +238,16 @@ def test_block_sums_in_chunks_equal_one_gather_bit_for_bit(n_rows, width):
     np.testing.assert_array_equal(block_sums(table, rng=np.random.default_rng(5)), expected)
 
 
-def test_a_table_summed_into_episode_blocks_gives_the_per_episode_interval():
-    from calibra_engine.stats import bootstrap_statistic_ci, episode_blocks
+def test_a_table_summed_into_bootstrap_blocks_gives_the_per_episode_interval():
+    from calibra_engine.stats import bootstrap_blocks, bootstrap_statistic_ci
 
     table = np.random.default_rng(3).integers(0, 9, size=(5_000, 4)).astype(np.float32)
     share = lambda pooled: pooled[:, 0] / pooled.sum(axis=1)  # noqa: E731
     expected = bootstrap_statistic_ci(table, share, n_resamples=300, rng=4)
-    blocks = episode_blocks(5_000, rng=4)
+    blocks = bootstrap_blocks(5_000, rng=4)
     summed = np.zeros((blocks.n_blocks, 4), dtype=np.float32)
     np.add.at(summed, blocks.of_episode, table)
     assert bootstrap_statistic_ci(summed, share, n_resamples=300, blocks=blocks) == expected
-    assert episode_blocks(2_000, rng=4) is None  # few enough: resampled one by one
+    assert bootstrap_blocks(2_000, rng=4) is None  # few enough: resampled one by one
     with pytest.raises(OptionError, match="expected a table of 2000 block rows; found 3"):
-        bootstrap_statistic_ci(summed[:3], share, blocks=episode_blocks(5_000, rng=4))
+        bootstrap_statistic_ci(summed[:3], share, blocks=bootstrap_blocks(5_000, rng=4))

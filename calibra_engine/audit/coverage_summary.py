@@ -13,7 +13,7 @@ from calibra_engine.metrics.fingerprint import column_values
 from calibra_engine.metrics.principal import top_components
 from calibra_engine.metrics.scales import DatasetScales
 from calibra_engine.reports import MetricSummary
-from calibra_engine.stats import EpisodeBlocks, bootstrap_statistic_ci, episode_blocks
+from calibra_engine.stats import BootstrapBlocks, bootstrap_blocks, bootstrap_statistic_ci
 
 __all__ = ["coverage_summaries", "entropy_summary", "first_component_summary"]
 
@@ -35,11 +35,11 @@ def entropy_summary(
     *,
     n_resamples: int,
     rng: int,
-    blocks: EpisodeBlocks | None = None,
+    blocks: BootstrapBlocks | None = None,
 ) -> MetricSummary:
     """``<column>_entropy_bits`` from per-episode histogram counts (n_episodes, d, n_bins).
 
-    With ``blocks`` (:func:`~calibra_engine.stats.episode_blocks` of ``rng``) the counts are
+    With ``blocks`` (:func:`~calibra_engine.stats.bootstrap_blocks` of ``rng``) the counts are
     those of the blocks, (n_blocks, d, n_bins), and the result is the same. The estimate
     pools every episode's counts. The plug-in entropy of a resample is biased
     low (entropy is concave and a resample holds fewer distinct episodes), so the percentile
@@ -255,7 +255,7 @@ def coverage_summaries(
     out = {}
     for column in ("action", "state") if batch.state is not None else ("action",):
         # above 2,000 episodes counted straight into the bootstrap's blocks: no per-episode table
-        blocks = episode_blocks(batch.n_episodes, rng=rng)
+        blocks = bootstrap_blocks(batch.n_episodes, rng=rng)
         counts = coverage.marginal_histograms(
             batch,
             column=column,

@@ -60,7 +60,7 @@ def histogram_counts(
     n_bins : int, default=32
     groups : ndarray of shape (n_episodes,), int64, or None, default=None
         Given, the counts of episodes in one group are added into one row: the group's
-        (e.g. a bootstrap block's, :func:`~calibra_engine.stats.episode_blocks`), without
+        (e.g. a bootstrap block's, :func:`~calibra_engine.stats.bootstrap_blocks`), without
         an (n_episodes, d, n_bins) table on the narrow path.
     n_groups : int, default=0
         Rows of the grouped result (groups lie in [0, n_groups)).

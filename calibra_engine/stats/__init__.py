@@ -8,20 +8,20 @@ from calibra_engine.stats.intervals import (
 )
 from calibra_engine.stats.pooled import (
     MAX_BOOTSTRAP_UNITS,
-    EpisodeBlocks,
+    BootstrapBlocks,
     block_sums,
+    bootstrap_blocks,
     bootstrap_statistic_ci,
-    episode_blocks,
 )
 
 __all__ = [
     "MAX_BOOTSTRAP_UNITS",
+    "BootstrapBlocks",
     "BootstrapCI",
-    "EpisodeBlocks",
     "block_sums",
+    "bootstrap_blocks",
     "bootstrap_diff_ci",
     "bootstrap_mean_ci",
     "bootstrap_statistic_ci",
-    "episode_blocks",
     "resample_counts",
 ]

@@ -25,10 +25,10 @@ from calibra_engine.stats.intervals import (
 
 __all__ = [
     "MAX_BOOTSTRAP_UNITS",
-    "EpisodeBlocks",
+    "BootstrapBlocks",
     "block_sums",
+    "bootstrap_blocks",
     "bootstrap_statistic_ci",
-    "episode_blocks",
 ]
 
 _FEW_ROWS = 12  # up to this many rows, distinct resamples are found and evaluated once
@@ -83,7 +83,7 @@ def _block_draw(
 
 
 @dataclass(frozen=True)
-class EpisodeBlocks:
+class BootstrapBlocks:
     """The random blocks :func:`block_sums` would draw, for tables summed block by block.
 
     A caller that can add its per-episode rows straight into blocks (integer histogram
@@ -98,7 +98,7 @@ class EpisodeBlocks:
     n_blocks : int
     generator : numpy.random.Generator
         The draw's generator, past the draw: the resamples continue from it (so one
-        bootstrap per ``EpisodeBlocks``).
+        bootstrap per ``BootstrapBlocks``).
     seed : int or None
     """
 
@@ -108,9 +108,9 @@ class EpisodeBlocks:
     seed: int | None
 
 
-def episode_blocks(
+def bootstrap_blocks(
     n_episodes: int, *, rng: np.random.Generator | int = 0, max_blocks: int = MAX_BOOTSTRAP_UNITS
-) -> EpisodeBlocks | None:
+) -> BootstrapBlocks | None:
     """The blocks of :func:`block_sums` for ``n_episodes`` rows; None when there are none."""
     if n_episodes <= max_blocks:
         return None
@@ -118,7 +118,7 @@ def episode_blocks(
     order, bounds = _block_draw(n_episodes, generator, max_blocks)
     of_episode = np.empty(n_episodes, dtype=np.int64)
     of_episode[order] = np.repeat(np.arange(max_blocks, dtype=np.int64), np.diff(bounds))
-    return EpisodeBlocks(of_episode, max_blocks, generator, seed)
+    return BootstrapBlocks(of_episode, max_blocks, generator, seed)
 
 
 def bootstrap_statistic_ci(
@@ -129,7 +129,7 @@ def bootstrap_statistic_ci(
     confidence: float = 0.95,
     rng: np.random.Generator | int = 0,
     chunk_size: int | None = None,
-    blocks: EpisodeBlocks | None = None,
+    blocks: BootstrapBlocks | None = None,
 ) -> BootstrapCI:
     """Percentile bootstrap CI of a statistic of pooled per-episode sums (ratios, entropy).
 
@@ -155,9 +155,9 @@ def bootstrap_statistic_ci(
     chunk_size : int or None, default=None
         Resamples pooled per call of ``statistic_fn`` (None: ~16 MB of pooled rows); the
         draws and the result do not depend on it.
-    blocks : EpisodeBlocks or None, default=None
+    blocks : BootstrapBlocks or None, default=None
         Given, ``per_episode_counts`` is already summed into these blocks ((n_blocks, m),
-        from :func:`episode_blocks` with this ``rng``; ``rng`` is then not read): the same
+        from :func:`bootstrap_blocks` with this ``rng``; ``rng`` is then not read): the same
         result as the per-episode table, exactly so for integer counts.
 
     Returns
