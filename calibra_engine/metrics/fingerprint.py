@@ -140,9 +140,11 @@ def trajectory_fingerprint(
     out = np.empty((batch.n_episodes, n_points, n_dims))
     positions = np.linspace(0.0, 1.0, n_points)[None, :]
     rows = max(1, _CHUNK_VALUES // (n_points * max(n_dims, 1)))
+    finite = bool(np.isfinite(values).all())  # then no row can be NaN: skip the per-row check
     for start in range(0, batch.n_episodes, rows):  # chunks of episodes: cache-sized temporaries
         part = slice(start, start + rows)
-        _resample(values, batch.offsets[start : start + rows + 1], positions, out[part])
+        offsets = batch.offsets[start : start + rows + 1]
+        _resample(values, offsets, positions, out[part], check=not finite)
         with np.errstate(invalid="ignore", over="ignore"):
             out[part] -= origin
             out[part] /= unit
@@ -150,11 +152,17 @@ def trajectory_fingerprint(
 
 
 def _resample(
-    values: NDArray, offsets: NDArray[np.int64], positions: NDArray[np.float64], out: NDArray
+    values: NDArray,
+    offsets: NDArray[np.int64],
+    positions: NDArray[np.float64],
+    out: NDArray,
+    *,
+    check: bool = True,
 ) -> None:
     """Linear interpolation of each episode at ``positions`` (fractions) into ``out`` (e, k, d).
 
-    A row is all NaN when a step it interpolates between is non-finite.
+    With ``check``, a row is all NaN when a step it interpolates between is non-finite
+    (without, the caller knows every value is finite).
     """
     last = (offsets[1:] - offsets[:-1] - 1).astype(np.float64)
     within = last[:, None] * positions  # step within episode
@@ -164,12 +172,13 @@ def _resample(
     high = np.minimum(low + 1, offsets[1:, None] - 1)
     low_values = values[low].astype(np.float64)
     out[...] = values[high]
-    bad = ~(np.isfinite(low_values) & np.isfinite(out)).all(axis=(1, 2))
+    bad = ~(np.isfinite(low_values) & np.isfinite(out)).all(axis=(1, 2)) if check else None
     with np.errstate(invalid="ignore", over="ignore"):
         out -= low_values
         out *= fraction
         out += low_values
-    out[bad] = np.nan
+    if bad is not None:
+        out[bad] = np.nan
 
 
 @dataclass(frozen=True)
