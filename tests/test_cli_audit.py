@@ -166,3 +166,39 @@ def test_report_json_is_its_dict(n_episodes, indent):
         assert [line.strip().rstrip(",") for line in lines] == rows
     per_line = [line for line in text.splitlines() if '"episode_index"' in line]
     assert len(per_line) == (min(n_episodes, 1) if indent is None else n_episodes)
+
+
+@pytest.mark.parametrize(("declared", "expected"), [(10_000, 1), (8_192, 0), ("many", 0)])
+def test_a_large_declared_dataset_imports_the_tree_search_beside_the_load(
+    tmp_path, monkeypatch, capsys, declared, expected
+):
+    import calibra_engine.audit.run as run
+    from tests.formats.lerobot_fixtures import write_lerobot_v3
+
+    rng = np.random.default_rng(0)
+    actions = [np.cumsum(rng.normal(size=(30, 3)), axis=0).astype(np.float32) for _ in range(6)]
+    root = write_lerobot_v3(tmp_path / "ds", actions, info_overrides={"total_episodes": declared})
+    started = []
+    monkeypatch.setattr(run, "import_tree_search", lambda: started.append(True))
+    assert main(["audit", str(root), "--json"]) == 0
+    assert len(started) == expected  # only from the declared count: 6 episodes need no tree
+    assert json.loads(capsys.readouterr().out)["dataset"]["episodes"] == 6
+
+
+def test_declared_episode_count_reads_only_lerobot_metadata(tmp_path):
+    from calibra_engine.formats.detect import declared_episode_count
+
+    (tmp_path / "meta").mkdir()
+    info = tmp_path / "meta" / "info.json"
+    assert declared_episode_count(tmp_path) is None  # no info.json
+    for text, count in [
+        ('{"total_episodes": 12}', 12),
+        ('{"total_episodes": true}', None),
+        ("[1, 2]", None),
+        ("{not json", None),
+        ("{}", None),
+    ]:
+        info.write_text(text)
+        assert declared_episode_count(tmp_path) == count, text
+    info.write_text('{"total_episodes": 12}')
+    assert declared_episode_count(tmp_path, format="hdf5") is None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.errors import OptionError
+from calibra_engine.metrics.exact_neighbors import EXACT_MAX_ROWS
 from calibra_engine.metrics.scales import dataset_scales
 from calibra_engine.reports import DiagnosticReport
 
@@ -90,6 +92,21 @@ def reference_warnings(
             f"(they are stable from {STABLE_REFERENCE_EPISODES} episodes)"
         )
     return out
+
+
+def needs_tree_search(n_episodes: int | None) -> bool:
+    """Whether the duplicate search of ``n_episodes`` uses scipy's k-d tree (above 8,192)."""
+    return n_episodes is not None and n_episodes > EXACT_MAX_ROWS
+
+
+def import_tree_search() -> None:
+    """Import what the k-d tree duplicate search needs (scipy.spatial).
+
+    ~0.34 s of GIL-bound work, 0.7-0.9 s inside a busy audit, where it sits on the critical
+    path (the duplicate search): a caller that knows a large dataset is coming runs this
+    beside its load instead (`calibra audit`, :func:`audit_path`).
+    """
+    importlib.import_module("scipy.spatial")
 
 
 def audit_batch(
@@ -189,9 +206,12 @@ def audit_path(
     **options: object,
 ) -> DiagnosticReport:
     """Load the dataset at ``path`` and audit it (``options`` go to :func:`audit_batch`)."""
-    from calibra_engine.formats import load_dataset
+    from calibra_engine.formats.detect import declared_episode_count, load_dataset
 
-    batch = load_dataset(
-        path, format=format, action_key=action_key, state_key=state_key, progress=progress
-    )
-    return audit_batch(batch, **options)
+    with SideBySide() as side:
+        if needs_tree_search(declared_episode_count(path, format=format)):
+            side.start(import_tree_search)  # beside the load, off the audit's critical path
+        batch = load_dataset(
+            path, format=format, action_key=action_key, state_key=state_key, progress=progress
+        )
+        return audit_batch(batch, **options)

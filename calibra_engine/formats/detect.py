@@ -7,6 +7,7 @@ and pickles are never loaded.
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import sys
 from collections import Counter
@@ -20,7 +21,7 @@ from calibra_engine.formats.paths import relative_name, require_exists, walk_fil
 if TYPE_CHECKING:  # the CLI reads FORMATS for --help without importing numpy
     from calibra_engine.batch import EpisodeBatch
 
-__all__ = ["FORMATS", "detect_format", "load_dataset"]
+__all__ = ["FORMATS", "declared_episode_count", "detect_format", "load_dataset"]
 
 #: Format name -> (module, loader function); modules are imported only when used.
 FORMATS: dict[str, tuple[str, str]] = {
@@ -149,6 +150,23 @@ def _inventory(path: Path, files: list[Path]) -> str:
     suffixes = Counter(f.suffix.lower() or "(no extension)" for f in files)
     counted = ", ".join(f"{n} {suffix}" for suffix, n in suffixes.most_common(10)) or "none"
     return f"Found top-level entries {shown}; files by extension (3 levels deep): {counted}"
+
+
+def declared_episode_count(path: str | os.PathLike[str], *, format: str = "auto") -> int | None:
+    """The number of episodes a dataset's metadata declares, without reading its data.
+
+    LeRobot's ``meta/info.json`` ``total_episodes``; None for other formats and whenever the
+    file is missing, unreadable or holds no such count. Never raises: the load itself
+    reports what is wrong with the dataset.
+    """
+    if format not in ("auto", "lerobot"):
+        return None
+    try:
+        info = json.loads((Path(path) / "meta" / "info.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    count = info.get("total_episodes") if isinstance(info, dict) else None
+    return count if isinstance(count, int) and not isinstance(count, bool) else None
 
 
 def load_dataset(
