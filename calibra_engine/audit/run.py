@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -103,10 +104,25 @@ def import_tree_search() -> None:
     """Import what the k-d tree duplicate search needs (scipy.spatial).
 
     ~0.34 s of GIL-bound work, 0.7-0.9 s inside a busy audit, where it sits on the critical
-    path (the duplicate search): a caller that knows a large dataset is coming runs this
-    beside its load instead (`calibra audit`, :func:`audit_path`).
+    path (the duplicate search): :func:`tree_search_import_beside` runs it beside the load.
     """
     importlib.import_module("scipy.spatial")
+
+
+@contextlib.contextmanager
+def tree_search_import_beside(path: str | Path, *, format: str = "auto") -> Iterator[None]:
+    """A block (the dataset's load, then its audit) beside which scipy's k-d tree is imported.
+
+    Only when the dataset's metadata declares more than 8,192 episodes
+    (:func:`~calibra_engine.formats.detect.declared_episode_count`); the import ends before
+    the block does, and the duplicate search, if it comes first, waits for it.
+    """
+    from calibra_engine.formats.detect import declared_episode_count
+
+    with SideBySide() as side:
+        if needs_tree_search(declared_episode_count(path, format=format)):
+            side.start(import_tree_search)
+        yield
 
 
 def audit_batch(
@@ -206,12 +222,10 @@ def audit_path(
     **options: object,
 ) -> DiagnosticReport:
     """Load the dataset at ``path`` and audit it (``options`` go to :func:`audit_batch`)."""
-    from calibra_engine.formats.detect import declared_episode_count, load_dataset
+    from calibra_engine.formats import load_dataset
 
-    with SideBySide() as side:
-        if needs_tree_search(declared_episode_count(path, format=format)):
-            side.start(import_tree_search)  # beside the load, off the audit's critical path
+    with tree_search_import_beside(path, format=format):
         batch = load_dataset(
             path, format=format, action_key=action_key, state_key=state_key, progress=progress
         )
-        return audit_batch(batch, **options)
+        return audit_batch(batch, **options)  # inside: it need not wait for the import

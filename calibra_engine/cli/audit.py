@@ -80,13 +80,9 @@ def _audit(args: argparse.Namespace) -> DiagnosticReport:
     args.path = str(resolve_dataset_path(args.path, root=args.root))
     if args.max_memory is None and args.backend == "local":
         from calibra_engine.audit import audit_batch
-        from calibra_engine.audit.run import import_tree_search, needs_tree_search
-        from calibra_engine.background import SideBySide
-        from calibra_engine.formats.detect import declared_episode_count
+        from calibra_engine.audit.run import tree_search_import_beside
 
-        with SideBySide() as side:
-            if needs_tree_search(declared_episode_count(args.path, format=args.format)):
-                side.start(import_tree_search)  # beside the load, off the audit's critical path
+        with tree_search_import_beside(args.path, format=args.format):
             batch = load_with_progress(args, quiet=args.json)
             return audit_batch(batch, rng=args.seed, n_resamples=args.n_resamples)
     from calibra_engine.audit.streaming import (
