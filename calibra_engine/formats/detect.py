@@ -7,7 +7,6 @@ and pickles are never loaded.
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import sys
 from collections import Counter
@@ -15,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from calibra_engine.errors import FormatNotRecognizedError, OptionError
+from calibra_engine.errors import DatasetError, FormatNotRecognizedError, OptionError
 from calibra_engine.formats.paths import relative_name, require_exists, walk_files
 
 if TYPE_CHECKING:  # the CLI reads FORMATS for --help without importing numpy
@@ -161,11 +160,12 @@ def declared_episode_count(path: str | os.PathLike[str], *, format: str = "auto"
     """
     if format not in ("auto", "lerobot"):
         return None
+    from calibra_engine.formats.lerobot.layout import read_info  # the loader imports it next
+
     try:
-        info = json.loads((Path(path) / "meta" / "info.json").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
+        count = read_info(Path(path)).get("total_episodes")
+    except DatasetError:
         return None
-    count = info.get("total_episodes") if isinstance(info, dict) else None
     return count if isinstance(count, int) and not isinstance(count, bool) else None
 
 
