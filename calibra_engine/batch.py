@@ -28,10 +28,11 @@ class DatasetSource:
     version : str or None
         Source format version (``v2.1``, ``v3.0``, ``robosuite-1.x`` ...).
     control : str or None
-        What the action commands, when the source declares it: ``position`` (absolute
-        targets), ``delta`` (per-step offsets, e.g. robosuite OSC) or ``velocity``; None when
-        unknown (treated as position). Under delta/velocity control an all-zero or repeated
-        command means "hold still", so frozen and zeroed blocks are not faults there.
+        What the action commands, when the source declares it or the user says so
+        (``load_dataset(control=...)``, ``--control``): ``position`` (absolute targets),
+        ``delta`` (per-step offsets, e.g. robosuite OSC) or ``velocity``; None when unknown
+        (treated as position). Under delta/velocity control an all-zero or repeated command
+        means "hold still", so frozen and zeroed blocks are not faults there.
     """
 
     format: str

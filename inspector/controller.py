@@ -52,7 +52,7 @@ class Inspector:
     export_dir : str, default="."
         Where export paths point by default.
     load_options : mapping, optional
-        ``format``, ``action_key``, ``state_key`` for loading.
+        ``format``, ``action_key``, ``state_key``, ``control`` for loading.
     """
 
     def __init__(

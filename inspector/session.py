@@ -213,8 +213,11 @@ def open_session(
     format: str = "auto",
     action_key: str | None = None,
     state_key: str | None = None,
+    control: str | None = None,
 ) -> DatasetSession:
     """Load and audit ``path`` and plan its coreset for ``strategy``.
+
+    ``format``, ``action_key``, ``state_key`` and ``control`` go to ``load_dataset``.
 
     Parameters
     ----------
@@ -232,7 +235,12 @@ def open_session(
     from calibra_engine.formats import load_dataset
 
     batch = load_dataset(
-        path, format=format, action_key=action_key, state_key=state_key, progress=progress
+        path,
+        format=format,
+        action_key=action_key,
+        state_key=state_key,
+        progress=progress,
+        control=control,
     )
     report = audit_batch(batch, dataset_metrics=False)
     session = DatasetSession(

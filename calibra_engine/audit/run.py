@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -27,12 +27,15 @@ from calibra_engine.errors import OptionError
 from calibra_engine.metrics.exact_neighbors import EXACT_MAX_ROWS
 from calibra_engine.metrics.scales import dataset_scales
 from calibra_engine.reports import DiagnosticReport
+from calibra_engine.reports.report import EpisodeResult
 
 __all__ = [
+    "CONTROL_HINT_SHARE",
     "STABLE_REFERENCE_EPISODES",
     "AuditReference",
     "audit_batch",
     "audit_path",
+    "control_warnings",
     "dataset_facts",
     "measure_reference",
     "reference_warnings",
@@ -195,7 +198,10 @@ def audit_batch(
     return DiagnosticReport(
         dataset=_with_warnings(
             dataset_facts(batch),
-            reference_warnings(reference, batch.action_names, batch.n_episodes),
+            [
+                *reference_warnings(reference, batch.action_names, batch.n_episodes),
+                *control_warnings(batch.source.control, scored.episodes),
+            ],
         ),
         metrics=summaries,
         episodes=scored.episodes,
@@ -205,6 +211,36 @@ def audit_batch(
         calibra_version=__version__,
         duplicate_groups=scored.groups,
     )
+
+
+HOLD_STILL_FLAGS = ("frozen_block", "zeroed_block")  # faults only for position targets
+CONTROL_HINT_SHARE = 0.1  # from one flagged episode in ten, name the control assumption
+
+
+def control_warnings(control: str | None, episodes: Sequence[EpisodeResult]) -> list[str]:
+    """A dataset warning when frozen or zeroed blocks rest on an undeclared control mode.
+
+    Both flags assume position targets (a held or all-zero target is a stalled command);
+    for per-step deltas or velocities the same values mean "hold still", and they then
+    turn up in many episodes. When the source does not say (``control`` None, as for every
+    LeRobot dataset) and at least ``CONTROL_HINT_SHARE`` of the episodes carry one of these
+    flags, the report names the assumption and the option that changes it; a stalled
+    command in a few episodes of a position dataset (the demo's two) gets no such note.
+    The note changes no verdict.
+    """
+    if control is not None or not episodes:
+        return []
+    n_flagged = sum(
+        1 for e in episodes if e.flags and any(f.kind in HOLD_STILL_FLAGS for f in e.flags)
+    )
+    if n_flagged < CONTROL_HINT_SHARE * len(episodes) or not n_flagged:
+        return []
+    return [
+        f"{n_flagged} of {len(episodes)} episodes have frozen or all-zero action blocks, judged "
+        "as faults because the dataset does not declare what its actions command (taken as "
+        "position targets); if they are per-step deltas or velocities, where a zero or "
+        "repeated command holds the robot still, rerun with --control delta (or velocity)"
+    ]
 
 
 def _with_warnings(facts: dict, warnings: list[str]) -> dict:
@@ -219,13 +255,23 @@ def audit_path(
     action_key: str | None = None,
     state_key: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    control: str | None = None,
     **options: object,
 ) -> DiagnosticReport:
-    """Load the dataset at ``path`` and audit it (``options`` go to :func:`audit_batch`)."""
+    """Load the dataset at ``path`` and audit it (``options`` go to :func:`audit_batch`).
+
+    ``format``, ``action_key``, ``state_key``, ``progress`` and ``control`` go to
+    :func:`~calibra_engine.formats.load_dataset`.
+    """
     from calibra_engine.formats import load_dataset
 
     with tree_search_import_beside(path, format=format):
         batch = load_dataset(
-            path, format=format, action_key=action_key, state_key=state_key, progress=progress
+            path,
+            format=format,
+            action_key=action_key,
+            state_key=state_key,
+            progress=progress,
+            control=control,
         )
         return audit_batch(batch, **options)  # inside: it need not wait for the import

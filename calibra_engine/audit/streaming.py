@@ -108,26 +108,33 @@ def open_source(
     format: str = "auto",
     action_key: str | None = None,
     state_key: str | None = None,
+    control: str | None = None,
 ) -> EpisodeSource:
     """A chunked reader for the dataset at ``path`` (LeRobot v2.1/v3.0).
+
+    ``control`` sets what the actions command in every chunk, as in
+    :func:`~calibra_engine.formats.detect.load_dataset`.
 
     Raises
     ------
     OptionError
-        The dataset is not LeRobot (other adapters load whole files).
+        The dataset is not LeRobot (other adapters load whole files), or ``control`` is
+        not one of :data:`~calibra_engine.formats.detect.CONTROLS`.
     DatasetError, SchemaError
         From detection or :func:`~calibra_engine.formats.lerobot.chunks.plan_lerobot`.
     """
-    from calibra_engine.formats.detect import detect_format
+    from calibra_engine.formats.detect import check_control, detect_format
     from calibra_engine.formats.lerobot.chunks import plan_lerobot
 
+    check_control(control)
     chosen = detect_format(path) if format == "auto" else format
     if chosen != "lerobot":
         raise OptionError(
             f"chunked audits (--max-memory, --backend ray) read LeRobot datasets; {path} is "
             f"{chosen}. Audit it without --max-memory, or convert it to LeRobot parquet"
         )
-    return plan_lerobot(path, action_key=action_key, state_key=state_key)
+    chunks = plan_lerobot(path, action_key=action_key, state_key=state_key)
+    return chunks if control is None else replace(chunks, control=control)
 
 
 @dataclass(frozen=True)

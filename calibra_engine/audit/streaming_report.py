@@ -25,6 +25,7 @@ from calibra_engine.audit.duplicates import (
     novelty,
 )
 from calibra_engine.audit.episode_metrics import EpisodeMetrics
+from calibra_engine.audit.run import control_warnings, dataset_facts, reference_warnings
 from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.claims.evidence import claim_confidences
@@ -112,8 +113,6 @@ def _facts(
     context: ChunkContext,
     streaming: Mapping[str, object],
 ) -> dict:
-    from calibra_engine.audit.run import dataset_facts, reference_warnings
-
     facts = dataset_facts(sample)
     facts.update(
         episodes=int(table.lengths.size),
@@ -212,8 +211,10 @@ def gathered_report(
     metric_summaries["pca_explained_variance_1"] = first_component_summary(
         table.moments, n_resamples=n_resamples, rng=rng
     )
+    facts = _facts(sample, table, source, context, streaming)
+    facts["warnings"].extend(control_warnings(sample.source.control, scored.episodes))
     return DiagnosticReport(
-        dataset=_facts(sample, table, source, context, streaming),
+        dataset=facts,
         metrics=metric_summaries,
         episodes=scored.episodes,
         per_episode=values,

@@ -7,6 +7,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from calibra_engine.atomic import write_text_atomic
+from calibra_engine.formats.detect import CONTROLS
 from calibra_engine.formats.detect import FORMATS as ADAPTER_FORMATS
 
 if TYPE_CHECKING:  # numpy stays unimported until a command loads data
@@ -14,6 +15,7 @@ if TYPE_CHECKING:  # numpy stays unimported until a command loads data
 
 __all__ = [
     "add_command",
+    "add_control_argument",
     "add_dataset_arguments",
     "load_with_progress",
     "resolve_dataset_argument",
@@ -37,8 +39,16 @@ def add_command(
     )
 
 
-def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
-    """PATH, --format, --action-key, --state-key."""
+CONTROL_HELP = (
+    "what the actions command: position targets, per-step delta offsets or velocities "
+    "(default: what the dataset declares; robosuite/robomimic HDF5 do, LeRobot does not, "
+    "and undeclared means position). Under delta/velocity an all-zero or repeated command "
+    "is holding still, not a frozen or zeroed fault"
+)
+
+
+def add_dataset_arguments(parser: argparse.ArgumentParser, *, control: bool = True) -> None:
+    """PATH, --format, --action-key, --state-key and (with ``control``) --control."""
     parser.add_argument(
         "path", metavar="PATH", help="dataset directory or file, or a Hub id (org/name)"
     )
@@ -55,6 +65,13 @@ def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
         "--state-key",
         help="column/key/topic holding the state (default: auto: observation.state, state)",
     )
+    if control:
+        add_control_argument(parser)
+
+
+def add_control_argument(parser: argparse.ArgumentParser) -> None:
+    """--control (into ``args.dataset_control``): overrides ``DatasetSource.control``."""
+    parser.add_argument("--control", dest="dataset_control", choices=CONTROLS, help=CONTROL_HELP)
 
 
 def resolve_dataset_argument(args: argparse.Namespace) -> None:
@@ -77,9 +94,14 @@ def load_with_progress(args: argparse.Namespace, *, quiet: bool = False) -> Epis
 
     resolve_dataset_argument(args)
     show = not quiet and sys.stderr.isatty()
+    control = getattr(args, "dataset_control", None)
     if not show:
         return load_dataset(
-            args.path, format=args.format, action_key=args.action_key, state_key=args.state_key
+            args.path,
+            format=args.format,
+            action_key=args.action_key,
+            state_key=args.state_key,
+            control=control,
         )
     from rich.progress import Progress
 
@@ -95,4 +117,5 @@ def load_with_progress(args: argparse.Namespace, *, quiet: bool = False) -> Epis
             action_key=args.action_key,
             state_key=args.state_key,
             progress=report,
+            control=control,
         )

@@ -28,6 +28,7 @@ examples:
   calibra audit lerobot/pusht                  Hub id: local cache/--root first, else meta/+data/
   calibra audit big_dataset --max-memory 2GB   stream bounded chunks (LeRobot)
   calibra audit big_dataset --backend ray --address auto   per-chunk pass on a Ray cluster
+  calibra audit libero_lerobot --control delta  actions are per-step offsets (0 = hold still)
 
 exit codes: 0 audit ran (whatever it found), 2 the dataset or an option is unusable.
 """
@@ -98,7 +99,11 @@ def _audit(args: argparse.Namespace) -> DiagnosticReport:
 
         map_chunks = ray_map_chunks(address=args.address)
     source = open_source(
-        args.path, format=args.format, action_key=args.action_key, state_key=args.state_key
+        args.path,
+        format=args.format,
+        action_key=args.action_key,
+        state_key=args.state_key,
+        control=args.dataset_control,
     )
     return audit_streaming(
         source,

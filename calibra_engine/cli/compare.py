@@ -7,7 +7,7 @@ import json
 import sys
 from types import SimpleNamespace
 
-from calibra_engine.cli._common import add_command
+from calibra_engine.cli._common import add_command, add_control_argument
 
 __all__ = ["register"]
 
@@ -27,6 +27,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("path_a", metavar="A", help="first dataset")
     parser.add_argument("path_b", metavar="B", help="second dataset")
     parser.add_argument("--format", default="auto", help="format of both (default auto)")
+    add_control_argument(parser)  # of both
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
     parser.add_argument("--n-resamples", type=int, default=1000, help="default 1000")
     parser.add_argument("--json", action="store_true", help="print JSON")
@@ -48,7 +49,13 @@ def run(args: argparse.Namespace) -> int:
         raise OptionError(f"--n-resamples must be at least 10; got {args.n_resamples}")
     reports = []
     for path in (args.path_a, args.path_b):
-        spec = SimpleNamespace(path=path, format=args.format, action_key=None, state_key=None)
+        spec = SimpleNamespace(
+            path=path,
+            format=args.format,
+            action_key=None,
+            state_key=None,
+            dataset_control=args.dataset_control,
+        )
         reports.append(audit_batch(load_with_progress(spec, quiet=args.json), rng=args.seed))
     rows = compare_reports(*reports, n_resamples=args.n_resamples, rng=args.seed)
     if args.json:

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from calibra_engine.cli._common import FORMATS, add_command, resolve_dataset_argument
+from calibra_engine.cli._common import (
+    FORMATS,
+    add_command,
+    add_control_argument,
+    resolve_dataset_argument,
+)
 
 __all__ = ["DEFAULT_PORT", "DEFAULT_RERUN_PORT", "register"]
 
@@ -40,6 +45,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--format", choices=FORMATS, default="auto", help="dataset format")
     parser.add_argument("--action-key", help="column/key/topic holding the actions")
     parser.add_argument("--state-key", help="column/key/topic holding the state")
+    add_control_argument(parser)
     parser.add_argument(
         "--port",
         type=int,
@@ -76,7 +82,12 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not 1 <= value <= 65534:
             flag = "--" + name.replace("_", "-")
             raise OptionError(f"{flag} must be a port in 1..65534; got {value}")
-    options = {"format": args.format, "action_key": args.action_key, "state_key": args.state_key}
+    options = {
+        "format": args.format,
+        "action_key": args.action_key,
+        "state_key": args.state_key,
+        "control": args.dataset_control,
+    }
     if args.watch is not None:
         return _run_live(args, options)
     if args.path is not None:

@@ -34,7 +34,7 @@ _NAME = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the ``profile`` sub-command."""
     parser = add_command(commands, "profile", help=HELP, epilog=EPILOG)
-    add_dataset_arguments(parser)
+    add_dataset_arguments(parser, control=False)  # --control here is the profile's class
     parser.add_argument("--name", required=True, help="profile name (lowercase, digits, _ . -)")
     parser.add_argument(
         "--class", dest="dataset_class", choices=("real", "sim", "scripted"), default="real"

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from calibra_engine.cli._common import add_command
+from calibra_engine.cli._common import add_command, add_control_argument
 
 __all__ = ["register", "run"]
 
@@ -37,6 +37,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--action-key", help="column/key/topic holding the actions")
     parser.add_argument("--state-key", help="column/key/topic holding the state")
+    add_control_argument(parser)
     parser.add_argument("--policy", help="target policy family (recorded in the log)")
     parser.add_argument("--log", metavar="FILE.jsonl", help="append one JSON record per episode")
     parser.add_argument("--json", action="store_true", help="print JSON records, not lines")
@@ -117,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
         format=args.format,
         action_key=args.action_key,
         state_key=args.state_key,
+        control=args.dataset_control,
         log=args.log,
         policy=args.policy,
         options=options,
@@ -150,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_stream(args: argparse.Namespace) -> int:
     from calibra_engine.watch import EpisodeLog, StreamScorer
 
-    scorer = StreamScorer(policy=args.policy)
+    scorer = StreamScorer(policy=args.policy, control=args.dataset_control)
     log = EpisodeLog(args.log) if args.log else None
     show = _printer(args.json)
     n_shown = 0

@@ -11,6 +11,7 @@ import os
 import sys
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,7 +21,18 @@ from calibra_engine.formats.paths import relative_name, require_exists, walk_fil
 if TYPE_CHECKING:  # the CLI reads FORMATS for --help without importing numpy
     from calibra_engine.batch import EpisodeBatch
 
-__all__ = ["FORMATS", "declared_episode_count", "detect_format", "load_dataset"]
+__all__ = [
+    "CONTROLS",
+    "FORMATS",
+    "check_control",
+    "declared_episode_count",
+    "detect_format",
+    "load_dataset",
+    "with_control",
+]
+
+#: What an action can command (``DatasetSource.control``); the CLI's ``--control`` choices.
+CONTROLS = ("position", "delta", "velocity")
 
 #: Format name -> (module, loader function); modules are imported only when used.
 FORMATS: dict[str, tuple[str, str]] = {
@@ -176,6 +188,7 @@ def load_dataset(
     action_key: str | None = None,
     state_key: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    control: str | None = None,
 ) -> EpisodeBatch:
     """Load any supported dataset into an EpisodeBatch.
 
@@ -189,6 +202,9 @@ def load_dataset(
         Column / key overrides, passed to the adapter.
     progress : callable (n_done, n_total), optional
         Passed to the adapter (called per file read).
+    control : {"position", "delta", "velocity"} or None, default=None
+        What the actions command, overriding what the source declares (``source.control``);
+        None keeps the declaration (robosuite/robomimic HDF5 declare it, LeRobot does not).
 
     Returns
     -------
@@ -197,12 +213,13 @@ def load_dataset(
     Raises
     ------
     OptionError
-        ``format`` is not one of the names above.
+        ``format`` or ``control`` is not one of the names above.
     DatasetError
         From detection or the adapter.
     """
     if format != "auto" and format not in FORMATS:
         raise OptionError(f"format must be 'auto' or one of {sorted(FORMATS)}; found {format!r}")
+    check_control(control)
     chosen = detect_format(path) if format == "auto" else format
     if format != "auto":
         require_exists(path)
@@ -210,7 +227,21 @@ def load_dataset(
     loader = getattr(importlib.import_module(module_name), function_name)
     batch = loader(path, action_key=action_key, state_key=state_key, progress=progress)
     _release_arrow_memory()
-    return batch
+    return with_control(batch, control)
+
+
+def check_control(control: str | None) -> None:
+    """Raise OptionError unless ``control`` is None or one of :data:`CONTROLS`."""
+    if control is not None and control not in CONTROLS:
+        raise OptionError(f"control must be one of {', '.join(CONTROLS)}; found {control!r}")
+
+
+def with_control(batch: EpisodeBatch, control: str | None) -> EpisodeBatch:
+    """``batch`` with ``source.control`` set to ``control`` (unchanged when None)."""
+    if control is None:
+        return batch
+    check_control(control)
+    return replace(batch, source=replace(batch.source, control=control))
 
 
 def _release_arrow_memory() -> None:

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
 from calibra_engine.errors import CalibraError
+from calibra_engine.formats.detect import check_control, with_control
 from calibra_engine.watch.advice import operator_line
 from calibra_engine.watch.scorer import IncrementalScorer
 from calibra_engine.watch.watcher import ScoredEpisode
@@ -170,6 +171,8 @@ class StreamScorer:
     scorer : IncrementalScorer, optional
     policy : str, optional
         Recorded in each result.
+    control : {"position", "delta", "velocity"} or None, default=None
+        What the streamed actions command (``DatasetSource.control``; None: position).
     """
 
     def __init__(
@@ -178,9 +181,12 @@ class StreamScorer:
         claims: ClaimSet | None = None,
         scorer: IncrementalScorer | None = None,
         policy: str | None = None,
+        control: str | None = None,
     ) -> None:
+        check_control(control)
         self.scorer = scorer or IncrementalScorer(claims=claims)
         self.policy = policy
+        self.control = control
         self._next_index = 0
 
     def feed(self, text: str, *, line_number: int) -> ScoredEpisode | str | None:
@@ -223,7 +229,7 @@ class StreamScorer:
             episode_index=np.array([index]),
             fps_hz=parsed.fps_hz,
         )
-        score = self.scorer.score(batch)[0]
+        score = self.scorer.score(with_control(batch, self.control))[0]
         return score.result, score.values, score.content_hash
 
     def _score_metrics(self, parsed: StreamMetrics, index: int, text: str) -> tuple:

@@ -12,6 +12,7 @@ from typing import Any
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
 from calibra_engine.errors import CalibraError, DatasetError
+from calibra_engine.formats.detect import check_control, with_control
 from calibra_engine.reports import EpisodeResult
 from calibra_engine.watch.advice import operator_line
 from calibra_engine.watch.completeness import FileGate
@@ -92,6 +93,8 @@ class Watcher:
         ``auto`` waits until the directory shows which format it holds.
     action_key, state_key : str, optional
         Column overrides passed to the adapters.
+    control : {"position", "delta", "velocity"} or None, default=None
+        What the actions command, overriding what the files declare (as ``--control``).
     log : path-like, optional
         JSONL log (see :class:`~calibra_engine.watch.log.EpisodeLog`).
     policy : str, optional
@@ -114,6 +117,7 @@ class Watcher:
         format: str = "auto",
         action_key: str | None = None,
         state_key: str | None = None,
+        control: str | None = None,
         log: str | Path | None = None,
         policy: str | None = None,
         options: WatchOptions | None = None,
@@ -127,6 +131,8 @@ class Watcher:
                 f"expected a directory to watch at {self.root}; found {found}", path=self.root
             )
         detect_layout(self.root, format)  # validates format
+        check_control(control)
+        self.control = control
         self.format, self.policy = format, policy
         self.options = options or WatchOptions()
         self._keys = {"action_key": action_key, "state_key": state_key}
@@ -196,7 +202,8 @@ class Watcher:
         index = int(read.batch.episode_index[0])
         repeated = index in self._seen_indices  # e.g. a copied file keeps its episode number
         try:
-            score = self.scorer.score(read.batch, sources=[read.source])[0]
+            batch = with_control(read.batch, self.control)
+            score = self.scorer.score(batch, sources=[read.source])[0]
         except CalibraError as err:
             self._message(f"skipped {read.source} (episode {index}): {err}")
             return None
@@ -220,7 +227,7 @@ class Watcher:
             read.saved_at_s,
             time.time(),
             self.policy,
-            read.batch,
+            batch,
         )
         if self.log is not None:
             self.log.append(episode.to_record())

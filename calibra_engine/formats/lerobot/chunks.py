@@ -63,6 +63,8 @@ class LeRobotChunks:
         Global row (over the concatenated files) where each episode starts.
     keys, info, warnings
         Resolved column names, ``meta/info.json``, plan-time warnings.
+    control : str or None
+        ``DatasetSource.control`` of every chunk (LeRobot declares none; ``--control``).
     """
 
     root: str
@@ -75,6 +77,7 @@ class LeRobotChunks:
     keys: Keys
     info: dict[str, Any]
     warnings: tuple[str, ...] = ()
+    control: str | None = None
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -85,7 +88,8 @@ class LeRobotChunks:
     @property
     def source(self) -> DatasetSource:
         """The ``DatasetSource`` of every chunk."""
-        return DatasetSource("lerobot", self.root, str(self.info.get("codebase_version") or ""))
+        version = str(self.info.get("codebase_version") or "")
+        return DatasetSource("lerobot", self.root, version, self.control)
 
     def __getstate__(self) -> dict[str, Any]:  # decoded row groups stay in their process
         state = dict(self.__dict__)
