@@ -24,8 +24,9 @@ random 30% subsets — and for each dataset x transform it measures:
 
 Nothing here is tuned: transforms and targets come from issue #11; rounds are seeded.
 ``--probes`` runs ``PROBE_TRANSFORMS`` instead (per-dim units and offsets, negation, double
-frame rate, sensor noise, no state, float16), added after the detectors were settled and
-never used to choose a threshold (docs/detection.md, "Held-out probes").
+frame rate, sensor noise, no state, float16, the actions as per-step deltas declared
+``delta``), added after the detectors were settled and never used to choose a threshold
+(docs/detection.md, "Held-out probes").
 """
 
 from __future__ import annotations
@@ -223,6 +224,25 @@ def _float16(batch, rng, units):
     return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
 
 
+def _as_deltas(batch, rng, units):
+    """Per-step deltas of every non-gripper dim (0 at each episode's start), declared ``delta``.
+
+    What a spacemouse/gamepad/VR-delta recording of the same motion would store; the gripper
+    stays an open/close target, as under robosuite's OSC. Clean verdicts only (an injected
+    frozen or zeroed block is holding still under delta control, not a fault).
+    """
+    values = batch.action.astype(np.float64)
+    deltas = np.zeros_like(values)
+    deltas[1:] = values[1:] - values[:-1]
+    deltas[batch.offsets[:-1][batch.lengths > 0]] = 0.0
+    gripper = [d for d, name in enumerate(batch.action_names) if "gripper" in name.lower()]
+    deltas[:, gripper] = values[:, gripper]
+    moved = _with_action(batch, deltas, source=replace(batch.source, control="delta"))
+    return Transformed(moved, np.arange(batch.n_episodes))
+
+
+CLEAN_ONLY_TRANSFORMS = {"as_deltas"}  # no fault rounds: see _as_deltas
+
 # Held out: transforms outside issue #11's list, run with --probes and never used to choose a
 # threshold; their table in docs/detection.md ("Held-out probes") records what breaks.
 PROBE_TRANSFORMS: dict[str, Callable] = {
@@ -232,6 +252,7 @@ PROBE_TRANSFORMS: dict[str, Callable] = {
     "sensor_noise": _sensor_noise,
     "no_state": _no_state,
     "float16": _float16,
+    "as_deltas": _as_deltas,
 }
 
 TRANSFORMS: dict[str, Callable] = {
@@ -251,6 +272,8 @@ def applies(transform: str, units: str) -> bool:
     """Whether ``transform`` is meaningful for data in ``units`` (see DATASETS)."""
     if transform.startswith("quantize"):
         return units in ("deg", "rad", "ticks")
+    if transform == "as_deltas":
+        return units != "delta"  # robosuite's commands are deltas already
     return True
 
 
@@ -504,7 +527,7 @@ def main(argv: list[str] | None = None) -> int:
                 transform,
                 units,
                 per_kind=per_kind,
-                faults=name not in NO_FAULTS,
+                faults=name not in NO_FAULTS and transform not in CLEAN_ONLY_TRANSFORMS,
             )
             cells[f"{name}/{transform}"] = row
             print(_format_row(name, transform, row), flush=True)

@@ -55,6 +55,7 @@ class AuditReference:
     measured_on: int = 0
     typical_episode_range: NDArray[np.float64] | None = None
     episode_ranges: NDArray[np.float64] | None = None  # (n_episodes, d) of the measured batch
+    motion_scales: DatasetScales | None = None  # of commanded_motion(batch); None: ``scales``
 
     @property
     def static_dims(self) -> NDArray[np.bool_]:
@@ -106,13 +107,20 @@ def measure_reference(batch: EpisodeBatch, scales: DatasetScales | None = None) 
 
     Every scale is a median over per-episode statistics or a quartile fence (bounded
     influence of any one episode); see docs/metrics.md, "Scales".
+
+    The smoothness scales are those of the trajectory the actions command
+    (:func:`~calibra_engine.metrics.smoothness.commanded_motion`: delta and velocity
+    commands are summed up), with its own dataset scales (``motion_scales``).
     """
     scales = dataset_scales(batch) if scales is None else scales
+    motion = smoothness.commanded_motion(batch)
+    motion_scales = scales if motion is batch else dataset_scales(motion)
     picks = reference_episodes(batch.n_episodes)  # the median scales' episodes (all <= 2,000)
-    sample = batch if picks is None else batch.select(picks)
+    sample = motion if picks is None else motion.select(picks)
     with SideBySide() as side:  # the smoothness scales on the other core
-        smoothing = side.start(smoothness.smoothness_scales, sample, scales=scales)
-        return _reference(batch, scales, smoothing)
+        smoothing = side.start(smoothness.smoothness_scales, sample, scales=motion_scales)
+        reference = _reference(batch, scales, smoothing)
+    return reference if motion is batch else replace(reference, motion_scales=motion_scales)
 
 
 def _reference(
@@ -182,21 +190,24 @@ def _temporal(
 def _smoothness(
     batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics, claims: ClaimSet
 ) -> None:
+    """Jerk spikes, velocity jumps and LDLJ of the commanded trajectory (positions as they are)."""
+    batch = smoothness.commanded_motion(batch)
+    scales = ref.scales if ref.motion_scales is None else ref.motion_scales
     spikes = smoothness.jerk_spikes(
         batch,
-        scales=ref.scales,
+        scales=scales,
         pooled=ref.smoothness,
         spike_magnitude=claims.parameter("jerk_spike_rate", "spike_magnitude"),
         own_steps=claims.parameter("jerk_spike_rate", "impulse_own_steps"),
     )
     jumps = smoothness.velocity_discontinuities(
         batch,
-        scales=ref.scales,
+        scales=scales,
         pooled=ref.smoothness,
         jump_speed=claims.parameter("velocity_discontinuity_rate", "jump_speed"),
     )
     out.values.update(
-        ldlj=smoothness.ldlj_windowed(batch, scales=ref.scales),
+        ldlj=smoothness.ldlj_windowed(batch, scales=scales),
         jerk_spike_rate=spikes.rate,
         n_jerk_spikes=spikes.count.astype(np.float64),
         velocity_discontinuity_rate=jumps.rate,

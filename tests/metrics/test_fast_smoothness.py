@@ -195,7 +195,9 @@ def test_demo_matches_before():
 )
 def test_shared_datasets_match_before(name):
     batch = load_dataset(shared_dataset(name))
-    assert_same_as_before(batch)
+    # the kernels score positions: robosuite's delta commands as the trajectory they command
+    # (the old module judged a delta command by its own second difference instead)
+    assert_same_as_before(new.commanded_motion(batch))
     if batch.state is not None:
         assert_same_as_before(batch, column="state")
 

@@ -13,12 +13,12 @@ from calibra_engine.batch import DatasetSource
 from calibra_engine.metrics.impulses import median_rank, median_upper_bound
 from calibra_engine.metrics.scales import episode_quantile, moving_steps
 from calibra_engine.metrics.smoothness import (
+    commanded_motion,
     impulse_heights,
     jerk_spikes,
     smoothness_scales,
-    velocity_discontinuities,
 )
-from tests.metrics.production import JUMPS, SPIKES
+from tests.metrics.production import SPIKES
 from tests.strategies import batch_from_episodes, batch_scales
 
 
@@ -128,26 +128,53 @@ def _delta(batch):
     return replace(batch, source=DatasetSource("hdf5", "<test>", control="delta"))
 
 
-def test_a_velocity_command_is_differenced_once_less():
-    # under delta control the command is the velocity: its jerk is its second difference,
-    # defined from an episode's third step (a position's third difference from its fourth)
+def _differenced(episodes):
+    """Per-step deltas whose running sum is each episode again: d_0 = x_0, d_t = x_t - x_(t-1)."""
+    return [np.diff(e, axis=0, prepend=np.zeros((1, e.shape[1]))) for e in episodes]
+
+
+def test_a_delta_command_is_scored_as_the_trajectory_it_commands():
+    from calibra_engine.audit.episode_metrics import compute_episode_metrics
+
     t = np.arange(200)
     episodes = [np.stack([np.sin(t / (20 + e)), np.cos(t / 9) * 0.1], axis=1) for e in range(8)]
     position = batch_from_episodes(episodes)
-    delta = _delta(position)
-    for batch, first_finite in ((position, 3), (delta, 2)):
-        magnitude = jerk_spikes(batch, **SPIKES).jerk_magnitude[:200]
-        assert np.isnan(magnitude[:first_finite]).all()
-        assert np.isfinite(magnitude[first_finite:]).all()
-    pooled = smoothness_scales(delta, scales=batch_scales(delta))
-    assert jerk_spikes(delta, pooled=pooled, **SPIKES).count.sum() == 0
-    assert velocity_discontinuities(delta, pooled=pooled, **JUMPS).count.sum() == 0
-    # an isolated impulse in the command is still a spike, centred on its step
-    spiky = [e.copy() for e in episodes]
+    delta = _delta(batch_from_episodes(_differenced(episodes)))
+    motion = commanded_motion(delta)
+    assert motion.source.control == "position" and motion.state is None
+    np.testing.assert_allclose(motion.action, position.action, atol=1e-6)
+    assert commanded_motion(position) is position  # positions are scored as they are
+    on_positions = compute_episode_metrics(position).values
+    on_deltas = compute_episode_metrics(delta).values
+    for name in ("jerk_spike_rate", "velocity_discontinuity_rate"):
+        np.testing.assert_array_equal(on_deltas[name], on_positions[name], err_msg=name)
+        assert on_deltas[name].sum() == 0
+    np.testing.assert_allclose(on_deltas["ldlj"], on_positions["ldlj"], rtol=1e-4)
+    # an isolated blip in the command is a jump of the commanded position: a spike there
+    spiky = _differenced(episodes)
     spiky[3][120, 1] += 2.0
-    spikes = jerk_spikes(_delta(batch_from_episodes(spiky)), **SPIKES)
+    spikes = jerk_spikes(commanded_motion(_delta(batch_from_episodes(spiky))), **SPIKES)
     assert spikes.count.tolist() == [0, 0, 0, 1, 0, 0, 0, 0]
     assert spikes.spikes.start_step.tolist() == [120]
+
+
+def test_commanded_motion_keeps_the_gripper_target():
+    # OSC/IK/joint-delta controllers take the gripper as an open/close target: not summed
+    command = np.tile([0.5, -1.0], (5, 1))
+    command[3:, 1] = 1.0  # close at step 3
+    batch = _delta(batch_from_episodes([command], action_names=("action_0", "gripper")))
+    motion = commanded_motion(batch)
+    np.testing.assert_array_equal(motion.action[:, 0], [0.5, 1.0, 1.5, 2.0, 2.5])
+    np.testing.assert_array_equal(motion.action[:, 1], command[:, 1])
+
+
+def test_commanded_motion_keeps_a_nan_to_its_step():
+    command = np.ones((6, 2))
+    command[2, 0] = np.nan
+    motion = commanded_motion(_delta(batch_from_episodes([command, command])))
+    expected = np.array([1, 2, np.nan, 3, 4, 5])  # the NaN adds nothing to later steps
+    np.testing.assert_array_equal(motion.action[:6, 0], expected)
+    np.testing.assert_array_equal(motion.action[6:, 1], np.arange(1, 7))  # each episode from 0
 
 
 def test_impulse_heights_are_unchanged():
@@ -158,8 +185,8 @@ def test_impulse_heights_are_unchanged():
 
 @pytest.mark.real_data
 def test_robosuite_osc_delta_demos_have_no_jerk_spikes():
-    # robosuite lift (OSC delta control) was WARN jerk_spikes: the third difference of a
-    # delta command is not a jerk of the motion
+    # robosuite lift (OSC delta control) was WARN jerk_spikes when the third difference of
+    # its delta commands was read as a jerk: scored as the trajectory they command, none
     from calibra_engine.formats import load_dataset
     from tests.conftest import shared_dataset
 
@@ -167,4 +194,4 @@ def test_robosuite_osc_delta_demos_have_no_jerk_spikes():
     for task in ("lift", "wipe", "door"):
         batch = load_dataset(shared_dataset(f"{root}/{task}/panda/demo.hdf5"))
         assert batch.source.control in ("delta", "velocity")
-        assert jerk_spikes(batch, **SPIKES).count.sum() == 0, task
+        assert jerk_spikes(commanded_motion(batch), **SPIKES).count.sum() == 0, task

@@ -116,3 +116,12 @@ def test_watch_agrees_with_the_full_audit(dataset):
     if agree < bench.TARGETS["watch"]:
         _maybe_xfail(dataset, "identity", "watch")
     assert agree >= bench.TARGETS["watch"], agree
+
+
+@pytest.mark.parametrize("name", DATASETS)
+def test_positions_as_declared_deltas_keep_their_clean_verdicts(name):
+    # held-out probe `as_deltas`: the same motion recorded as per-step deltas, declared as
+    # such, is judged by the trajectory it commands (the old Δ²-as-jerk rule: 1.8-82 points)
+    batch, units, base = _loaded(name)
+    row = bench.run_cell(batch, base, "as_deltas", units, faults=False, watch=False)
+    assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0

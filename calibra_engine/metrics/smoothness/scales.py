@@ -38,9 +38,9 @@ JERK_QUANTILE = 0.90  # per-episode jerk scale: bulk of |Δ³a|, robust to <~2% 
 SPEED_QUANTILE = 0.95  # per-episode speed scale: a "fast" step of the episode
 OWN_JERK_QUANTILE = 0.50  # an episode's own jerk: median |Δ³|, robust to spikes on < 50% of rows
 DITHER_JERK_QUANTA = 8.0  # |Δ³| of a one-quantum dither is <= 4 quanta; 8 allows two quanta
+JERK_ORDER = 3  # differences in a jerk: Δ³x of positions (commands: metrics.smoothness.motion)
 LEVEL_CHANGE_JERK_STEPS = 2.0  # |Δ³| of a level change of h is 2h: one typical step is motion
 DITHER_IMPULSE_QUANTA = 1.0  # an out-and-back of one quantum is dither, never an impulse
-VELOCITY_CONTROLS = ("delta", "velocity")  # the command is a velocity: jerk = Δ² of it
 
 
 @dataclass(frozen=True)
@@ -54,8 +54,8 @@ class SmoothnessScales:
     jerk : ndarray of shape (d,)
         Per-dim upper 75% confidence bound of the median over episodes
         (:func:`~calibra_engine.metrics.impulses.median_upper_bound`) of each episode's 90th
-        percentile of the jerk |Δ³x| over the steps where the dim moves (|Δ²x| of a
-        delta/velocity command; an episode holding the dim still counts 0); column units.
+        percentile of the jerk |Δ³x| over the steps where the dim moves (an episode holding
+        the dim still counts 0); column units.
         :func:`jerk_spikes` floors it (see there).
     speed : float
         Upper 75% bound of the median over episodes of each episode's 95th percentile of
@@ -75,8 +75,8 @@ class SmoothnessScales:
         ``large_step``.
     velocity_step : ndarray of shape (d,) or None
         The unit velocities are measured in: the upper 75% bound of the median over episodes
-        of each episode's median moving |Δx| (|x| of a velocity command), at least ``step``
-        (the resolution for a velocity command); +inf on static dims. None: ``step``.
+        of each episode's median moving |Δx|, at least ``step``; +inf on static dims.
+        None: ``step``.
     """
 
     step: NDArray[np.float64]
@@ -101,25 +101,9 @@ def _column_scales(
     return np.ones(n_dims), np.ones(n_dims)
 
 
-def _jerk_order(batch: EpisodeBatch, column: str) -> int:
-    """Differences of the column that make a jerk: 3 of positions, 2 of a velocity command.
-
-    Under delta/velocity control (``DatasetSource.control``) the action already is the
-    velocity of the motion, so its third difference would be the fourth derivative of the
-    position (an OSC delta command is noisy there by construction); its second is the jerk.
-    """
-    commands_velocity = column == "action" and batch.source.control in VELOCITY_CONTROLS
-    return 2 if commands_velocity else 3
-
-
-def _motion(values: NDArray[np.float64], first: NDArray[np.float64], order: int) -> NDArray:
-    """Δx of the motion per (d, n) row: the step of a position, the velocity command itself."""
-    return first if order == 3 else values
-
-
-def _abs_jerk(motion: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
-    """|Δ²| of the motion's Δx (|Δ³x| of positions), (d, n_rows)."""
-    third = step_diff_rows(step_diff_rows(motion, offsets), offsets)
+def _abs_jerk(first: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
+    """|Δ²| of the steps ``first`` = Δx (|Δ³x|), (d, n_rows)."""
+    third = step_diff_rows(step_diff_rows(first, offsets), offsets)
     return np.abs(third, out=third)
 
 
@@ -172,15 +156,15 @@ def _beyond(size: NDArray[np.float64], noise: NDArray[np.float64]) -> NDArray[np
 
 
 def _episode_speeds(
-    batch: EpisodeBatch, values: Column, unit: NDArray[np.float64], order: int
+    batch: EpisodeBatch, values: Column, unit: NDArray[np.float64]
 ) -> NDArray[np.float64]:
-    """(N,) each episode's 95th percentile of ‖Δx / unit‖ (the motion of a velocity command)."""
+    """(N,) each episode's 95th percentile of ‖Δx / unit‖."""
     speed_stats = OrderStats.empty(batch.n_episodes, 1, (SPEED_QUANTILE,))
     with np.errstate(all="ignore"):
         for block in values.blocks:
             rows = values.values(block)
-            motion = _motion(rows, step_diff_rows(rows, block.offsets), order)
-            block_order_stats(speed_rows(motion, unit)[None, :], block, speed_stats)
+            first = step_diff_rows(rows, block.offsets)
+            block_order_stats(speed_rows(first, unit)[None, :], block, speed_stats)
     return finish_quantile(speed_stats, SPEED_QUANTILE)[:, 0]
 
 
@@ -213,7 +197,6 @@ def smoothness_scales(
     step, _ = _column_scales(batch, column, scales)
     values = Column(batch, column)
     n_dims, n_episodes = values.n_dims, batch.n_episodes
-    order = _jerk_order(batch, column)
     noise = scales.noise(column, n_dims)
     resolution = scales.resolution(column, n_dims)
     jerk_stats = OrderStats.empty(n_episodes, n_dims, (JERK_QUANTILE,))
@@ -221,22 +204,17 @@ def smoothness_scales(
     # the reference scales sorted the same moving steps (every episode measured): read them
     known_steps = _remembered_steps(values.stored, batch.offsets, noise)
     step_stats = OrderStats.empty(n_episodes, n_dims, (0.5, OWN_STEP_QUANTILE))
-    motion_stats = step_stats if order == 3 else OrderStats.empty(n_episodes, n_dims, (0.5,))
     step_speed = np.empty(batch.n_steps)  # ‖Δx / step‖: final speed and idle spans read it
     with np.errstate(all="ignore"):
         for block in values.blocks:
             rows = values.values(block)
             first = step_diff_rows(rows, block.offsets)
             step_speed[block.rows] = speed_rows(first, step)
-            motion = _motion(rows, first, order)
-            jerk = _abs_jerk(motion, block.offsets)
-            known = values.third_counts(block) if order == 3 else None
-            block_order_stats(jerk, block, own_stats, known)
-            block_order_stats(_moving_jerk(jerk, motion, noise, block), block, jerk_stats)
+            jerk = _abs_jerk(first, block.offsets)
+            block_order_stats(jerk, block, own_stats, values.third_counts(block))
+            block_order_stats(_moving_jerk(jerk, first, noise, block), block, jerk_stats)
             if known_steps is None:
                 block_order_stats(_beyond(np.abs(first, out=first), noise), block, step_stats)
-            if order == 2:
-                block_order_stats(_beyond(np.abs(motion), noise), block, motion_stats)
         share_step_speed(values.stored, batch.offsets, step, step_speed)
         per_episode_jerk = _still_as_zero(
             finish_quantile(jerk_stats, JERK_QUANTILE), jerk_stats, own_stats
@@ -244,17 +222,14 @@ def smoothness_scales(
         jerk = median_upper_bound(per_episode_jerk)
         if known_steps is None:
             own_step = finish_quantile(step_stats, OWN_STEP_QUANTILE)
-            median_step = finish_quantile(motion_stats, 0.5)
+            median_step = finish_quantile(step_stats, 0.5)
         else:
             median_step, own_step = known_steps
-            if order == 2:
-                median_step = finish_quantile(motion_stats, 0.5)
-        floor = step if order == 3 else resolution
-        velocity_step = _velocity_step(step, floor, median_step)
-        per_episode_speed = _episode_speeds(batch, values, velocity_step, order)
+        velocity_step = _velocity_step(step, step, median_step)
+        per_episode_speed = _episode_speeds(batch, values, velocity_step)
         speed_scale = float(median_upper_bound(per_episode_speed[:, None])[0])
     shared = batch_shared(batch)
-    shared[("own_jerk", column, order)] = finish_quantile(own_stats, OWN_JERK_QUANTILE)
+    shared[("own_jerk", column)] = finish_quantile(own_stats, OWN_JERK_QUANTILE)
     shared[speed_key(column, velocity_step)] = per_episode_speed
     if known_steps is None:
         own_step.flags.writeable = False  # the p95 moving step jerk_spikes reads (same bits)

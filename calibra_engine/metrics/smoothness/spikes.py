@@ -15,11 +15,10 @@ from calibra_engine.metrics._segments import (
 )
 from calibra_engine.metrics.scales import DatasetScales
 from calibra_engine.metrics.smoothness.scales import (
+    JERK_ORDER,
     LEVEL_CHANGE_JERK_STEPS,
     SmoothnessScales,
     _abs_jerk,
-    _jerk_order,
-    _motion,
     smoothness_scales,
 )
 from calibra_engine.metrics.smoothness.spike_events import (
@@ -52,8 +51,9 @@ def jerk_spikes(
 
     A step is over threshold when one of these holds:
 
-    - **dataset and own jerk**: the jerk — Δ³x, or Δ²x of a delta/velocity command
-      (:func:`_jerk_order`) — in *step units* (not divided by Δt³, so clock jitter cannot
+    - **dataset and own jerk**: the jerk Δ³x (of positions: pass a delta/velocity command
+      through :func:`~calibra_engine.metrics.smoothness.commanded_motion` first, as the
+      audit does) in *step units* (not divided by Δt³, so clock jitter cannot
       create spikes) exceeds :func:`jerk_thresholds` on some dim *and* ``spike_magnitude``
       x the episode's own median |jerk| there, *and* a level change of the episode's own
       95th-percentile moving step (2h for a step h). The first is a fixed multiple of a
@@ -75,9 +75,9 @@ def jerk_spikes(
       moving steps (:func:`_suspect_impulses`). Three impulses on a dim that moves in 30
       steps are otherwise its own 95th percentile (SO-101 bimanual).
 
-    An impulse of height h at step i gives Δ³ = h, −3h, 3h, −h at steps i..i+3 (Δ² = h,
-    −2h, h at i..i+2); runs of over-threshold steps at most 2 apart merge into one event whose
-    centre ``(start + stop − order) // 2`` is i (and the jump step for a level shift).
+    An impulse of height h at step i gives Δ³ = h, −3h, 3h, −h at steps i..i+3; runs of
+    over-threshold steps at most 2 apart merge into one event whose centre
+    ``(start + stop − 3) // 2`` is i (and the jump step for a level shift).
 
     Parameters
     ----------
@@ -118,8 +118,7 @@ def jerk_spikes(
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     values = Column(batch, column)
     noise = np.zeros_like(pooled.step) if pooled.noise is None else pooled.noise
-    order = _jerk_order(batch, column)
-    own_jerk, own_step = _own_scales(batch, values, column, noise, order)
+    own_jerk, own_step = _own_scales(batch, values, column, noise)
     with np.errstate(invalid="ignore", divide="ignore"):
         own_jerk = np.fmax(
             own_jerk, LEVEL_CHANGE_JERK_STEPS * np.nan_to_num(own_step) / spike_magnitude
@@ -137,7 +136,7 @@ def jerk_spikes(
         for block in values.blocks:
             rows = values.values(block)
             first = step_diff_rows(rows, block.offsets)
-            jerk = _abs_jerk(_motion(rows, first, order), block.offsets)
+            jerk = _abs_jerk(first, block.offsets)
             np.divide(
                 jerk, np.repeat(jerk_scale[:, block.episodes], block.lengths, axis=1), out=jerk
             )
@@ -146,19 +145,21 @@ def jerk_spikes(
             impulse[block.rows] = _impulses(first, limit)
             _gather_suspects(first, block, pooled, own_steps, dataset_vouch, own_step, found)
     impulse[_suspect_impulses(batch, pooled, own_steps, found)] = True
-    return _spike_events(batch, magnitude, impulse, spike_magnitude, order)
+    return _spike_events(batch, magnitude, impulse, spike_magnitude)
 
 
 def _spike_events(
-    batch: EpisodeBatch, magnitude: NDArray, impulse: NDArray, spike_magnitude: float, order: int
+    batch: EpisodeBatch, magnitude: NDArray, impulse: NDArray, spike_magnitude: float
 ) -> JerkSpikes:
     """Merge over-threshold steps into events centred on the impulse step (see jerk_spikes)."""
     offsets = batch.offsets
     with np.errstate(invalid="ignore"):
-        mask = (magnitude > spike_magnitude) | _shifted_or(impulse, batch.step_in_episode, order)
+        mask = (magnitude > spike_magnitude) | _shifted_or(
+            impulse, batch.step_in_episode, JERK_ORDER
+        )
     events = _merge_events(boolean_runs(mask, offsets), max_gap_steps=2)
     lengths = batch.lengths
-    centre = (events.start_step + events.stop_step - order) // 2
+    centre = (events.start_step + events.stop_step - JERK_ORDER) // 2
     centre = np.clip(centre, 0, lengths[events.episode_position] - 1)
     count = np.bincount(events.episode_position, minlength=batch.n_episodes).astype(np.int64)
     return JerkSpikes(

@@ -33,13 +33,12 @@ from calibra_engine.metrics.smoothness.scales import (
     OWN_STEP_QUANTILE,
     SmoothnessScales,
     _abs_jerk,
-    _motion,
 )
 from calibra_engine.metrics.smoothness.spike_events import _impulse_limits, _reversing_above
 
 
 def _own_scales(
-    batch: EpisodeBatch, values: Column, column: str, noise: NDArray[np.float64], order: int
+    batch: EpisodeBatch, values: Column, column: str, noise: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(N, d) each episode's median |Δ³x| (NaN as 0) and 95th percentile moving |Δx|.
 
@@ -47,20 +46,20 @@ def _own_scales(
     percentile from whoever measured it first (:func:`moving_step_key`); what is missing is
     measured in one pass over the blocks.
     """
-    own_jerk = batch_shared(batch).get(("own_jerk", column, order))
+    own_jerk = batch_shared(batch).get(("own_jerk", column))
     measured: dict[str, NDArray[np.float64]] = {}
 
     def measure() -> NDArray[np.float64]:
-        measured.update(_measure_own(batch, values, noise, order, jerk=own_jerk is None, step=True))
+        measured.update(_measure_own(batch, values, noise, jerk=own_jerk is None, step=True))
         return measured["step"]
 
     key = moving_step_key(batch.offsets, noise, OWN_STEP_QUANTILE)
     own_step = memo(values.stored, key, measure)
     if own_jerk is None:
         if "jerk" not in measured:
-            measured.update(_measure_own(batch, values, noise, order, jerk=True, step=False))
+            measured.update(_measure_own(batch, values, noise, jerk=True, step=False))
         own_jerk = measured["jerk"]
-        batch_shared(batch)[("own_jerk", column, order)] = own_jerk
+        batch_shared(batch)[("own_jerk", column)] = own_jerk
     return np.nan_to_num(own_jerk, nan=0.0), own_step
 
 
@@ -68,7 +67,6 @@ def _measure_own(
     batch: EpisodeBatch,
     values: Column,
     noise: NDArray[np.float64],
-    order: int,
     *,
     jerk: bool,
     step: bool,
@@ -82,9 +80,8 @@ def _measure_own(
             rows = values.values(block)
             first = step_diff_rows(rows, block.offsets)
             if jerk:
-                third = _abs_jerk(_motion(rows, first, order), block.offsets)
-                known = values.third_counts(block) if order == 3 else None
-                block_order_stats(third, block, jerk_stats, known)
+                third = _abs_jerk(first, block.offsets)
+                block_order_stats(third, block, jerk_stats, values.third_counts(block))
             if step:
                 moving = np.abs(first, out=first)
                 moving[~(moving > noise[:, None])] = np.nan  # as scales.moving_steps

@@ -27,8 +27,6 @@ from calibra_engine.metrics.scales import DatasetScales
 from calibra_engine.metrics.smoothness.scales import (
     SmoothnessScales,
     _episode_speeds,
-    _jerk_order,
-    _motion,
     smoothness_scales,
 )
 
@@ -67,8 +65,9 @@ def velocity_discontinuities(
 ) -> VelocityDiscontinuities:
     """Rate of steps whose velocity changes by more than a pooled fast speed in one step.
 
-    v_t = Δx_t / ``pooled.velocity_step`` per dim (x_t / velocity_step of a delta/velocity
-    command, which is the velocity), jump_t = ‖v_t − v_{t−1}‖ / max(``pooled.speed``, the
+    v_t = Δx_t / ``pooled.velocity_step`` per dim (x of positions: a delta/velocity command
+    goes through :func:`~calibra_engine.metrics.smoothness.commanded_motion` first, so v is
+    the command itself), jump_t = ‖v_t − v_{t−1}‖ / max(``pooled.speed``, the
     episode's own 95th-percentile ‖v‖) — the own term keeps an episode that moves faster
     than a small reference has seen (watch after 4 episodes) from reading as jumps;
     ``pooled.speed`` is the upper 75% bound of the median over episodes of each episode's
@@ -109,17 +108,16 @@ def velocity_discontinuities(
     pooled = smoothness_scales(batch, column=column, scales=scales) if pooled is None else pooled
     offsets = batch.offsets
     values = Column(batch, column)
-    order = _jerk_order(batch, column)
     unit = pooled.step if pooled.velocity_step is None else pooled.velocity_step
     own_speed = batch_shared(batch).get(speed_key(column, unit))
     with np.errstate(invalid="ignore"):
         if own_speed is None:
-            own_speed = _episode_speeds(batch, values, unit, order)
+            own_speed = _episode_speeds(batch, values, unit)
         scale = np.fmax(pooled.speed, np.nan_to_num(own_speed, nan=0.0))
         jump = np.empty(batch.n_steps)
         for block in values.blocks:
             rows = values.values(block)
-            velocity = _motion(rows, step_diff_rows(rows, block.offsets), order) / unit[:, None]
+            velocity = step_diff_rows(rows, block.offsets) / unit[:, None]
             jump[block.rows] = np.sqrt(
                 sum_of_squares(step_diff_rows(velocity, block.offsets))
             ) / np.repeat(scale[block.episodes], block.lengths)
