@@ -134,3 +134,21 @@ def test_with_control_leaves_the_data_alone():
     assert moved.action is batch.action
     assert with_control(batch, None) is batch
     assert audit_batch(moved).episodes[0].verdict != "FAIL"
+
+
+def test_a_steady_velocity_is_motion_and_a_zero_one_is_idle():
+    from calibra_engine.audit.episode_metrics import compute_episode_metrics
+
+    t = np.linspace(0.0, 1.0, 60)
+    cruise = np.full((45, 4), 0.8)  # drives at a steady commanded velocity first
+    parked = np.zeros((45, 4))  # holds still first
+    episodes = []
+    for seed in range(N_EPISODES):
+        push = np.sin(np.pi * t)[:, None] * np.random.default_rng(seed).uniform(0.5, 1.5, (1, 4))
+        episodes.append(np.concatenate([cruise if seed % 2 else parked, push]))
+    velocity = with_control(batch_from_episodes(episodes), "velocity")
+    idle_start = compute_episode_metrics(velocity).values["idle_start_s"]
+    assert (idle_start[1::2] == 0).all()  # a steady command moves the robot: not idle
+    assert (idle_start[0::2] >= 1.0).all()  # 45 zero commands at 30 Hz: 1.5 s still
+    as_positions = compute_episode_metrics(batch_from_episodes(episodes)).values
+    assert (as_positions["idle_start_s"][1::2] >= 1.0).all()  # a held position target is still

@@ -108,9 +108,9 @@ def measure_reference(batch: EpisodeBatch, scales: DatasetScales | None = None) 
     Every scale is a median over per-episode statistics or a quartile fence (bounded
     influence of any one episode); see docs/metrics.md, "Scales".
 
-    The smoothness scales are those of the trajectory the actions command
-    (:func:`~calibra_engine.metrics.smoothness.commanded_motion`: delta and velocity
-    commands are summed up), with its own dataset scales (``motion_scales``).
+    The smoothness scales and the final-speed fence are those of the trajectory the actions
+    command (:func:`~calibra_engine.metrics.smoothness.commanded_motion`: delta and
+    velocity commands are summed up), with its own dataset scales (``motion_scales``).
     """
     scales = dataset_scales(batch) if scales is None else scales
     motion = smoothness.commanded_motion(batch)
@@ -119,14 +119,19 @@ def measure_reference(batch: EpisodeBatch, scales: DatasetScales | None = None) 
     sample = motion if picks is None else motion.select(picks)
     with SideBySide() as side:  # the smoothness scales on the other core
         smoothing = side.start(smoothness.smoothness_scales, sample, scales=motion_scales)
-        reference = _reference(batch, scales, smoothing)
-    return reference if motion is batch else replace(reference, motion_scales=motion_scales)
+        return _reference(batch, scales, smoothing, None if motion is batch else motion_scales)
 
 
 def _reference(
-    batch: EpisodeBatch, scales: DatasetScales, smoothing: Future[smoothness.SmoothnessScales]
+    batch: EpisodeBatch,
+    scales: DatasetScales,
+    smoothing: Future[smoothness.SmoothnessScales],
+    motion_scales: DatasetScales | None = None,
 ) -> AuditReference:
-    """:func:`measure_reference` given the scales, with the smoothness scales on their way."""
+    """:func:`measure_reference` given the scales, with the smoothness scales on their way.
+
+    ``motion_scales``: of the commanded trajectory under delta/velocity control, else None.
+    """
     gripper_values, _ = task.gripper_channel(batch)
     _, fence = task.episode_length_flags(batch.lengths)
     everything_short = np.ones(batch.n_episodes, dtype=bool)
@@ -138,7 +143,7 @@ def _reference(
     moves = _moves(ranges, scales)
     n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
     typical = nan_median_rows(np.where(moves, ranges, np.nan))
-    final_speed_threshold = task.tukey_upper_fence(task.final_speed(batch, scales=scales))
+    final_speed_threshold = task.tukey_upper_fence(_final_speed(batch, scales, motion_scales))
     return AuditReference(
         scales=scales,
         smoothness=smoothing.result(),
@@ -155,6 +160,7 @@ def _reference(
         measured_on=id(batch.action),
         typical_episode_range=typical,
         episode_ranges=ranges,
+        motion_scales=motion_scales,
     )
 
 
@@ -232,11 +238,11 @@ def _task(
         distance_threshold=ref.final_distance_threshold,
     )
     # truncated: short AND (ends far from the usual end state OR is cut off mid-motion)
-    ends_moving = task.final_speed(batch, scales=ref.scales) > ref.final_speed_threshold
+    ends_moving = _final_speed(batch, ref.scales, ref.motion_scales) > ref.final_speed_threshold
     is_truncated = truncation.truncated | (short & ends_moving)
-    idle = task.idle_segments(
-        batch,
-        scales=ref.scales,
+    idle = task.idle_segments(  # still: the commanded trajectory stands (a zero delta)
+        smoothness.commanded_motion(batch),
+        scales=ref.scales if ref.motion_scales is None else ref.motion_scales,
         speed_threshold=claims.parameter("idle_rate", "idle_speed_steps"),
         frozen=frozen.ranges,  # exact repeats after the start are frozen_block, not idle
     )
@@ -257,6 +263,14 @@ def _task(
         out.values.update(
             contact_density=grip.contact_density, grasp_event_rate=grip.grasp_event_rate
         )
+
+
+def _final_speed(
+    batch: EpisodeBatch, scales: DatasetScales, motion_scales: DatasetScales | None
+) -> NDArray[np.float64]:
+    """How fast each episode ends: of the commanded trajectory (a delta command's size)."""
+    motion = smoothness.commanded_motion(batch)
+    return task.final_speed(motion, scales=scales if motion_scales is None else motion_scales)
 
 
 HOLD_STILL_CONTROLS = ("delta", "velocity")
