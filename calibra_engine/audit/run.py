@@ -24,8 +24,9 @@ from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.errors import OptionError
+from calibra_engine.metrics.command_rate import command_hold
 from calibra_engine.metrics.exact_neighbors import EXACT_MAX_ROWS
-from calibra_engine.metrics.scales import dataset_scales
+from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 from calibra_engine.reports import DiagnosticReport
 from calibra_engine.reports.report import EpisodeResult
 
@@ -37,6 +38,7 @@ __all__ = [
     "audit_path",
     "control_warnings",
     "dataset_facts",
+    "hold_warnings",
     "measure_reference",
     "reference_warnings",
 ]
@@ -181,6 +183,7 @@ def audit_batch(
         metrics = compute_episode_metrics(batch, reference=reference, claims=claims)
         confidences = claim_confidences(claims)
         first = score_before_duplicates(batch, metrics, claims, confidences=confidences)
+        holds = hold_warnings(batch, scales)  # while the duplicate search finishes
         links = searching.result()
         metrics.values["novelty"] = novelty(links.nearest_distance)
         scored = score_episodes(
@@ -201,6 +204,7 @@ def audit_batch(
             [
                 *reference_warnings(reference, batch.action_names, batch.n_episodes),
                 *control_warnings(batch.source.control, scored.episodes),
+                *holds,
             ],
         ),
         metrics=summaries,
@@ -240,6 +244,28 @@ def control_warnings(control: str | None, episodes: Sequence[EpisodeResult]) -> 
         "as faults because the dataset does not declare what its actions command (taken as "
         "position targets); if they are per-step deltas or velocities, where a zero or "
         "repeated command holds the robot still, rerun with --control delta (or velocity)"
+    ]
+
+
+def hold_warnings(batch: EpisodeBatch, scales: DatasetScales) -> list[str]:
+    """A dataset warning when the commands look held between slower updates.
+
+    :func:`~calibra_engine.metrics.command_rate.command_hold`: most consecutive changes
+    exactly k >= 2 steps apart. The stair steps are real (a policy trained at this rate
+    learns them), so no verdict changes; the note says why jerk and velocity flags follow.
+    """
+    hold = command_hold(batch, scales=scales)
+    if not hold.held:
+        return []
+    k = hold.steps
+    rates = ""
+    if batch.fps_hz:
+        rates = f" (updates at {batch.fps_hz / k:.3g} Hz, logged at {batch.fps_hz:.3g} Hz)"
+    return [
+        f"the actions change every {k} steps ({hold.share:.0%} of consecutive changes are {k} "
+        f"steps apart): each command looks held for {k} steps{rates}. Jerk-spike and "
+        "velocity-jump flags then mark the holds' stair steps; to judge the motion itself, "
+        f"keep one step in {k} or log the commands at the rate they change"
     ]
 
 

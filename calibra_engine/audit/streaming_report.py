@@ -25,7 +25,12 @@ from calibra_engine.audit.duplicates import (
     novelty,
 )
 from calibra_engine.audit.episode_metrics import EpisodeMetrics
-from calibra_engine.audit.run import control_warnings, dataset_facts, reference_warnings
+from calibra_engine.audit.run import (
+    control_warnings,
+    dataset_facts,
+    hold_warnings,
+    reference_warnings,
+)
 from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.claims.evidence import claim_confidences
@@ -213,6 +218,7 @@ def gathered_report(
     )
     facts = _facts(sample, table, source, context, streaming)
     facts["warnings"].extend(control_warnings(sample.source.control, scored.episodes))
+    facts["warnings"].extend(hold_warnings(sample, context.reference.scales))  # the sample's
     return DiagnosticReport(
         dataset=facts,
         metrics=metric_summaries,
