@@ -58,6 +58,11 @@ class AuditReference:
     motion_scales: DatasetScales | None = None  # of commanded_motion(batch); None: ``scales``
 
     @property
+    def trajectory_scales(self) -> DatasetScales:
+        """The scales of the commanded trajectory: ``motion_scales``, else ``scales``."""
+        return self.scales if self.motion_scales is None else self.motion_scales
+
+    @property
     def static_dims(self) -> NDArray[np.bool_]:
         """Action dims that never change beyond float32 rounding in the reference, (d,)."""
         static = self.scales.action_static
@@ -119,18 +124,20 @@ def measure_reference(batch: EpisodeBatch, scales: DatasetScales | None = None) 
     sample = motion if picks is None else motion.select(picks)
     with SideBySide() as side:  # the smoothness scales on the other core
         smoothing = side.start(smoothness.smoothness_scales, sample, scales=motion_scales)
-        return _reference(batch, scales, smoothing, None if motion is batch else motion_scales)
+        return _reference(batch, scales, smoothing, motion, motion_scales)
 
 
 def _reference(
     batch: EpisodeBatch,
     scales: DatasetScales,
     smoothing: Future[smoothness.SmoothnessScales],
-    motion_scales: DatasetScales | None = None,
+    motion: EpisodeBatch,
+    motion_scales: DatasetScales,
 ) -> AuditReference:
     """:func:`measure_reference` given the scales, with the smoothness scales on their way.
 
-    ``motion_scales``: of the commanded trajectory under delta/velocity control, else None.
+    ``motion`` is the commanded trajectory (``batch`` itself for position targets) and
+    ``motion_scales`` its scales (``scales`` then).
     """
     gripper_values, _ = task.gripper_channel(batch)
     _, fence = task.episode_length_flags(batch.lengths)
@@ -143,7 +150,8 @@ def _reference(
     moves = _moves(ranges, scales)
     n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
     typical = nan_median_rows(np.where(moves, ranges, np.nan))
-    final_speed_threshold = task.tukey_upper_fence(_final_speed(batch, scales, motion_scales))
+    final_speed = task.final_speed(motion, scales=motion_scales)
+    final_speed_threshold = task.tukey_upper_fence(final_speed)
     return AuditReference(
         scales=scales,
         smoothness=smoothing.result(),
@@ -160,7 +168,7 @@ def _reference(
         measured_on=id(batch.action),
         typical_episode_range=typical,
         episode_ranges=ranges,
-        motion_scales=motion_scales,
+        motion_scales=None if motion is batch else motion_scales,
     )
 
 
@@ -194,26 +202,25 @@ def _temporal(
 
 
 def _smoothness(
-    batch: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics, claims: ClaimSet
+    motion: EpisodeBatch, ref: AuditReference, out: EpisodeMetrics, claims: ClaimSet
 ) -> None:
-    """Jerk spikes, velocity jumps and LDLJ of the commanded trajectory (positions as they are)."""
-    batch = smoothness.commanded_motion(batch)
-    scales = ref.scales if ref.motion_scales is None else ref.motion_scales
+    """Jerk spikes, velocity jumps and LDLJ of the commanded trajectory ``motion``."""
+    scales = ref.trajectory_scales
     spikes = smoothness.jerk_spikes(
-        batch,
+        motion,
         scales=scales,
         pooled=ref.smoothness,
         spike_magnitude=claims.parameter("jerk_spike_rate", "spike_magnitude"),
         own_steps=claims.parameter("jerk_spike_rate", "impulse_own_steps"),
     )
     jumps = smoothness.velocity_discontinuities(
-        batch,
+        motion,
         scales=scales,
         pooled=ref.smoothness,
         jump_speed=claims.parameter("velocity_discontinuity_rate", "jump_speed"),
     )
     out.values.update(
-        ldlj=smoothness.ldlj_windowed(batch, scales=scales),
+        ldlj=smoothness.ldlj_windowed(motion, scales=scales),
         jerk_spike_rate=spikes.rate,
         n_jerk_spikes=spikes.count.astype(np.float64),
         velocity_discontinuity_rate=jumps.rate,
@@ -223,6 +230,7 @@ def _smoothness(
 
 def _task(
     batch: EpisodeBatch,
+    motion: EpisodeBatch,
     ref: AuditReference,
     out: EpisodeMetrics,
     claims: ClaimSet,
@@ -238,11 +246,11 @@ def _task(
         distance_threshold=ref.final_distance_threshold,
     )
     # truncated: short AND (ends far from the usual end state OR is cut off mid-motion)
-    ends_moving = _final_speed(batch, ref.scales, ref.motion_scales) > ref.final_speed_threshold
-    is_truncated = truncation.truncated | (short & ends_moving)
+    final_speed = task.final_speed(motion, scales=ref.trajectory_scales)
+    is_truncated = truncation.truncated | (short & (final_speed > ref.final_speed_threshold))
     idle = task.idle_segments(  # still: the commanded trajectory stands (a zero delta)
-        smoothness.commanded_motion(batch),
-        scales=ref.scales if ref.motion_scales is None else ref.motion_scales,
+        motion,
+        scales=ref.trajectory_scales,
         speed_threshold=claims.parameter("idle_rate", "idle_speed_steps"),
         frozen=frozen.ranges,  # exact repeats after the start are frozen_block, not idle
     )
@@ -265,15 +273,7 @@ def _task(
         )
 
 
-def _final_speed(
-    batch: EpisodeBatch, scales: DatasetScales, motion_scales: DatasetScales | None
-) -> NDArray[np.float64]:
-    """How fast each episode ends: of the commanded trajectory (a delta command's size)."""
-    motion = smoothness.commanded_motion(batch)
-    return task.final_speed(motion, scales=scales if motion_scales is None else motion_scales)
-
-
-HOLD_STILL_CONTROLS = ("delta", "velocity")
+HOLD_STILL_CONTROLS = smoothness.VELOCITY_CONTROLS  # a zero or repeated command holds still
 
 
 def _no_runs(n_episodes: int) -> tuple[NDArray[np.int64], StepRanges]:
@@ -392,7 +392,8 @@ def compute_episode_metrics(
     claims = load_claims() if claims is None else claims
     out = EpisodeMetrics({}, {}, np.full(batch.n_episodes, -1, np.int64), np.zeros((0, 0), bool))
     _temporal(batch, reference, out, claims)
-    _smoothness(batch, reference, out, claims)
+    motion = smoothness.commanded_motion(batch)  # the batch itself for position targets
+    _smoothness(motion, reference, out, claims)
     frozen = _frozen(batch, reference, claims)
-    _task(batch, reference, out, claims, frozen)
+    _task(batch, motion, reference, out, claims, frozen)
     return _faults(batch, reference, out, claims, frozen)
