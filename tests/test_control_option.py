@@ -14,7 +14,11 @@ import numpy as np
 import pytest
 
 from calibra_engine.audit import audit_batch
-from calibra_engine.audit.run import CONTROL_HINT_SHARE, HOLD_STILL_FLAGS, control_warnings
+from calibra_engine.audit.dataset_warnings import (
+    CONTROL_HINT_SHARE,
+    HOLD_STILL_FLAGS,
+    control_warnings,
+)
 from calibra_engine.cli import main
 from calibra_engine.errors import OptionError
 from calibra_engine.formats import load_dataset

@@ -16,6 +16,11 @@ from calibra_engine import __version__
 from calibra_engine.audit.chunk_scoring import ChunkContext, ChunkSummary, EpisodeSource
 from calibra_engine.audit.coverage_summary import entropy_summary, first_component_summary
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
+from calibra_engine.audit.dataset_warnings import (
+    control_warnings,
+    hold_warnings,
+    reference_warnings,
+)
 from calibra_engine.audit.duplicates import (
     DuplicateLinks,
     duplicate_links,
@@ -25,12 +30,7 @@ from calibra_engine.audit.duplicates import (
     novelty,
 )
 from calibra_engine.audit.episode_metrics import EpisodeMetrics
-from calibra_engine.audit.run import (
-    control_warnings,
-    dataset_facts,
-    hold_warnings,
-    reference_warnings,
-)
+from calibra_engine.audit.run import dataset_facts
 from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.claims.evidence import claim_confidences

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from calibra_engine.audit import audit_batch
-from calibra_engine.audit.run import STABLE_REFERENCE_EPISODES
+from calibra_engine.audit.dataset_warnings import STABLE_REFERENCE_EPISODES
 from calibra_engine.audit.streaming import BatchSource, audit_streaming
 from tests.strategies import batch_from_episodes, smooth_actions
 

@@ -1,0 +1,118 @@
+"""Dataset warnings: what the verdicts rest on, said once in the report's ``dataset`` block.
+
+Each builder returns a list of sentences (empty when there is nothing to say) and changes no
+verdict: static dimensions and too few episodes (:func:`reference_warnings`), frozen or
+zeroed blocks judged under an undeclared control mode (:func:`control_warnings`), commands
+held between slower updates (:func:`hold_warnings`). The in-memory and the streamed audit
+both call them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from calibra_engine.audit.episode_metrics import AuditReference
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.metrics.command_rate import command_hold
+from calibra_engine.metrics.scales import DatasetScales
+from calibra_engine.reports.report import EpisodeResult
+
+__all__ = [
+    "CONTROL_HINT_SHARE",
+    "HOLD_STILL_FLAGS",
+    "STABLE_REFERENCE_EPISODES",
+    "control_warnings",
+    "hold_warnings",
+    "reference_warnings",
+]
+
+STABLE_REFERENCE_EPISODES = 5  # from here a length fence's Q1 is not the shortest episode alone
+
+
+def reference_warnings(
+    reference: AuditReference, action_names: tuple[str, ...], n_episodes: int
+) -> list[str]:
+    """Dataset warnings about what episodes are judged against: static dims, too few episodes.
+
+    Below :data:`STABLE_REFERENCE_EPISODES` episodes in the dataset, the checks that judge an
+    episode against the others (length fences, dead dimensions, near copies, the step and
+    jerk references) rest on fewer than four other episodes; they still run, and the report
+    says so (docs/detection.md, "Tiny datasets").
+    """
+    out = []
+    static = np.flatnonzero(reference.static_dims)
+    if static.size:
+        names = [action_names[d] if d < len(action_names) else f"action_{d}" for d in static]
+        out.append(
+            f"{static.size} static action dimension(s) never move beyond float32 rounding: "
+            f"{', '.join(names)} (reported here once, not as a per-episode fault)"
+        )
+    if n_episodes == 1:
+        out.append(
+            "1 episode: there is no other episode to compare it with, so the length, "
+            "dead-dimension and duplicate checks cannot fire and the step and jerk references "
+            f"are its own (they are stable from {STABLE_REFERENCE_EPISODES} episodes)"
+        )
+    elif 1 < n_episodes < STABLE_REFERENCE_EPISODES:
+        out.append(
+            f"{n_episodes} episodes: the length, dead-dimension, duplicate, step and jerk "
+            f"references compare each episode with {n_episodes - 1} "
+            f"{'other' if n_episodes == 2 else 'others'}; treat those "
+            "flags as provisional "
+            f"(they are stable from {STABLE_REFERENCE_EPISODES} episodes)"
+        )
+    return out
+
+
+HOLD_STILL_FLAGS = ("frozen_block", "zeroed_block")  # faults only for position targets
+CONTROL_HINT_SHARE = 0.1  # from one flagged episode in ten, name the control assumption
+
+
+def control_warnings(control: str | None, episodes: Sequence[EpisodeResult]) -> list[str]:
+    """A dataset warning when frozen or zeroed blocks rest on an undeclared control mode.
+
+    Both flags assume position targets (a held or all-zero target is a stalled command);
+    for per-step deltas or velocities the same values mean "hold still", and they then
+    turn up in many episodes. When the source does not say (``control`` None, as for every
+    LeRobot dataset) and at least ``CONTROL_HINT_SHARE`` of the episodes carry one of these
+    flags, the report names the assumption and the option that changes it; a stalled
+    command in a few episodes of a position dataset (the demo's two) gets no such note.
+    The note changes no verdict.
+    """
+    if control is not None or not episodes:
+        return []
+    n_flagged = sum(
+        1 for e in episodes if e.flags and any(f.kind in HOLD_STILL_FLAGS for f in e.flags)
+    )
+    if n_flagged < CONTROL_HINT_SHARE * len(episodes) or not n_flagged:
+        return []
+    return [
+        f"{n_flagged} of {len(episodes)} episodes have frozen or all-zero action blocks, judged "
+        "as faults because the dataset does not declare what its actions command (taken as "
+        "position targets); if they are per-step deltas or velocities, where a zero or "
+        "repeated command holds the robot still, rerun with --control delta (or velocity)"
+    ]
+
+
+def hold_warnings(batch: EpisodeBatch, scales: DatasetScales) -> list[str]:
+    """A dataset warning when the commands look held between slower updates.
+
+    :func:`~calibra_engine.metrics.command_rate.command_hold`: most consecutive changes
+    exactly k >= 2 steps apart. The stair steps are real (a policy trained at this rate
+    learns them), so no verdict changes; the note says why jerk and velocity flags follow.
+    """
+    hold = command_hold(batch, scales=scales)
+    if not hold.held:
+        return []
+    k = hold.steps
+    rates = ""
+    if batch.fps_hz:
+        rates = f" (updates at {batch.fps_hz / k:.3g} Hz, logged at {batch.fps_hz:.3g} Hz)"
+    return [
+        f"the actions change every {k} steps ({hold.share:.0%} of consecutive changes are {k} "
+        f"steps apart): each command looks held for {k} steps{rates}. Jerk-spike and "
+        "velocity-jump flags then mark the holds' stair steps; to judge the motion itself, "
+        f"keep one step in {k} or log the commands at the rate they change"
+    ]
