@@ -89,8 +89,23 @@ def _fps_warnings(batch: EpisodeBatch) -> list[str]:
         return []
     return [
         f"info.json declares fps {batch.fps_hz:g}; the timestamps step at a median "
-        f"{1.0 / measured_hz:.4g} s ({measured_hz:.4g} Hz)"
+        f"{1.0 / measured_hz:.4g} s ({measured_hz:.4g} Hz){_unit_hint(measured_hz, batch.fps_hz)}"
     ]
+
+
+_TIME_UNITS = {1e3: "milliseconds", 1e6: "microseconds", 1e9: "nanoseconds"}
+
+
+def _unit_hint(measured_hz: float, declared_hz: float) -> str:
+    """``: timestamps in milliseconds?`` when the two rates differ by a time unit's factor.
+
+    LeRobot timestamps are seconds; a converter that wrote ms, µs or ns makes every step a
+    gap of 1,000x the declared interval (every episode then reads as dropping frames).
+    """
+    for factor, unit in _TIME_UNITS.items():
+        if abs(declared_hz / measured_hz - factor) <= FPS_RELATIVE_TOLERANCE * factor:
+            return f": timestamps in {unit}? LeRobot stores seconds (each step reads as a gap)"
+    return ""
 
 
 def declared_schema_warnings(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from calibra_engine.cli import main
 from calibra_engine.formats.lerobot.read import load_lerobot
@@ -59,6 +60,18 @@ def test_a_declared_fps_the_timestamps_contradict_is_a_warning(tmp_path):
     root = write_lerobot_v3(tmp_path / "ds", ACTIONS, fps=30, timestamps=stamps)
     assert load_lerobot(root).warnings == (
         "info.json declares fps 30; the timestamps step at a median 0.06667 s (15 Hz)",
+    )
+
+
+@pytest.mark.parametrize(("factor", "unit"), [(1e3, "milliseconds"), (1e6, "microseconds")])
+def test_timestamps_in_a_smaller_time_unit_are_named(tmp_path, factor, unit):
+    stamps = [np.arange(40) * factor / 30 for _ in ACTIONS]  # 30 Hz, written in ms or µs
+    root = write_lerobot_v3(
+        tmp_path / "ds", ACTIONS, fps=30, timestamps=stamps, timestamp_dtype=np.float64
+    )
+    (warning,) = load_lerobot(root).warnings
+    assert warning.endswith(
+        f"Hz): timestamps in {unit}? LeRobot stores seconds (each step reads as a gap)"
     )
 
 
