@@ -24,6 +24,7 @@ from calibra_engine.batch import EpisodeBatch
 __all__ = ["VELOCITY_CONTROLS", "commanded_motion"]
 
 VELOCITY_CONTROLS = ("delta", "velocity")  # DatasetSource.control values that are a motion's step
+_CHUNK_ROWS = 1 << 16  # rows per subtraction: a few MB of temporaries whatever the dataset
 
 
 def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
@@ -48,19 +49,21 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
     """
     if batch.source.control not in VELOCITY_CONTROLS:
         return batch
-    command = np.asarray(batch.action, dtype=np.float64)
-    finite = np.isfinite(command)
-    total = np.cumsum(np.where(finite, command, 0.0), axis=0)
-    starts = batch.offsets[:-1]
-    before = np.zeros((batch.n_episodes, command.shape[1]))  # the sum before each episode
-    has_rows = batch.lengths > 0
-    before[has_rows] = total[starts[has_rows]] - np.where(
-        finite[starts[has_rows]], command[starts[has_rows]], 0.0
-    )
-    position = total - np.repeat(before, batch.lengths, axis=0)
+    position = np.array(batch.action, dtype=np.float64)  # the one float64 copy, summed in place
+    finite = np.isfinite(position)
+    position[~finite] = 0.0
+    np.cumsum(position, axis=0, out=position)
+    # subtract each episode's sum before its first step, chunk by chunk (no second copy)
+    before = np.zeros((batch.n_episodes, position.shape[1]))
+    later = batch.offsets[:-1] > 0
+    before[later] = position[batch.offsets[:-1][later] - 1]
+    episode = batch.step_episode_position
+    for start in range(0, batch.n_steps, _CHUNK_ROWS):  # chunks of rows, not episodes
+        rows = slice(start, start + _CHUNK_ROWS)
+        position[rows] -= before[episode[rows]]
     position[~finite] = np.nan
     gripper = [d for d, name in enumerate(batch.action_names) if "gripper" in name.lower()]
-    position[:, gripper] = command[:, gripper]  # an open/close target under any arm control
+    position[:, gripper] = batch.action[:, gripper]  # an open/close target under any arm control
     return replace(
         batch,
         action=position.astype(np.float32),
