@@ -47,7 +47,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from calibra_engine.audit import audit_batch  # noqa: E402
-from calibra_engine.batch import EpisodeBatch, offsets_from_lengths  # noqa: E402
+from calibra_engine.batch import EpisodeBatch, gripper_dims, offsets_from_lengths  # noqa: E402
 from calibra_engine.faultinject import DETECTED_BY, FAULT_KINDS, inject_episodes  # noqa: E402
 
 DATA_DIR = Path(os.environ.get("CALIBRA_DATA_DIR", REPO.parent / "shared" / "datasets"))
@@ -235,7 +235,7 @@ def _as_deltas(batch, rng, units):
     deltas = np.zeros_like(values)
     deltas[1:] = values[1:] - values[:-1]
     deltas[batch.offsets[:-1][batch.lengths > 0]] = 0.0
-    gripper = [d for d, name in enumerate(batch.action_names) if "gripper" in name.lower()]
+    gripper = gripper_dims(batch.action_names)
     deltas[:, gripper] = values[:, gripper]
     moved = _with_action(batch, deltas, source=replace(batch.source, control="delta"))
     return Transformed(moved, np.arange(batch.n_episodes))

@@ -12,7 +12,13 @@ from numpy.typing import NDArray
 
 from calibra_engine.errors import EpisodeError, SchemaError
 
-__all__ = ["DatasetSource", "EpisodeBatch", "concat_batches", "offsets_from_lengths"]
+__all__ = [
+    "DatasetSource",
+    "EpisodeBatch",
+    "concat_batches",
+    "gripper_dims",
+    "offsets_from_lengths",
+]
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,15 @@ class DatasetSource:
     path: str
     version: str | None = None
     control: str | None = None
+
+
+def gripper_dims(names: Sequence[str]) -> list[int]:
+    """Positions of the dimensions named as a gripper (the name contains "gripper", any case).
+
+    The one naming rule the adapters (``extras["gripper"]``), the gripper events and the
+    commanded trajectory (a gripper stays an open/close target) share.
+    """
+    return [d for d, name in enumerate(names) if "gripper" in name.lower()]
 
 
 def offsets_from_lengths(lengths: Sequence[int] | NDArray[np.integer]) -> NDArray[np.int64]:

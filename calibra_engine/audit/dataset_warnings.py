@@ -86,7 +86,7 @@ def control_warnings(control: str | None, episodes: Sequence[EpisodeResult]) -> 
     n_flagged = sum(
         1 for e in episodes if e.flags and any(f.kind in HOLD_STILL_FLAGS for f in e.flags)
     )
-    if n_flagged < CONTROL_HINT_SHARE * len(episodes) or not n_flagged:
+    if n_flagged < CONTROL_HINT_SHARE * len(episodes):  # episodes >= 1: none flagged is below
         return []
     return [
         f"{n_flagged} of {len(episodes)} episodes have frozen or all-zero action blocks, judged "

@@ -168,7 +168,7 @@ def _reference(
         measured_on=id(batch.action),
         typical_episode_range=typical,
         episode_ranges=ranges,
-        motion_scales=None if motion is batch else motion_scales,
+        motion_scales=motion_scales,
     )
 
 

@@ -7,7 +7,7 @@ episodes, then flags, groups and verdicts come from the same core as in memory
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,7 +36,7 @@ from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.claims.evidence import claim_confidences
 from calibra_engine.formats.declared_schema import source_schema_warnings
 from calibra_engine.metrics._segments import StepRanges
-from calibra_engine.reports import DiagnosticReport
+from calibra_engine.reports import DiagnosticReport, EpisodeResult
 
 __all__ = ["gathered_report"]
 
@@ -117,6 +117,7 @@ def _facts(
     source: EpisodeSource,
     context: ChunkContext,
     streaming: Mapping[str, object],
+    episodes: Sequence[EpisodeResult],
 ) -> dict:
     facts = dataset_facts(sample)
     facts.update(
@@ -131,6 +132,8 @@ def _facts(
             *reference_warnings(
                 context.reference, tuple(sample.action_names), int(table.lengths.size)
             ),
+            *control_warnings(sample.source.control, episodes),
+            *hold_warnings(sample, context.reference.scales),  # the sample's
         ],
         streaming=dict(streaming),
     )
@@ -216,11 +219,8 @@ def gathered_report(
     metric_summaries["pca_explained_variance_1"] = first_component_summary(
         table.moments, n_resamples=n_resamples, rng=rng
     )
-    facts = _facts(sample, table, source, context, streaming)
-    facts["warnings"].extend(control_warnings(sample.source.control, scored.episodes))
-    facts["warnings"].extend(hold_warnings(sample, context.reference.scales))  # the sample's
     return DiagnosticReport(
-        dataset=facts,
+        dataset=_facts(sample, table, source, context, streaming, scored.episodes),
         metrics=metric_summaries,
         episodes=scored.episodes,
         per_episode=values,

@@ -94,15 +94,14 @@ def load_with_progress(args: argparse.Namespace, *, quiet: bool = False) -> Epis
 
     resolve_dataset_argument(args)
     show = not quiet and sys.stderr.isatty()
-    control = getattr(args, "dataset_control", None)
+    options = {
+        "format": args.format,
+        "action_key": args.action_key,
+        "state_key": args.state_key,
+        "control": getattr(args, "dataset_control", None),
+    }
     if not show:
-        return load_dataset(
-            args.path,
-            format=args.format,
-            action_key=args.action_key,
-            state_key=args.state_key,
-            control=control,
-        )
+        return load_dataset(args.path, **options)
     from rich.progress import Progress
 
     with Progress(transient=True) as progress:
@@ -111,11 +110,4 @@ def load_with_progress(args: argparse.Namespace, *, quiet: bool = False) -> Epis
         def report(done: int, total: int) -> None:
             progress.update(task, completed=done, total=total)
 
-        return load_dataset(
-            args.path,
-            format=args.format,
-            action_key=args.action_key,
-            state_key=args.state_key,
-            progress=report,
-            control=control,
-        )
+        return load_dataset(args.path, progress=report, **options)

@@ -60,7 +60,7 @@ def command_hold(batch: EpisodeBatch, *, scales: DatasetScales | None = None) ->
     changes = ~rows_within(batch.action, limit, steps=True)  # NaN counts as a change
     changes[batch.offsets[:-1][batch.lengths > 0]] = False  # a first step follows nothing
     at = np.flatnonzero(changes)
-    episode = np.searchsorted(batch.offsets, at, side="right") - 1
+    episode = batch.step_episode_position[at]
     gaps = np.diff(at)[np.diff(episode) == 0]
     if gaps.size == 0:
         return CommandHold(0, 0.0)

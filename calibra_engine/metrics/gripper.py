@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calibra_engine.batch import EpisodeBatch
+from calibra_engine.batch import EpisodeBatch, gripper_dims
 from calibra_engine.errors import SchemaError
 from calibra_engine.metrics._segments import (
     StepRanges,
@@ -86,7 +86,7 @@ def gripper_channel(
     if gripper is None:
         if "gripper" in batch.extras:
             return finite_or_nan(batch.extras["gripper"][:, 0]), "extras:gripper"
-        hits = [i for i, name in enumerate(names) if "gripper" in name]
+        hits = gripper_dims(batch.action_names)
         if not hits:
             return None, None
         gripper = hits[0]

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from calibra_engine.batch import gripper_dims
 from calibra_engine.errors import DatasetError, SchemaError
 from calibra_engine.formats.paths import relative_name
 
@@ -229,7 +230,7 @@ def gripper_extras(
 ) -> dict[str, NDArray]:
     """``{"gripper": (n_steps, 1)}`` from the first action (else state) dim named *gripper*."""
     for values, names in ((action, action_names), (state, state_names)):
-        hits = [i for i, name in enumerate(names) if "gripper" in name.lower()]
+        hits = gripper_dims(names)
         if values is not None and hits:
             return {"gripper": values[:, hits[0] : hits[0] + 1]}
     return {}

@@ -19,7 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from calibra_engine.batch import EpisodeBatch
+from calibra_engine.batch import EpisodeBatch, gripper_dims
 
 __all__ = ["VELOCITY_CONTROLS", "commanded_motion"]
 
@@ -62,7 +62,7 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
         rows = slice(start, start + _CHUNK_ROWS)
         position[rows] -= before[episode[rows]]
     position[~finite] = np.nan
-    gripper = [d for d, name in enumerate(batch.action_names) if "gripper" in name.lower()]
+    gripper = gripper_dims(batch.action_names)
     position[:, gripper] = batch.action[:, gripper]  # an open/close target under any arm control
     return replace(
         batch,

@@ -141,11 +141,9 @@ def _still_as_zero(per_episode: NDArray, moving: OrderStats, every: OrderStats) 
     return np.where(still, 0.0, per_episode)
 
 
-def _velocity_step(
-    step: NDArray[np.float64], floor: NDArray[np.float64], per_episode: NDArray
-) -> NDArray[np.float64]:
+def _velocity_step(step: NDArray[np.float64], per_episode: NDArray) -> NDArray[np.float64]:
     bound = np.nan_to_num(median_upper_bound(per_episode), nan=0.0)
-    return np.where(np.isfinite(step), np.fmax(bound, floor), np.inf)
+    return np.where(np.isfinite(step), np.fmax(bound, step), np.inf)
 
 
 def _beyond(size: NDArray[np.float64], noise: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -225,7 +223,7 @@ def smoothness_scales(
             median_step = finish_quantile(step_stats, 0.5)
         else:
             median_step, own_step = known_steps
-        velocity_step = _velocity_step(step, step, median_step)
+        velocity_step = _velocity_step(step, median_step)
         per_episode_speed = _episode_speeds(batch, values, velocity_step)
         speed_scale = float(median_upper_bound(per_episode_speed[:, None])[0])
     shared = batch_shared(batch)
