@@ -241,6 +241,20 @@ def _as_deltas(batch, rng, units):
     return Transformed(moved, np.arange(batch.n_episodes))
 
 
+def _angle_wrap(batch, rng, units):
+    """Every non-gripper dim as an angle hovering at the cut: x - median + half a turn, wrapped.
+
+    An end effector's roll near ±π (a top-down grasp) stored in [-π, π): each excursion below
+    the median crosses the cut and jumps a whole turn (2π, or 360 for degree data).
+    """
+    values = batch.action.astype(np.float64)
+    period = 2 * np.pi if units == "rad" else 360.0
+    dims = np.setdiff1d(np.arange(values.shape[1]), gripper_dims(batch.action_names))
+    shifted = values[:, dims] - np.nanmedian(values[:, dims], axis=0) + period / 2
+    values[:, dims] = (shifted + period / 2) % period - period / 2
+    return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
+
+
 CLEAN_ONLY_TRANSFORMS = {"as_deltas"}  # no fault rounds: see _as_deltas
 
 # Held out: transforms outside issue #11's list, run with --probes and never used to choose a
@@ -253,6 +267,7 @@ PROBE_TRANSFORMS: dict[str, Callable] = {
     "no_state": _no_state,
     "float16": _float16,
     "as_deltas": _as_deltas,
+    "angle_wrap": _angle_wrap,
 }
 
 TRANSFORMS: dict[str, Callable] = {
@@ -272,6 +287,8 @@ def applies(transform: str, units: str) -> bool:
     """Whether ``transform`` is meaningful for data in ``units`` (see DATASETS)."""
     if transform.startswith("quantize"):
         return units in ("deg", "rad", "ticks")
+    if transform == "angle_wrap":
+        return units in ("deg", "rad")  # angles; ticks and OSC deltas do not wrap
     if transform == "as_deltas":
         return units != "delta"  # robosuite's commands are deltas already
     return True

@@ -3,8 +3,8 @@
 Each builder returns a list of sentences (empty when there is nothing to say) and changes no
 verdict: static dimensions and too few episodes (:func:`reference_warnings`), frozen or
 zeroed blocks judged under an undeclared control mode (:func:`control_warnings`), commands
-held between slower updates (:func:`hold_warnings`). The in-memory and the streamed audit
-both call them.
+held between slower updates (:func:`hold_warnings`), angles that wrap around their circle
+(:func:`angle_warnings`). The in-memory and the streamed audit both call them.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 
 from calibra_engine.audit.episode_metrics import AuditReference
 from calibra_engine.batch import EpisodeBatch
+from calibra_engine.metrics.angles import angle_wraps
 from calibra_engine.metrics.command_rate import command_hold
 from calibra_engine.metrics.scales import DatasetScales
 from calibra_engine.reports.report import EpisodeResult
@@ -23,6 +24,7 @@ __all__ = [
     "CONTROL_HINT_SHARE",
     "HOLD_STILL_FLAGS",
     "STABLE_REFERENCE_EPISODES",
+    "angle_warnings",
     "control_warnings",
     "hold_warnings",
     "reference_warnings",
@@ -115,4 +117,32 @@ def hold_warnings(batch: EpisodeBatch, scales: DatasetScales) -> list[str]:
         f"steps apart): each command looks held for {k} steps{rates}. Jerk-spike and "
         "velocity-jump flags then mark the holds' stair steps; to judge the motion itself, "
         f"keep one step in {k} or log the commands at the rate they change"
+    ]
+
+
+_CUTS = {"rad": "±π (radians)", "deg": "±180° or 0/360° (degrees)"}
+
+
+def angle_warnings(batch: EpisodeBatch) -> list[str]:
+    """A dataset warning naming the action dims read as angles that wrap around their circle.
+
+    :func:`~calibra_engine.metrics.angles.angle_wraps`: a step of over half a turn that is an
+    ordinary step the short way round, on a dim whose episode stays on one circle window. The
+    smoothness and idle checks read those dims unwrapped, so the cut is not a jump; the note
+    says which dims and how often, so a real half-turn jump is not hidden silently.
+    """
+    if batch.source.control not in (None, "position"):
+        return []  # delta and velocity commands are summed, never unwrapped
+    wraps = angle_wraps(batch.action, batch.offsets)
+    if not wraps.any:
+        return []
+    parts = []
+    for dim, unit, n_episodes in zip(wraps.dims, wraps.units, wraps.n_episodes, strict=True):
+        name = batch.action_names[dim] if dim < len(batch.action_names) else f"action_{dim}"
+        parts.append(f"{name} at {_CUTS[unit]} in {n_episodes} of {batch.n_episodes} episodes")
+    return [
+        f"{wraps.dims.size} action dimension(s) wrap around a circle: {'; '.join(parts)}. "
+        "Read as angles: jerk, velocity-jump, LDLJ and idle checks take the short way round "
+        "across the cut (a jump of over half a turn in one step is read as the wrap it looks "
+        "like, not as a fault)"
     ]

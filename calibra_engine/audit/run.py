@@ -13,6 +13,7 @@ from calibra_engine import __version__
 from calibra_engine.audit.coverage_summary import coverage_summaries
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
 from calibra_engine.audit.dataset_warnings import (
+    angle_warnings,
     control_warnings,
     hold_warnings,
     reference_warnings,
@@ -165,6 +166,7 @@ def audit_batch(
                 *reference_warnings(reference, batch.action_names, batch.n_episodes),
                 *control_warnings(batch.source.control, scored.episodes),
                 *holds,
+                *angle_warnings(batch),
             ],
         ),
         metrics=summaries,

@@ -17,6 +17,7 @@ from calibra_engine.audit.chunk_scoring import ChunkContext, ChunkSummary, Episo
 from calibra_engine.audit.coverage_summary import entropy_summary, first_component_summary
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
 from calibra_engine.audit.dataset_warnings import (
+    angle_warnings,
     control_warnings,
     hold_warnings,
     reference_warnings,
@@ -134,6 +135,7 @@ def _facts(
             ),
             *control_warnings(sample.source.control, episodes),
             *hold_warnings(sample, context.reference.scales),  # the sample's
+            *angle_warnings(sample),  # the sample's
         ],
         streaming=dict(streaming),
     )

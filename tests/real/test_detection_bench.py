@@ -125,3 +125,13 @@ def test_positions_as_declared_deltas_keep_their_clean_verdicts(name):
     batch, units, base = _loaded(name)
     row = bench.run_cell(batch, base, "as_deltas", units, faults=False, watch=False)
     assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
+
+
+@pytest.mark.parametrize("name", ("g1_inspire", "piper_pickplace", "so101_record_test"))
+def test_angles_hovering_at_their_cut_keep_their_clean_verdicts(name):
+    # held-out probe `angle_wrap`: every non-gripper dim stored as an angle that crosses ±π
+    # (±180° for degree data) at each excursion; before angles were read unwrapped: 75-100
+    # points of clean change (a whole-turn jump read as a velocity jump and a jerk spike)
+    batch, units, base = _loaded(name)
+    row = bench.run_cell(batch, base, "angle_wrap", units, faults=False, watch=False)
+    assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0

@@ -7,6 +7,10 @@ argued and measured on positions (docs/metrics.md), then reads delta data exactl
 the positions those deltas came from. The running sum turns a command's blip into the step
 of the position it commands, and its third difference is the command's second.
 
+A position target stored as an angle on a circle (±π, 0..360°) is the same trajectory written
+with a cut; across the cut it jumps a whole turn. The trajectory it commands is the angle read
+unwrapped (:mod:`calibra_engine.metrics.angles`).
+
 Gripper dimensions (named ``gripper``, as the HDF5 adapter names them) are kept as they are:
 arm controllers that take deltas or velocities (robosuite's OSC, IK and joint controllers,
 LIBERO, Bridge) take the gripper as an open/close target, so its command already is the
@@ -20,6 +24,8 @@ from dataclasses import replace
 import numpy as np
 
 from calibra_engine.batch import EpisodeBatch, gripper_dims
+from calibra_engine.metrics._segments import memo, offsets_key
+from calibra_engine.metrics.angles import angle_wraps, unwrapped_angles
 
 __all__ = ["VELOCITY_CONTROLS", "commanded_motion"]
 
@@ -38,6 +44,10 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
     does not blank the rest of its episode. The state is dropped (the smoothness kernels
     read the action) and the control becomes position.
 
+    Under position control, the action dimensions that wrap (:func:`angle_wraps`: an angle
+    crossing its cut) are read unwrapped within each episode, and every other value is
+    kept; with no wrap the result is ``batch`` itself.
+
     Parameters
     ----------
     batch : EpisodeBatch
@@ -48,7 +58,7 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
         Same episodes, offsets, clock and names.
     """
     if batch.source.control not in VELOCITY_CONTROLS:
-        return batch
+        return _unwrapped(batch)
     position = np.array(batch.action, dtype=np.float64)  # the one float64 copy, summed in place
     finite = np.isfinite(position)
     position[~finite] = 0.0
@@ -70,3 +80,18 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
         state=None,
         source=replace(batch.source, control="position"),
     )
+
+
+def _unwrapped(batch: EpisodeBatch) -> EpisodeBatch:
+    """``batch`` with its wrapping angle dims unwrapped (``batch`` itself when none wraps)."""
+    wraps = angle_wraps(batch.action, batch.offsets)
+    if not wraps.any:
+        return batch
+
+    def unwrap():  # one copy per batch: the reference and the scoring read the same array
+        action = unwrapped_angles(batch.action, batch.offsets, wraps)
+        action.flags.writeable = False
+        return action
+
+    action = memo(batch.action, ("unwrapped", offsets_key(batch.offsets)), unwrap)
+    return replace(batch, action=action)
