@@ -17,6 +17,7 @@ from calibra_engine.audit.episode_metrics import AuditReference
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics.angles import angle_wraps
 from calibra_engine.metrics.command_rate import command_hold
+from calibra_engine.metrics.rotations import KINDS, rotation_flips
 from calibra_engine.metrics.scales import DatasetScales
 from calibra_engine.reports.report import EpisodeResult
 
@@ -121,28 +122,45 @@ def hold_warnings(batch: EpisodeBatch, scales: DatasetScales) -> list[str]:
 
 
 _CUTS = {"rad": "±π (radians)", "deg": "±180° or 0/360° (degrees)"}
+_SWITCHES = {
+    "rotation_vector": "a rotation vector switching name at a half turn",
+    "quaternion": "a unit quaternion switching sign",
+}
 
 
 def angle_warnings(batch: EpisodeBatch) -> list[str]:
-    """A dataset warning naming the action dims read as angles that wrap around their circle.
+    """A dataset warning naming the action dims read as angles or rotations that change name.
 
-    :func:`~calibra_engine.metrics.angles.angle_wraps`: a step of over half a turn that is an
-    ordinary step the short way round, on a dim whose episode stays on one circle window. The
-    smoothness and idle checks read those dims unwrapped, so the cut is not a jump; the note
-    says which dims and how often, so a real half-turn jump is not hidden silently.
+    :func:`~calibra_engine.metrics.rotations.rotation_flips` (a rotation vector or quaternion
+    group that switches to the other name of the same rotation) and
+    :func:`~calibra_engine.metrics.angles.angle_wraps` (a step of over half a turn that is an
+    ordinary step the short way round). The smoothness and idle checks read them on one
+    name, unwrapped, so the switch is not a jump; the note says which dims and how often, so
+    a real half-turn jump is not hidden silently.
     """
     if batch.source.control not in (None, "position"):
         return []  # delta and velocity commands are summed, never unwrapped
-    wraps = angle_wraps(batch.action, batch.offsets)
-    if not wraps.any:
+    flips = rotation_flips(batch.action, batch.offsets)
+    wraps = angle_wraps(batch.action, batch.offsets, skip=flips.dims)
+    if not wraps.any and not flips.groups:
         return []
-    parts = []
-    for dim, unit, n_episodes in zip(wraps.dims, wraps.units, wraps.n_episodes, strict=True):
-        name = batch.action_names[dim] if dim < len(batch.action_names) else f"action_{dim}"
-        parts.append(f"{name} at {_CUTS[unit]} in {n_episodes} of {batch.n_episodes} episodes")
+    n_total = batch.n_episodes
+
+    def name(dim: int) -> str:
+        return batch.action_names[dim] if dim < len(batch.action_names) else f"action_{dim}"
+
+    parts = [
+        f"{name(first)}..{name(first + KINDS[kind] - 1)} as {_SWITCHES[kind]} "
+        f"in {n_episodes} of {n_total} episodes"
+        for (kind, first), n_episodes in zip(flips.groups, flips.n_episodes, strict=True)
+    ]
+    parts += [
+        f"{name(dim)} at {_CUTS[unit]} in {n_episodes} of {n_total} episodes"
+        for dim, unit, n_episodes in zip(wraps.dims, wraps.units, wraps.n_episodes, strict=True)
+    ]
     return [
-        f"{wraps.dims.size} action dimension(s) wrap around a circle: {'; '.join(parts)}. "
-        "Read as angles: jerk, velocity-jump, LDLJ and idle checks take the short way round "
-        "across the cut (a jump of over half a turn in one step is read as the wrap it looks "
-        "like, not as a fault)"
+        f"{wraps.dims.size + flips.dims.size} action dimension(s) are angles or rotations that "
+        f"change name along the way: {'; '.join(parts)}. Read on one name: jerk, "
+        "velocity-jump, LDLJ and idle checks take the short way round (a jump of over half "
+        "a turn in one step is read as the switch it looks like, not as a fault)"
     ]

@@ -83,18 +83,25 @@ def _on_window(high: NDArray, low: NDArray, period: float) -> NDArray[np.bool_]:
         return (centred | positive) & (high - low > half)  # NaN extents (no value) are False
 
 
-def angle_wraps(values: NDArray, offsets: NDArray[np.int64]) -> AngleWraps:
+def angle_wraps(
+    values: NDArray, offsets: NDArray[np.int64], *, skip: NDArray[np.int64] | None = None
+) -> AngleWraps:
     """:class:`AngleWraps` of ``values`` (module docstring's rule); remembered per read-only column.
 
     Parameters
     ----------
     values : ndarray of shape (n_steps, d)
     offsets : ndarray of shape (n_episodes + 1,)
+    skip : ndarray of int64 or None, default=None
+        Dims not to read as single angles (those of a rotation group,
+        :func:`~calibra_engine.metrics.rotations.rotation_flips`).
     """
-    return memo(values, ("angle_wraps", offsets_key(offsets)), lambda: _wraps(values, offsets))
+    skip = np.zeros(0, np.int64) if skip is None else np.asarray(skip, np.int64)
+    key = ("angle_wraps", offsets_key(offsets), skip.tobytes())
+    return memo(values, key, lambda: _wraps(values, offsets, skip))
 
 
-def _wraps(values: NDArray, offsets: NDArray[np.int64]) -> AngleWraps:
+def _wraps(values: NDArray, offsets: NDArray[np.int64], skip: NDArray[np.int64]) -> AngleWraps:
     none = np.zeros(0, np.int64)
     empty = AngleWraps(none, (), none, none, none, np.zeros(0))
     if values.ndim != 2 or not values.shape[0]:
@@ -102,6 +109,7 @@ def _wraps(values: NDArray, offsets: NDArray[np.int64]) -> AngleWraps:
     high, low, _ = segment_extent(values, offsets)  # memoized: dead dims read it too
     windows = {unit: _on_window(high, low, period) for unit, period in ANGLE_PERIODS.items()}
     candidate = np.flatnonzero(np.any([w.any(axis=0) for w in windows.values()], axis=0))
+    candidate = np.setdiff1d(candidate, skip)
     if not candidate.size:  # the common case: no episode could wrap; one (n_episodes, d) test
         return empty
     episode = step_episode(offsets)
@@ -136,14 +144,14 @@ def _wraps(values: NDArray, offsets: NDArray[np.int64]) -> AngleWraps:
 
 
 def unwrapped_angles(
-    values: NDArray, offsets: NDArray[np.int64], wraps: AngleWraps
-) -> NDArray[np.float32]:
-    """``values`` with the whole turns of every wrap added back, continuous within each episode.
+    values: NDArray[np.float64], offsets: NDArray[np.int64], wraps: AngleWraps
+) -> NDArray[np.float64]:
+    """``values`` (float64, changed in place and returned) with every wrap's turns added back.
 
-    Each episode keeps its first value; a later step lies the short way round from the one
-    before it. float32 (every action is); a copy, ``values`` is not changed.
+    Continuous within each episode: each keeps its first value, and a later step lies the
+    short way round from the one before it.
     """
-    out = np.array(values, dtype=np.float64)
+    out = values
     correction = np.zeros((values.shape[0], wraps.dims.size))
     slot = np.searchsorted(wraps.dims, wraps.columns)
     correction[wraps.rows, slot] = wraps.turns
@@ -153,4 +161,4 @@ def unwrapped_angles(
     before[starts > 0] = correction[starts[starts > 0] - 1]
     correction -= before[step_episode(offsets)]  # ... less those of earlier episodes
     out[:, wraps.dims] -= correction
-    return out.astype(np.float32)
+    return out

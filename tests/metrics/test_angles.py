@@ -28,7 +28,7 @@ def test_a_continuous_rotation_is_read_as_one_angle():
     wraps = angle_wraps(batch.action, batch.offsets)
     assert wraps.rows.size == 3 and wraps.units == ("rad",)
     assert np.allclose(wraps.turns, -TURN)
-    unwrapped = unwrapped_angles(batch.action, batch.offsets, wraps)
+    unwrapped = unwrapped_angles(batch.action.astype(float), batch.offsets, wraps)
     assert np.allclose(unwrapped[:, 0], true, atol=1e-5)
 
 
@@ -37,7 +37,9 @@ def test_a_yaw_in_degrees_crossing_zero_on_0_to_360():
     batch = batch_from_episodes([(true % 360.0)[:, None]])
     wraps = angle_wraps(batch.action, batch.offsets)
     assert wraps.rows.size == 1 and wraps.units == ("deg",) and wraps.turns[0] == 360.0
-    assert np.allclose(unwrapped_angles(batch.action, batch.offsets, wraps)[:, 0], true)
+    assert np.allclose(
+        unwrapped_angles(batch.action.astype(float), batch.offsets, wraps)[:, 0], true
+    )
 
 
 def test_a_roll_near_pi_in_every_episode_each_keeps_its_first_value():
@@ -47,7 +49,7 @@ def test_a_roll_near_pi_in_every_episode_each_keeps_its_first_value():
     batch = batch_from_episodes(stored)
     wraps = angle_wraps(batch.action, batch.offsets)
     assert wraps.dims.tolist() == [0] and wraps.n_episodes.tolist() == [4]
-    unwrapped = unwrapped_angles(batch.action, batch.offsets, wraps)
+    unwrapped = unwrapped_angles(batch.action.astype(float), batch.offsets, wraps)
     for roll, start in zip(rolls, batch.offsets[:-1], strict=True):
         got = unwrapped[start : start + 80, 0]
         assert np.allclose(got - roll, (got - roll)[0], atol=1e-5)  # one whole-turn offset
@@ -118,6 +120,6 @@ def test_a_roll_at_the_cut_audits_like_the_same_roll_stored_unwrapped(driver):
     assert [e.verdict for e in after.episodes] == [e.verdict for e in before.episodes]
     for key in ("jerk_spike_rate", "velocity_discontinuity_rate", "idle_rate"):
         assert np.allclose(after.per_episode[key], before.per_episode[key]), key
-    notes = [w for w in after.dataset["warnings"] if "wrap around a circle" in w]
+    notes = [w for w in after.dataset["warnings"] if "change name along the way" in w]
     assert len(notes) == 1 and "ee_roll at ±π (radians) in 8 of 8 episodes" in notes[0]
-    assert not [w for w in before.dataset["warnings"] if "wrap around" in w]
+    assert not [w for w in before.dataset["warnings"] if "change name" in w]

@@ -9,7 +9,9 @@ of the position it commands, and its third difference is the command's second.
 
 A position target stored as an angle on a circle (±π, 0..360°) is the same trajectory written
 with a cut; across the cut it jumps a whole turn. The trajectory it commands is the angle read
-unwrapped (:mod:`calibra_engine.metrics.angles`).
+unwrapped (:mod:`calibra_engine.metrics.angles`). Likewise a rotation vector or a quaternion
+that switches to the other name of the same rotation (:mod:`calibra_engine.metrics.rotations`)
+is read on one name per episode.
 
 Gripper dimensions (named ``gripper``, as the HDF5 adapter names them) are kept as they are:
 arm controllers that take deltas or velocities (robosuite's OSC, IK and joint controllers,
@@ -26,6 +28,7 @@ import numpy as np
 from calibra_engine.batch import EpisodeBatch, gripper_dims
 from calibra_engine.metrics._segments import memo, offsets_key
 from calibra_engine.metrics.angles import angle_wraps, unwrapped_angles
+from calibra_engine.metrics.rotations import rotation_flips, unflipped
 
 __all__ = ["VELOCITY_CONTROLS", "commanded_motion"]
 
@@ -44,9 +47,10 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
     does not blank the rest of its episode. The state is dropped (the smoothness kernels
     read the action) and the control becomes position.
 
-    Under position control, the action dimensions that wrap (:func:`angle_wraps`: an angle
-    crossing its cut) are read unwrapped within each episode, and every other value is
-    kept; with no wrap the result is ``batch`` itself.
+    Under position control, rotation groups that flip name (:func:`rotation_flips`) are read
+    on one name and the action dimensions that wrap (:func:`angle_wraps`: an angle crossing
+    its cut) unwrapped, within each episode; every other value is kept. With neither, the
+    result is ``batch`` itself.
 
     Parameters
     ----------
@@ -83,13 +87,16 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
 
 
 def _unwrapped(batch: EpisodeBatch) -> EpisodeBatch:
-    """``batch`` with its wrapping angle dims unwrapped (``batch`` itself when none wraps)."""
-    wraps = angle_wraps(batch.action, batch.offsets)
-    if not wraps.any:
+    """``batch`` with its rotations on one name and its angles unwrapped (or ``batch`` itself)."""
+    flips = rotation_flips(batch.action, batch.offsets)
+    wraps = angle_wraps(batch.action, batch.offsets, skip=flips.dims)
+    if not wraps.any and not flips.groups:
         return batch
 
     def unwrap():  # one copy per batch: the reference and the scoring read the same array
-        action = unwrapped_angles(batch.action, batch.offsets, wraps)
+        action = np.array(batch.action, dtype=np.float64)
+        unflipped(action, batch.offsets, flips)
+        action = unwrapped_angles(action, batch.offsets, wraps).astype(np.float32)
         action.flags.writeable = False
         return action
 
