@@ -141,7 +141,7 @@ def angle_warnings(batch: EpisodeBatch) -> list[str]:
     if batch.source.control not in (None, "position"):
         return []  # delta and velocity commands are summed, never unwrapped
     flips = rotation_flips(batch.action, batch.offsets)
-    wraps = angle_wraps(batch.action, batch.offsets, skip=flips.dims)
+    wraps = angle_wraps(batch.action, batch.offsets)
     if not wraps.any and not flips.groups:
         return []
     n_total = batch.n_episodes

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from calibra_engine.metrics._order_stats import segment_extent
 from calibra_engine.metrics._segments import memo, offsets_key, step_diff, step_episode
+from calibra_engine.metrics.rotations import rotation_flips
 
 __all__ = ["ANGLE_PERIODS", "WINDOW_TOLERANCE", "AngleWraps", "angle_wraps", "unwrapped_angles"]
 
@@ -83,25 +84,22 @@ def _on_window(high: NDArray, low: NDArray, period: float) -> NDArray[np.bool_]:
         return (centred | positive) & (high - low > half)  # NaN extents (no value) are False
 
 
-def angle_wraps(
-    values: NDArray, offsets: NDArray[np.int64], *, skip: NDArray[np.int64] | None = None
-) -> AngleWraps:
+def angle_wraps(values: NDArray, offsets: NDArray[np.int64]) -> AngleWraps:
     """:class:`AngleWraps` of ``values`` (module docstring's rule); remembered per read-only column.
+
+    In an episode where dims are read as one rotation (a rotation vector or quaternion that
+    switches name, :func:`~calibra_engine.metrics.rotations.rotation_flips`), those dims are
+    not read as single angles.
 
     Parameters
     ----------
     values : ndarray of shape (n_steps, d)
     offsets : ndarray of shape (n_episodes + 1,)
-    skip : ndarray of int64 or None, default=None
-        Dims not to read as single angles (those of a rotation group,
-        :func:`~calibra_engine.metrics.rotations.rotation_flips`).
     """
-    skip = np.zeros(0, np.int64) if skip is None else np.asarray(skip, np.int64)
-    key = ("angle_wraps", offsets_key(offsets), skip.tobytes())
-    return memo(values, key, lambda: _wraps(values, offsets, skip))
+    return memo(values, ("angle_wraps", offsets_key(offsets)), lambda: _wraps(values, offsets))
 
 
-def _wraps(values: NDArray, offsets: NDArray[np.int64], skip: NDArray[np.int64]) -> AngleWraps:
+def _wraps(values: NDArray, offsets: NDArray[np.int64]) -> AngleWraps:
     none = np.zeros(0, np.int64)
     empty = AngleWraps(none, (), none, none, none, np.zeros(0))
     if values.ndim != 2 or not values.shape[0]:
@@ -109,9 +107,11 @@ def _wraps(values: NDArray, offsets: NDArray[np.int64], skip: NDArray[np.int64])
     high, low, _ = segment_extent(values, offsets)  # memoized: dead dims read it too
     windows = {unit: _on_window(high, low, period) for unit, period in ANGLE_PERIODS.items()}
     candidate = np.flatnonzero(np.any([w.any(axis=0) for w in windows.values()], axis=0))
-    candidate = np.setdiff1d(candidate, skip)
     if not candidate.size:  # the common case: no episode could wrap; one (n_episodes, d) test
         return empty
+    rotation = rotation_flips(values, offsets).taken  # dims read as one rotation, per episode
+    for window in windows.values():
+        window &= ~rotation
     episode = step_episode(offsets)
     rows, columns, turns = [], [], []
     for dim in candidate:  # loop over candidate dims only; steps vectorized

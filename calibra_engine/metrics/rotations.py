@@ -45,27 +45,31 @@ NEAR = {"rotation_vector": 0.5 * np.pi, "quaternion": 0.5}
 
 @dataclass(frozen=True)
 class RotationFlips:
-    """The flips of the rotation groups of one (n_steps, d) column.
+    """The flips of the rotation groups of one (n_steps, d) column, chosen episode by episode.
 
     Attributes
     ----------
     groups : tuple of (str, int)
-        (kind, first dim) of every group with a flip; its dims are first .. first + size - 1.
+        (kind, first dim) of every group read as a rotation in some episode; its dims are
+        first .. first + size - 1.
     n_episodes : tuple of int
-        Episodes in which each group flips.
+        Episodes in which each group is read as a rotation (and flips).
     rows : tuple of ndarray of int64
-        Per group, the steps (rows) of its flips, ascending.
+        Per group, the steps (rows) of its flips in those episodes, ascending.
+    taken : ndarray of shape (n_episodes, d), bool
+        The dims that belong to a group read as a rotation, per episode (the single-angle
+        rule of :mod:`calibra_engine.metrics.angles` leaves them alone there).
     """
 
     groups: tuple[tuple[str, int], ...]
     n_episodes: tuple[int, ...]
     rows: tuple[NDArray[np.int64], ...]
+    taken: NDArray[np.bool_]
 
     @property
     def dims(self) -> NDArray[np.int64]:
-        """Every dim in a flipping group, ascending."""
-        out = [np.arange(first, first + KINDS[kind]) for kind, first in self.groups]
-        return np.sort(np.concatenate(out)) if out else np.zeros(0, np.int64)
+        """Every dim read as part of a rotation in some episode, ascending."""
+        return np.flatnonzero(self.taken.any(axis=0))
 
 
 def _other_name(kind: str, value: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -86,9 +90,9 @@ def _valid(kind: str, norm: NDArray[np.float64]) -> NDArray[np.bool_]:
 
 def _group_flips(
     kind: str, values: NDArray, offsets: NDArray[np.int64], first: int
-) -> tuple[NDArray[np.int64], float]:
-    """Rows where the group at ``first`` flips (the module docstring's rule), and the sum of
-    their distances from the previous value under the other name (the fit of the group)."""
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Rows where the group at ``first`` flips (the module docstring's rule), and each flip's
+    distance between the previous and the new value under the other name (its misfit)."""
     group = np.asarray(values[:, first : first + KINDS[kind]], dtype=np.float64)
     norm = np.linalg.norm(group, axis=1)
     invalid = ~_valid(kind, norm) & np.isfinite(norm)
@@ -102,21 +106,24 @@ def _group_flips(
         big = np.linalg.norm(change, axis=1) > BIG[kind]
     rows = np.flatnonzero(big & ~bad_episode[episode])
     if not rows.size:
-        return rows, 0.0
-    previous = group[rows - 1]
-    switched = np.linalg.norm(_other_name(kind, group[rows]) - previous, axis=1)
+        return rows, np.zeros(0)
+    previous, current = group[rows - 1], group[rows]
+    switched = np.fmax(
+        np.linalg.norm(_other_name(kind, current) - previous, axis=1),
+        np.linalg.norm(_other_name(kind, previous) - current, axis=1),
+    )
     step = change[rows]
     wrapped = np.linalg.norm(step - TURN * np.round(step / TURN), axis=1)  # each dim an angle
     flip = (switched <= NEAR[kind]) & (switched < wrapped)
-    return rows[flip], float(switched[flip].sum())
+    return rows[flip], switched[flip]
 
 
 def rotation_flips(values: NDArray, offsets: NDArray[np.int64]) -> RotationFlips:
     """:class:`RotationFlips` of ``values`` (module docstring's rule); remembered per column.
 
-    Groups do not overlap: the one with the most flips wins (on a tie, the one the other
-    name fits best: a quaternion's neighbour dim of about zero also makes a unit 4-vector),
-    then the next among the rest. Ordinary data costs one pass over its steps: a flip needs
+    Within an episode groups do not overlap: the one with the most flips there wins (on a
+    tie, the one the other name fits best: a quaternion's neighbour dim of about zero also
+    makes a unit 4-vector), then the next among the rest. Ordinary data costs one pass over its steps: a flip needs
     a change of over BIG/√size on some dim (no joint or command of the shared datasets but
     servo ticks moves that far), and only then are the groups' norms read, all at once.
     """
@@ -182,31 +189,38 @@ def _possible_groups(values: NDArray, offsets: NDArray[np.int64]) -> dict[str, s
 
 
 def _flips(values: NDArray, offsets: NDArray[np.int64]) -> RotationFlips:
+    n_episodes = offsets.size - 1
+    taken = np.zeros((n_episodes, values.shape[1] if values.ndim == 2 else 0), bool)
     if values.ndim != 2 or not values.shape[0]:
-        return RotationFlips((), (), ())
-    found = []
+        return RotationFlips((), (), (), taken)
+    episode = step_episode(offsets)
+    found = []  # (kind, first, rows, misfits) of every group that flips somewhere
     for kind, firsts in _possible_groups(values, offsets).items():
         for first in sorted(firsts):  # loop over groups that can flip only
             rows, misfit = _group_flips(kind, values, offsets, first)
             if rows.size:
-                found.append((rows.size, misfit, kind, first, rows))
-    taken = np.zeros(values.shape[1], bool)
-    groups, counts, chosen = [], [], []
-    episode = step_episode(offsets)
-    for _, _, kind, first, rows in sorted(found, key=lambda f: (-f[0], f[1], f[3])):
-        dims = slice(first, first + KINDS[kind])
-        if taken[dims].any():
-            continue
-        taken[dims] = True
-        groups.append((kind, first))
-        counts.append(int(np.unique(episode[rows]).size))
-        chosen.append(rows)
-    order = np.argsort([first for _, first in groups], kind="stable")
-    return RotationFlips(
-        tuple(groups[i] for i in order),
-        tuple(counts[i] for i in order),
-        tuple(chosen[i] for i in order),
-    )
+                found.append((kind, first, rows, misfit))
+    if not found:
+        return RotationFlips((), (), (), taken)
+    count = np.array([np.bincount(episode[f[2]], minlength=n_episodes) for f in found])
+    misfit = np.array([np.bincount(episode[f[2]], f[3], minlength=n_episodes) for f in found])
+    chosen = count > 0
+    firsts = np.array([f[1] for f in found])
+    contested = np.flatnonzero(chosen.sum(axis=0) > 1)
+    for e in contested:  # loop over the episodes where two groups flip, only
+        taken_e = np.zeros(values.shape[1], bool)
+        for g in np.lexsort((firsts, misfit[:, e], -count[:, e])):
+            dims = slice(found[g][1], found[g][1] + KINDS[found[g][0]])
+            chosen[g, e] = count[g, e] > 0 and not taken_e[dims].any()
+            taken_e[dims] |= chosen[g, e]
+    groups, counts, kept = [], [], []
+    for g, (kind, first, rows, _) in enumerate(found):
+        if chosen[g].any():
+            taken[chosen[g], first : first + KINDS[kind]] = True
+            groups.append((kind, first))
+            counts.append(int(chosen[g].sum()))
+            kept.append(rows[chosen[g, episode[rows]]])
+    return RotationFlips(tuple(groups), tuple(counts), tuple(kept), taken)
 
 
 def unflipped(

@@ -120,3 +120,28 @@ def test_unflipping_keeps_every_rotation_and_makes_the_path_continuous(seed, kin
     )
     assert np.allclose((again * rotation.inv()).magnitude(), 0, atol=1e-4)  # the same rotations
     assert np.linalg.norm(np.diff(values, axis=0), axis=1).max() < 0.5  # and no switch left
+
+
+def test_a_jump_to_zero_and_back_is_no_switch_of_names():
+    # a zeroed block in a down-facing rotation-vector episode: zero has no other name
+    (episode,) = _episodes(_rotvec, n_episodes=1)
+    episode[40:60, 3:6] = 0.0
+    batch = batch_from_episodes([episode])
+    flips = rotation_flips(batch.action, batch.offsets)
+    assert not np.isin([40, 60], np.concatenate(flips.rows)).any()
+
+
+def test_each_episode_is_read_as_if_it_were_alone():
+    # rotation vectors, quaternions, Euler angles and a zeroed block in one dataset: how one
+    # episode is read (groups, flips, wraps) never depends on the others
+    rotvecs, quaternions = _episodes(_rotvec, 3, seed=1), _episodes(_quaternion, 2, seed=2)
+    eulers = _episodes(lambda rotation: rotation.as_euler("xyz"), 2, seed=3)
+    pad = [np.c_[e, np.zeros(len(e))] for e in (*rotvecs, *eulers)]  # 8 dims, as quaternions
+    mixed = [*pad[:3], *quaternions, *pad[3:]]
+    mixed[1][30:50, 3:6] = 0.0
+    batch = batch_from_episodes(mixed)
+    together = commanded_motion(batch).action
+    for position in range(batch.n_episodes):
+        alone = commanded_motion(batch.select(np.array([position]))).action
+        rows = slice(batch.offsets[position], batch.offsets[position + 1])
+        assert np.array_equal(together[rows], alone), position

@@ -89,7 +89,7 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
 def _unwrapped(batch: EpisodeBatch) -> EpisodeBatch:
     """``batch`` with its rotations on one name and its angles unwrapped (or ``batch`` itself)."""
     flips = rotation_flips(batch.action, batch.offsets)
-    wraps = angle_wraps(batch.action, batch.offsets, skip=flips.dims)
+    wraps = angle_wraps(batch.action, batch.offsets)
     if not wraps.any and not flips.groups:
         return batch
 
