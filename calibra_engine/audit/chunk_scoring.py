@@ -49,6 +49,10 @@ class EpisodeSource(Protocol):
     def episode_lengths(self) -> NDArray[np.int64]:
         """Steps per episode, shape (n_episodes,)."""
 
+    @property
+    def episode_task_index(self) -> NDArray[np.int64] | None:
+        """Task of each episode, shape (n_episodes,), or None when the source has none."""
+
     def read_range(self, start: int, stop: int) -> EpisodeBatch:
         """Episodes at positions ``start..stop-1``."""
 

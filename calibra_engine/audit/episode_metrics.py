@@ -43,7 +43,7 @@ class AuditReference:
     scales: DatasetScales
     smoothness: smoothness.SmoothnessScales
     gripper: task.GripperScale | None
-    length_fence_steps: float
+    length_fences: task.LengthFences
     reference_final: NDArray[np.float64]
     final_distance_threshold: float
     moving_rate: NDArray[np.float64]
@@ -69,16 +69,20 @@ class AuditReference:
         return np.zeros(self.scales.action_step.shape, bool) if static is None else static
 
 
-def with_length_fence(reference: AuditReference, lengths: NDArray[np.int64]) -> AuditReference:
-    """``reference`` with its length fence measured on ``lengths``.
+def with_length_fence(
+    reference: AuditReference,
+    lengths: NDArray[np.int64],
+    task_index: NDArray[np.int64] | None = None,
+) -> AuditReference:
+    """``reference`` with its length fences measured on ``lengths`` (and their tasks).
 
-    The full audit's fence is measured on every episode, the judged one included; the
-    drivers whose reference comes from a sample (streamed: every episode's length is in the
-    source's index) or from earlier episodes (watch: the lengths so far and the new batch)
-    measure it on those lengths, which costs nothing more than the lengths.
+    The full audit's fences are measured on every episode, the judged one included; the
+    drivers whose reference comes from a sample (streamed: every episode's length and task
+    is in the source's index) or from earlier episodes (watch: the lengths so far and the
+    new batch) measure them on those lengths, which costs nothing more than the lengths.
     """
-    _, fence = task.episode_length_flags(np.asarray(lengths, dtype=np.int64))
-    return replace(reference, length_fence_steps=fence)
+    fences = task.length_fences(np.asarray(lengths, dtype=np.int64), task_index)
+    return replace(reference, length_fences=fences)
 
 
 def _episode_ranges(batch: EpisodeBatch) -> NDArray[np.float64]:
@@ -140,7 +144,7 @@ def _reference(
     ``motion_scales`` its scales (``scales`` then).
     """
     gripper_values, _ = task.gripper_channel(batch)
-    _, fence = task.episode_length_flags(batch.lengths)
+    fences = task.length_fences(batch.lengths, batch.task_index)
     everything_short = np.ones(batch.n_episodes, dtype=bool)
     truncation = task.truncated(batch, short=everything_short, scales=scales)
     dead = faults.dead_dimensions(batch, moving_rate_min=1.0, min_episodes=2, scales=scales)
@@ -156,7 +160,7 @@ def _reference(
         scales=scales,
         smoothness=smoothing.result(),
         gripper=None if gripper_values is None else task.gripper_scale(gripper_values),
-        length_fence_steps=fence,
+        length_fences=fences,
         reference_final=truncation.reference_final,
         final_distance_threshold=truncation.threshold,
         moving_rate=dead.moving_rate,
@@ -237,7 +241,7 @@ def _task(
     frozen: faults.FrozenBlocks,
 ) -> None:
     lengths = batch.lengths
-    short = lengths < ref.length_fence_steps
+    short = lengths < ref.length_fences.of(batch.task_index, batch.n_episodes)
     truncation = task.truncated(
         batch,
         short=short,

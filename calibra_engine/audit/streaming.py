@@ -89,6 +89,11 @@ class BatchSource:
         """Steps per episode, shape (n_episodes,)."""
         return self.batch.lengths
 
+    @property
+    def episode_task_index(self) -> NDArray[np.int64] | None:
+        """Task of each episode, or None."""
+        return self.batch.task_index
+
     def read_range(self, start: int, stop: int) -> EpisodeBatch:
         """Episodes ``start..stop-1``."""
         return replace(self.batch.select(np.arange(start, stop)), warnings=())
@@ -294,8 +299,10 @@ def audit_streaming(
     context = measure_context(
         sample, claims, n_fingerprint_components=budget.n_fingerprint_components
     )
-    # the length fence over every episode's length (the source's index), not the sample's
-    context = replace(context, reference=with_length_fence(context.reference, lengths))
+    # the length fences over every episode's length and task (the source's index), not the
+    # sample's
+    tasks = getattr(source, "episode_task_index", None)  # sources written before it: none
+    context = replace(context, reference=with_length_fence(context.reference, lengths, tasks))
     bounds = chunk_bounds(lengths, max_steps=chunk_steps)
     pairs = list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
     summaries = (map_chunks or map_chunks_locally)(source, pairs, context)

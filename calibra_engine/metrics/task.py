@@ -5,7 +5,7 @@ The gripper metrics live in :mod:`calibra_engine.metrics.gripper` and are re-exp
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,9 +27,11 @@ from calibra_engine.metrics.gripper import (
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 
 __all__ = [
+    "TASK_FENCE_EPISODES",
     "GripperEvents",
     "GripperScale",
     "IdleSegments",
+    "LengthFences",
     "Truncation",
     "episode_length_flags",
     "final_speed",
@@ -37,6 +39,7 @@ __all__ = [
     "gripper_events",
     "gripper_scale",
     "idle_segments",
+    "length_fences",
     "truncated",
     "tukey_upper_fence",
 ]
@@ -71,6 +74,64 @@ def episode_length_flags(
     q1, q3 = np.percentile(lengths, [25, 75])
     threshold = float(q1 - 1.5 * max(q3 - q1, 1.0))
     return lengths < threshold, threshold
+
+
+TASK_FENCE_EPISODES = 5  # from here a task's lengths fence its own episodes (Q1 is not one)
+
+
+@dataclass(frozen=True)
+class LengthFences:
+    """Lower length fences: one over every episode, and one per task large enough for its own.
+
+    Attributes
+    ----------
+    pooled_steps : float
+        :func:`episode_length_flags`' fence over every episode.
+    tasks : ndarray of shape (k,), int64
+        Tasks (``task_index``) with at least ``TASK_FENCE_EPISODES`` episodes, ascending.
+    task_steps : ndarray of shape (k,), float64
+        The fence over each of those tasks' episodes.
+    """
+
+    pooled_steps: float
+    tasks: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    task_steps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+
+    def of(self, task_index: NDArray[np.integer] | None, n_episodes: int) -> NDArray[np.float64]:
+        """The fence each of ``n_episodes`` episodes of tasks ``task_index`` is judged by."""
+        out = np.full(n_episodes, self.pooled_steps)
+        if task_index is None or not self.tasks.size:
+            return out
+        task_index = np.asarray(task_index, dtype=np.int64)
+        at = np.minimum(np.searchsorted(self.tasks, task_index), self.tasks.size - 1)
+        own = self.tasks[at] == task_index
+        out[own] = self.task_steps[at[own]]
+        return out
+
+
+def length_fences(
+    lengths: NDArray[np.integer], task_index: NDArray[np.integer] | None = None
+) -> LengthFences:
+    """:class:`LengthFences` of episodes with ``lengths`` and (optionally) ``task_index``.
+
+    A dataset of several tasks (LeRobot's ``task_index``) holds tasks of different lengths:
+    a task that is a tenth of the episodes and half as long as the rest would fall below
+    the pooled fence in every episode. Each task with at least ``TASK_FENCE_EPISODES``
+    episodes (where a fence's Q1 is not set by its shortest episode alone) is fenced by its
+    own lengths; a smaller task, or a dataset where every episode names its own task (free
+    instructions), keeps the pooled fence.
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    _, pooled = episode_length_flags(lengths) if lengths.size else (None, -np.inf)
+    if task_index is None or not lengths.size:
+        return LengthFences(float(pooled))
+    task_index = np.asarray(task_index, dtype=np.int64)
+    tasks, counts = np.unique(task_index, return_counts=True)
+    tasks = tasks[counts >= TASK_FENCE_EPISODES]
+    if tasks.size <= 1 and tasks.size == np.unique(task_index).size:
+        return LengthFences(float(pooled))  # one task: its fence is the pooled one
+    fences = np.array([episode_length_flags(lengths[task_index == t])[1] for t in tasks])
+    return LengthFences(float(pooled), tasks, fences)
 
 
 @dataclass(frozen=True)

@@ -212,7 +212,7 @@ class IncrementalScorer:
         return scores
 
     def _with_length_fence(self, batch: EpisodeBatch) -> AuditReference:
-        """The reference with its length fence over every episode so far and ``batch``.
+        """The reference with its length fences over every episode so far and ``batch``.
 
         The full audit judges an episode's length against a fence measured on the whole
         dataset, the episode included; watch does the same with the dataset so far (lengths
@@ -225,8 +225,12 @@ class IncrementalScorer:
         """
         if self._fixed_reference is not None:
             return self.reference
-        lengths = np.concatenate([*(part.lengths for part in self._parts), batch.lengths])
-        return with_length_fence(self.reference, lengths)
+        parts = [*self._parts, batch]
+        lengths = np.concatenate([part.lengths for part in parts])
+        tasks = None
+        if all(part.task_index is not None for part in parts):
+            tasks = np.concatenate([part.task_index for part in parts])
+        return with_length_fence(self.reference, lengths, tasks)
 
     def record(self, result: EpisodeResult, values: dict[str, float]) -> None:
         """Count a verdict and its jerk spike rate in the running summary."""

@@ -78,12 +78,18 @@ class LeRobotChunks:
     info: dict[str, Any]
     warnings: tuple[str, ...] = ()
     control: str | None = None
+    episode_tasks: NDArray[np.int64] | None = None
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def episode_lengths(self) -> NDArray[np.int64]:
         """Steps per episode, shape (n_episodes,)."""
         return np.diff(self.episode_offsets)
+
+    @property
+    def episode_task_index(self) -> NDArray[np.int64] | None:
+        """``task_index`` of each episode's first row (as the loader reads it), or None."""
+        return self.episode_tasks
 
     @property
     def source(self) -> DatasetSource:
@@ -270,13 +276,30 @@ def _episode_runs(root: Path, files: list[Path], groups: list[tuple[int, ...]]) 
     return np.r_[np.concatenate(starts) if starts else np.zeros(0, np.int64), row]
 
 
+def _episode_tasks(
+    root: Path, files: list[Path], keys: Keys, offsets: NDArray[np.int64]
+) -> NDArray[np.int64] | None:
+    """``task_index`` at every episode's first row, from that one int column; None without it."""
+    import pyarrow.parquet as pq
+
+    if "task_index" not in keys.optional:
+        return None
+    columns = []
+    for file in files:
+        with pq.ParquetFile(file) as parquet:
+            column = parquet.read(columns=["task_index"]).column(0)
+        columns.append(column_vector(column, key="task_index", where=relative_name(file, root)))
+    rows = np.concatenate(columns) if columns else np.zeros(0, np.int64)
+    return rows[offsets[:-1]].astype(np.int64)
+
+
 def plan_lerobot(
     path: str | os.PathLike[str],
     *,
     action_key: str | None = None,
     state_key: str | None = None,
 ) -> LeRobotChunks:
-    """Index a LeRobot v2.1/v3.0 dataset for chunked reading (footers + ``episode_index``).
+    """Index a LeRobot v2.1/v3.0 dataset for chunked reading (footers, ``episode_index``, tasks).
 
     Parameters
     ----------
@@ -338,4 +361,5 @@ def plan_lerobot(
         keys=keys,
         info=info,
         warnings=tuple(warnings),
+        episode_tasks=_episode_tasks(root, files, keys, offsets),
     )
