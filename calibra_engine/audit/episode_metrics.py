@@ -25,6 +25,7 @@ from calibra_engine.metrics.scales import (
 __all__ = [
     "AuditReference",
     "EpisodeMetrics",
+    "TaskMotion",
     "compute_episode_metrics",
     "measure_reference",
     "with_length_fence",
@@ -56,6 +57,7 @@ class AuditReference:
     typical_episode_range: NDArray[np.float64] | None = None
     episode_ranges: NDArray[np.float64] | None = None  # (n_episodes, d) of the measured batch
     motion_scales: DatasetScales | None = None  # of commanded_motion(batch); None: ``scales``
+    task_motion: TaskMotion | None = None  # dead-dimension counts per task of its own
 
     @property
     def trajectory_scales(self) -> DatasetScales:
@@ -67,6 +69,41 @@ class AuditReference:
         """Action dims that never change beyond float32 rounding in the reference, (d,)."""
         static = self.scales.action_static
         return np.zeros(self.scales.action_step.shape, bool) if static is None else static
+
+
+@dataclass(frozen=True)
+class TaskMotion:
+    """Dead-dimension counts of each task that is a reference of its own (``task.own_tasks``).
+
+    A task that never uses a dim (a one-arm task in a bimanual dataset) is judged by the
+    episodes of its own task: there the dim does not move in the others either.
+
+    Attributes
+    ----------
+    tasks : ndarray of shape (k,), int64
+    n_moving, n_eligible : ndarray of shape (k, d), int64
+        Per task, the episodes where each action dim moves, and where it moves or is
+        measurably constant (the pooled ``AuditReference.n_moving`` / ``n_eligible``).
+    """
+
+    tasks: NDArray[np.int64]
+    n_moving: NDArray[np.int64]
+    n_eligible: NDArray[np.int64]
+
+
+def _task_motion(
+    batch: EpisodeBatch, moves: NDArray[np.bool_], eligible: NDArray[np.bool_]
+) -> TaskMotion | None:
+    tasks = task.own_tasks(batch.task_index)
+    if not tasks.size:
+        return None
+    row = task.task_rows(tasks, batch.task_index, batch.n_episodes)
+    n_moving = np.zeros((tasks.size, moves.shape[1]), np.int64)
+    n_eligible = np.zeros((tasks.size, moves.shape[1]), np.int64)
+    own = row >= 0
+    np.add.at(n_moving, row[own], moves[own])
+    np.add.at(n_eligible, row[own], eligible[own])
+    return TaskMotion(tasks, n_moving, n_eligible)
 
 
 def with_length_fence(
@@ -153,6 +190,7 @@ def _reference(
     ranges = dead.episode_range if dead.episode_range is not None else _episode_ranges(batch)
     moves = _moves(ranges, scales)
     n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
+    task_motion = _task_motion(batch, moves, moves | dead.is_constant)
     typical = nan_median_rows(np.where(moves, ranges, np.nan))
     final_speed = task.final_speed(motion, scales=motion_scales)
     final_speed_threshold = task.tukey_upper_fence(final_speed)
@@ -173,6 +211,7 @@ def _reference(
         typical_episode_range=typical,
         episode_ranges=ranges,
         motion_scales=motion_scales,
+        task_motion=task_motion,
     )
 
 
@@ -295,6 +334,27 @@ def _frozen(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> fault
     )
 
 
+def _motion_counts(
+    batch: EpisodeBatch, ref: AuditReference, shape: tuple[int, int]
+) -> tuple[NDArray, NDArray]:
+    """(n_episodes, d) each: the reference's moving and eligible counts for every episode,
+    its own task's (``ref.task_motion``) where its task has them, else the pooled ones."""
+    n_moving = np.zeros(shape[1]) if ref.n_moving is None else ref.n_moving
+    n_eligible = np.zeros(shape[1]) if ref.n_eligible is None else ref.n_eligible
+    n_moving = np.broadcast_to(n_moving, shape)
+    n_eligible = np.broadcast_to(n_eligible, shape)
+    if ref.task_motion is None:
+        return n_moving, n_eligible
+    row = task.task_rows(ref.task_motion.tasks, batch.task_index, batch.n_episodes)
+    own = row >= 0
+    if not own.any():
+        return n_moving, n_eligible
+    n_moving, n_eligible = n_moving.copy(), n_eligible.copy()
+    n_moving[own] = ref.task_motion.n_moving[row[own]]
+    n_eligible[own] = ref.task_motion.n_eligible[row[own]]
+    return n_moving, n_eligible
+
+
 def _dead(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> NDArray[np.bool_]:
     """Dead dims per episode against the reference's other episodes (leave-one-out)."""
     rate_min = claims.parameter("n_dead_dims", "moving_rate_min")
@@ -305,13 +365,12 @@ def _dead(batch: EpisodeBatch, ref: AuditReference, claims: ClaimSet) -> NDArray
     with np.errstate(invalid="ignore"):
         moves = ranges > noise
         constant = eligible & (ranges <= noise)
-    n_moving = np.zeros(moves.shape[1]) if ref.n_moving is None else ref.n_moving
-    n_eligible = np.zeros(moves.shape[1]) if ref.n_eligible is None else ref.n_eligible
+    n_moving, n_eligible = _motion_counts(batch, ref, moves.shape)
     if ref.measured_on == id(batch.action):  # the episode is part of its own reference
-        others_moving = n_moving[None, :] - moves
-        others = n_eligible[None, :] - (moves | constant)
+        others_moving = n_moving - moves
+        others = n_eligible - (moves | constant)
     else:
-        others_moving, others = n_moving[None, :], n_eligible[None, :]
+        others_moving, others = n_moving, n_eligible
     with np.errstate(invalid="ignore", divide="ignore"):
         rate = others_moving / others
     resolution = ref.scales.resolution("action", moves.shape[1])

@@ -40,6 +40,8 @@ __all__ = [
     "gripper_scale",
     "idle_segments",
     "length_fences",
+    "own_tasks",
+    "task_rows",
     "truncated",
     "tukey_upper_fence",
 ]
@@ -100,13 +102,34 @@ class LengthFences:
     def of(self, task_index: NDArray[np.integer] | None, n_episodes: int) -> NDArray[np.float64]:
         """The fence each of ``n_episodes`` episodes of tasks ``task_index`` is judged by."""
         out = np.full(n_episodes, self.pooled_steps)
-        if task_index is None or not self.tasks.size:
-            return out
-        task_index = np.asarray(task_index, dtype=np.int64)
-        at = np.minimum(np.searchsorted(self.tasks, task_index), self.tasks.size - 1)
-        own = self.tasks[at] == task_index
-        out[own] = self.task_steps[at[own]]
+        row = task_rows(self.tasks, task_index, n_episodes)
+        out[row >= 0] = self.task_steps[row[row >= 0]]
         return out
+
+
+def own_tasks(task_index: NDArray[np.integer] | None) -> NDArray[np.int64]:
+    """Tasks that are a reference population of their own: at least ``TASK_FENCE_EPISODES``
+    episodes, in a dataset of more than one task (ascending; empty otherwise)."""
+    if task_index is None:
+        return np.zeros(0, np.int64)
+    tasks, counts = np.unique(np.asarray(task_index, dtype=np.int64), return_counts=True)
+    if tasks.size <= 1:
+        return np.zeros(0, np.int64)
+    return tasks[counts >= TASK_FENCE_EPISODES]
+
+
+def task_rows(
+    tasks: NDArray[np.int64], task_index: NDArray[np.integer] | None, n_episodes: int
+) -> NDArray[np.int64]:
+    """Row of each episode's task in ``tasks`` (sorted), -1 where it has none; (n_episodes,)."""
+    out = np.full(n_episodes, -1, np.int64)
+    if task_index is None or not tasks.size:
+        return out
+    task_index = np.asarray(task_index, dtype=np.int64)
+    at = np.minimum(np.searchsorted(tasks, task_index), tasks.size - 1)
+    own = tasks[at] == task_index
+    out[own] = at[own]
+    return out
 
 
 def length_fences(
@@ -123,13 +146,10 @@ def length_fences(
     """
     lengths = np.asarray(lengths, dtype=np.int64)
     _, pooled = episode_length_flags(lengths) if lengths.size else (None, -np.inf)
-    if task_index is None or not lengths.size:
+    tasks = own_tasks(task_index)
+    if not tasks.size:
         return LengthFences(float(pooled))
     task_index = np.asarray(task_index, dtype=np.int64)
-    tasks, counts = np.unique(task_index, return_counts=True)
-    tasks = tasks[counts >= TASK_FENCE_EPISODES]
-    if tasks.size <= 1 and tasks.size == np.unique(task_index).size:
-        return LengthFences(float(pooled))  # one task: its fence is the pooled one
     fences = np.array([episode_length_flags(lengths[task_index == t])[1] for t in tasks])
     return LengthFences(float(pooled), tasks, fences)
 

@@ -94,3 +94,24 @@ def test_a_lerobot_source_indexes_each_episodes_task(tmp_path):
     np.testing.assert_array_equal(streamed.verdicts, audit_batch(loaded, n_resamples=20).verdicts)
     assert not any(f.kind == "short_episode" for e in streamed.episodes for f in e.flags)
     assert BatchSource(loaded).episode_task_index is loaded.task_index
+
+
+def test_a_task_that_never_uses_a_dim_is_judged_by_its_own_episodes():
+    # task 1 holds the third dim still in all its episodes (a one-arm task of a two-arm
+    # robot): among its own episodes that dim never moves, so it is not "dead" there
+    batch = _two_tasks(n_long=45, n_short=5)
+    action = batch.action.copy()
+    for start, stop in zip(batch.offsets[45:-1], batch.offsets[46:], strict=True):
+        action[start:stop, 2] = action[start, 2]
+    one_arm = replace(batch, action=action)
+    report = audit_batch(one_arm, n_resamples=20)
+    assert not any(f.kind == "dead_dimension" for e in report.episodes for f in e.flags)
+    pooled = audit_batch(replace(one_arm, task_index=None), n_resamples=20)
+    dead = [any(f.kind == "dead_dimension" for f in e.flags) for e in pooled.episodes]
+    assert all(dead[45:]) and not any(dead[:45])  # pooled: it moves in 45 of 49 others
+    # a task's own dead dim is still found: one more task-0 episode with the dim held still
+    held = action.copy()
+    held[batch.offsets[0] : batch.offsets[1], 2] = held[batch.offsets[0], 2]
+    again = audit_batch(replace(batch, action=held), n_resamples=20)
+    assert [f.kind for f in again.episodes[0].flags] == ["dead_dimension"]
+    assert_same_per_episode(one_arm)
