@@ -22,7 +22,9 @@ window in one step (a normalized [-1, 1] command, metres or a gripper opening ca
 more than π; servo ticks leave both windows); such a jump is then read as the short way round.
 
 :func:`unwrapped_angles` adds the whole turns back, so within an episode the angle is
-continuous from its first value (each episode stays on the branch it starts on).
+continuous from its first value (each episode stays on the branch it starts on). Dims that an
+episode holds as one rotation vector or quaternion switching name
+(:mod:`calibra_engine.metrics.rotations`) are left to that rule in that episode.
 """
 
 from __future__ import annotations
