@@ -4,7 +4,7 @@ Each builder returns a list of sentences (empty when there is nothing to say) an
 verdict: static dimensions and too few episodes (:func:`reference_warnings`), frozen or
 zeroed blocks judged under an undeclared control mode (:func:`control_warnings`), commands
 held between slower updates (:func:`hold_warnings`), angles that wrap around their circle
-(:func:`angle_warnings`). The in-memory and the streamed audit both call them.
+(:func:`angle_warnings`), timestamps from a coarse clock (:func:`clock_warnings`). The in-memory and the streamed audit both call them.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import numpy as np
 from calibra_engine.audit.episode_metrics import AuditReference
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics.angles import angle_wraps
+from calibra_engine.metrics.clock import clock_grid
 from calibra_engine.metrics.command_rate import command_hold
 from calibra_engine.metrics.rotations import KINDS, rotation_flips
 from calibra_engine.metrics.scales import DatasetScales
@@ -26,6 +27,7 @@ __all__ = [
     "HOLD_STILL_FLAGS",
     "STABLE_REFERENCE_EPISODES",
     "angle_warnings",
+    "clock_warnings",
     "control_warnings",
     "hold_warnings",
     "reference_warnings",
@@ -163,4 +165,27 @@ def angle_warnings(batch: EpisodeBatch) -> list[str]:
         f"change name along the way: {'; '.join(parts)}. Read on one name: jerk, "
         "velocity-jump, LDLJ and idle checks take the short way round (a jump of over half "
         "a turn in one step is read as the switch it looks like, not as a fault)"
+    ]
+
+
+def clock_warnings(batch: EpisodeBatch, scales: DatasetScales) -> list[str]:
+    """A dataset warning when every timestamp is a multiple of a coarse clock tick.
+
+    :func:`~calibra_engine.metrics.clock.clock_grid`: the intervals take a few values, all
+    whole multiples of q >= 1% of the step. Rounding to q moves every interval by up to q,
+    so ``jitter_cv`` then measures the clock as well as the loop; the note says so, and what
+    to do if the frames were in fact regular. No verdict changes.
+    """
+    grid = clock_grid(batch, scales.nominal_dt_s)
+    if not grid.coarse:
+        return []
+    shown = ", ".join(f"{1e3 * v:.4g}" for v in grid.intervals_s[:4])
+    more = ", ..." if len(grid.intervals_s) > 4 else ""
+    return [
+        f"every timestamp is a multiple of {1e3 * grid.resolution_s:.4g} ms (the recording "
+        f"clock's resolution, {grid.resolution_s / scales.nominal_dt_s:.0%} of the "
+        f"{1e3 * scales.nominal_dt_s:.4g} ms step): the intervals take the values {shown}{more} "
+        "ms, so timestamp jitter includes the clock's rounding; LeRobotDataset checks "
+        "timestamps against 1/fps with tolerance_s = 1e-4 s by default. If the frames were "
+        "captured regularly, store frame_index / fps as the timestamp"
     ]

@@ -14,6 +14,7 @@ from calibra_engine.audit.coverage_summary import coverage_summaries
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
 from calibra_engine.audit.dataset_warnings import (
     angle_warnings,
+    clock_warnings,
     control_warnings,
     hold_warnings,
     reference_warnings,
@@ -167,6 +168,7 @@ def audit_batch(
                 *control_warnings(batch.source.control, scored.episodes),
                 *holds,
                 *angle_warnings(batch),
+                *clock_warnings(batch, scales),
             ],
         ),
         metrics=summaries,

@@ -18,6 +18,7 @@ from calibra_engine.audit.coverage_summary import entropy_summary, first_compone
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
 from calibra_engine.audit.dataset_warnings import (
     angle_warnings,
+    clock_warnings,
     control_warnings,
     hold_warnings,
     reference_warnings,
@@ -136,6 +137,7 @@ def _facts(
             *control_warnings(sample.source.control, episodes),
             *hold_warnings(sample, context.reference.scales),  # the sample's
             *angle_warnings(sample),  # the sample's
+            *clock_warnings(sample, context.reference.scales),  # the sample's
         ],
         streaming=dict(streaming),
     )

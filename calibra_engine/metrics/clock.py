@@ -1,0 +1,77 @@
+"""Clock resolution: timestamps written by a coarse clock (every one a multiple of 10 ms, say).
+
+A recorder that stamps frames with a clock of resolution q rounds every timestamp to a
+multiple of q. At 30 fps on a 10 ms clock the intervals are 30 or 40 ms (never 33.3), a
+``jitter_cv`` of 0.14 although the frames may have been captured perfectly regularly; on a
+1/64 s clock (15.6 ms, a common OS timer tick) 31 or 47 ms. The jitter flag is then true of
+the timestamps (they do disagree with 1/fps, and LeRobotDataset checks them against 1/fps
+with ``tolerance_s`` = 1e-4 s by default) but its usual cause, an unstable recording loop, is
+not the only one: the report names the clock.
+
+Rule: over every episode's intervals between 0 and twice the nominal step, the distinct
+values (clustered to ``CLUSTER_TOLERANCE`` of the step: float32 timestamps differ in their
+last bits) are at least two and at most ``MAX_LEVELS``, every one lies within that tolerance
+of a whole multiple of the smallest gap between them, q, and q is at least ``MIN_RESOLUTION``
+of the step. Continuous jitter never passes (its intervals spread over many values that no
+common q divides); a clean clock has one value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibra_engine.batch import EpisodeBatch
+from calibra_engine.metrics._segments import step_diff
+
+__all__ = ["CLUSTER_TOLERANCE", "MAX_LEVELS", "MIN_RESOLUTION", "ClockGrid", "clock_grid"]
+
+CLUSTER_TOLERANCE = 1e-3  # of the nominal step: intervals this close are one value
+MAX_LEVELS = 16  # more distinct intervals than this is jitter, not a grid
+MIN_RESOLUTION = 0.01  # a clock finer than 1% of the step rounds below what jitter_cv shows
+
+
+@dataclass(frozen=True)
+class ClockGrid:
+    """The resolution of the timestamps' clock, when it shows.
+
+    Attributes
+    ----------
+    resolution_s : float
+        q: every interval is a whole multiple of it (0 when no grid shows).
+    intervals_s : tuple of float
+        The distinct intervals, ascending.
+    """
+
+    resolution_s: float
+    intervals_s: tuple[float, ...]
+
+    @property
+    def coarse(self) -> bool:
+        return self.resolution_s > 0
+
+
+def clock_grid(batch: EpisodeBatch, nominal_dt_s: float) -> ClockGrid:
+    """:class:`ClockGrid` of ``batch``'s timestamps (module docstring's rule)."""
+    none = ClockGrid(0.0, ())
+    if batch.timestamps_synthesized or not nominal_dt_s > 0:
+        return none
+    with np.errstate(invalid="ignore"):
+        dt = step_diff(batch.timestamp_s, batch.offsets)
+        dt = np.sort(dt[(dt > 0) & (dt < 2 * nominal_dt_s)])
+    if dt.size < 2:
+        return none
+    tolerance = CLUSTER_TOLERANCE * nominal_dt_s
+    new_level = np.r_[True, np.diff(dt) > tolerance]
+    if not 2 <= np.count_nonzero(new_level) <= MAX_LEVELS:
+        return none
+    starts = np.flatnonzero(new_level)
+    levels = np.add.reduceat(dt, starts) / np.diff(np.r_[starts, dt.size])
+    resolution = float(np.diff(levels).min())
+    if resolution < MIN_RESOLUTION * nominal_dt_s:
+        return none
+    off_grid = np.abs(levels - resolution * np.round(levels / resolution))
+    if (off_grid > tolerance).any():
+        return none
+    return ClockGrid(resolution, tuple(float(v) for v in levels))
