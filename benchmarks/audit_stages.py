@@ -37,7 +37,8 @@ import numpy as np
 from calibra_engine.audit import coverage_summary, run
 from calibra_engine.audit.dataset_metrics import summarize_episode_values
 from calibra_engine.audit.duplicates import batch_links, group_duplicates, novelty
-from calibra_engine.audit.episode_metrics import compute_episode_metrics, measure_reference
+from calibra_engine.audit.episode_metrics import compute_episode_metrics
+from calibra_engine.audit.reference import measure_reference
 from calibra_engine.audit.scoring import score_episodes
 from calibra_engine.claims import load_claims
 from calibra_engine.claims.evidence import claim_confidences

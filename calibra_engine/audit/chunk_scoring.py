@@ -15,11 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.audit.duplicates import N_FINGERPRINT_POINTS
-from calibra_engine.audit.episode_metrics import (
-    AuditReference,
-    compute_episode_metrics,
-    measure_reference,
-)
+from calibra_engine.audit.episode_metrics import compute_episode_metrics
+from calibra_engine.audit.reference import AuditReference, measure_reference
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.claims import ClaimSet
 from calibra_engine.metrics import coverage

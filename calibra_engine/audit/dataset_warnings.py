@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from calibra_engine.audit.episode_metrics import AuditReference
+from calibra_engine.audit.reference import AuditReference
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics.angles import angle_wraps
 from calibra_engine.metrics.clock import clock_grid

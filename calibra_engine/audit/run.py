@@ -20,11 +20,8 @@ from calibra_engine.audit.dataset_warnings import (
     reference_warnings,
 )
 from calibra_engine.audit.duplicates import batch_links, group_duplicates, novelty
-from calibra_engine.audit.episode_metrics import (
-    AuditReference,
-    compute_episode_metrics,
-    measure_reference,
-)
+from calibra_engine.audit.episode_metrics import compute_episode_metrics
+from calibra_engine.audit.reference import AuditReference, measure_reference
 from calibra_engine.audit.scoring import score_before_duplicates, score_episodes
 from calibra_engine.background import SideBySide
 from calibra_engine.batch import EpisodeBatch

@@ -4,7 +4,7 @@ The in-memory audit (:func:`calibra_engine.audit.run.audit_batch`), the streamed
 audit (:func:`calibra_engine.audit.streaming_report.gathered_report`) and ``calibra watch``
 (:class:`calibra_engine.watch.scorer.IncrementalScorer`) each measure the per-episode metric
 table (:func:`calibra_engine.audit.episode_metrics.compute_episode_metrics`) against one
-:class:`~calibra_engine.audit.episode_metrics.AuditReference`, find the duplicate links
+:class:`~calibra_engine.audit.reference.AuditReference`, find the duplicate links
 (:mod:`calibra_engine.audit.duplicates`) and then call :func:`score_episodes`, which
 
 1. raises every non-duplicate flag (:func:`~calibra_engine.audit.verdicts.collect_flags`)

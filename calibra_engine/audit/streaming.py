@@ -282,7 +282,7 @@ def audit_streaming(
         ``n_resamples`` < 10, or a budget too small for the per-episode tables.
     """
     from calibra_engine.audit.chunk_scoring import measure_context
-    from calibra_engine.audit.episode_metrics import with_length_fence
+    from calibra_engine.audit.reference import with_length_fence
 
     if n_resamples < 10:
         raise OptionError(f"n_resamples must be at least 10; got {n_resamples}")

@@ -5,7 +5,7 @@ The gripper metrics live in :mod:`calibra_engine.metrics.gripper` and are re-exp
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,21 +27,18 @@ from calibra_engine.metrics.gripper import (
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 
 __all__ = [
-    "TASK_FENCE_EPISODES",
     "GripperEvents",
     "GripperScale",
     "IdleSegments",
-    "LengthFences",
     "Truncation",
     "episode_length_flags",
+    "final_references",
     "final_speed",
+    "final_steps",
     "gripper_channel",
     "gripper_events",
     "gripper_scale",
     "idle_segments",
-    "length_fences",
-    "own_tasks",
-    "task_rows",
     "truncated",
     "tukey_upper_fence",
 ]
@@ -78,82 +75,6 @@ def episode_length_flags(
     return lengths < threshold, threshold
 
 
-TASK_FENCE_EPISODES = 5  # from here a task's lengths fence its own episodes (Q1 is not one)
-
-
-@dataclass(frozen=True)
-class LengthFences:
-    """Lower length fences: one over every episode, and one per task large enough for its own.
-
-    Attributes
-    ----------
-    pooled_steps : float
-        :func:`episode_length_flags`' fence over every episode.
-    tasks : ndarray of shape (k,), int64
-        Tasks (``task_index``) with at least ``TASK_FENCE_EPISODES`` episodes, ascending.
-    task_steps : ndarray of shape (k,), float64
-        The fence over each of those tasks' episodes.
-    """
-
-    pooled_steps: float
-    tasks: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
-    task_steps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-
-    def of(self, task_index: NDArray[np.integer] | None, n_episodes: int) -> NDArray[np.float64]:
-        """The fence each of ``n_episodes`` episodes of tasks ``task_index`` is judged by."""
-        out = np.full(n_episodes, self.pooled_steps)
-        row = task_rows(self.tasks, task_index, n_episodes)
-        out[row >= 0] = self.task_steps[row[row >= 0]]
-        return out
-
-
-def own_tasks(task_index: NDArray[np.integer] | None) -> NDArray[np.int64]:
-    """Tasks that are a reference population of their own: at least ``TASK_FENCE_EPISODES``
-    episodes, in a dataset of more than one task (ascending; empty otherwise)."""
-    if task_index is None:
-        return np.zeros(0, np.int64)
-    tasks, counts = np.unique(np.asarray(task_index, dtype=np.int64), return_counts=True)
-    if tasks.size <= 1:
-        return np.zeros(0, np.int64)
-    return tasks[counts >= TASK_FENCE_EPISODES]
-
-
-def task_rows(
-    tasks: NDArray[np.int64], task_index: NDArray[np.integer] | None, n_episodes: int
-) -> NDArray[np.int64]:
-    """Row of each episode's task in ``tasks`` (sorted), -1 where it has none; (n_episodes,)."""
-    out = np.full(n_episodes, -1, np.int64)
-    if task_index is None or not tasks.size:
-        return out
-    task_index = np.asarray(task_index, dtype=np.int64)
-    at = np.minimum(np.searchsorted(tasks, task_index), tasks.size - 1)
-    own = tasks[at] == task_index
-    out[own] = at[own]
-    return out
-
-
-def length_fences(
-    lengths: NDArray[np.integer], task_index: NDArray[np.integer] | None = None
-) -> LengthFences:
-    """:class:`LengthFences` of episodes with ``lengths`` and (optionally) ``task_index``.
-
-    A dataset of several tasks (LeRobot's ``task_index``) holds tasks of different lengths:
-    a task that is a tenth of the episodes and half as long as the rest would fall below
-    the pooled fence in every episode. Each task with at least ``TASK_FENCE_EPISODES``
-    episodes (where a fence's Q1 is not set by its shortest episode alone) is fenced by its
-    own lengths; a smaller task, or a dataset where every episode names its own task (free
-    instructions), keeps the pooled fence.
-    """
-    lengths = np.asarray(lengths, dtype=np.int64)
-    _, pooled = episode_length_flags(lengths) if lengths.size else (None, -np.inf)
-    tasks = own_tasks(task_index)
-    if not tasks.size:
-        return LengthFences(float(pooled))
-    task_index = np.asarray(task_index, dtype=np.int64)
-    fences = np.array([episode_length_flags(lengths[task_index == t])[1] for t in tasks])
-    return LengthFences(float(pooled), tasks, fences)
-
-
 @dataclass(frozen=True)
 class Truncation:
     """Truncated episodes: short and ending far from the typical final state.
@@ -164,10 +85,10 @@ class Truncation:
     final_distance : ndarray of shape (n_episodes,), float64
         RMS over dims of (last step − reference final) / range; NaN if the last step is not
         finite.
-    threshold : float
+    threshold : float or ndarray of shape (n_episodes,)
         Distance fence (Q3 + 1.5·IQR of all finite final distances, unless given).
-    reference_final : ndarray of shape (d,)
-        Per-dim median of the episodes' last steps.
+    reference_final : ndarray of shape (d,) or (n_episodes, d)
+        Per-dim median of the episodes' last steps (unless given).
     """
 
     truncated: NDArray[np.bool_]
@@ -196,9 +117,10 @@ def truncated(
     scales : DatasetScales or None, default=None
         Per-dim range scales; measured on ``batch`` when None.
     column : {"action", "state"}, default="action"
-    reference_final : ndarray of shape (d,) or None, default=None
-        Typical final step; the per-dim median of the last steps of ``batch`` when None.
-    distance_threshold : float or None, default=None
+    reference_final : ndarray of shape (d,) or (n_episodes, d), or None, default=None
+        Typical final step (one, or each episode's: its task's); the per-dim median of the
+        last steps of ``batch`` when None.
+    distance_threshold : float, ndarray of shape (n_episodes,), or None, default=None
         Fence on ``final_distance``; Q3 + 1.5·IQR of the finite final distances when None.
         Watch mode passes both from the dataset so far.
 
@@ -216,16 +138,13 @@ def truncated(
     scales = dataset_scales(batch) if scales is None else scales
     if column == "state" and (batch.state is None or scales.state_range is None):
         raise SchemaError("expected a state column for truncation; the batch has none")
-    values = batch.action if column == "action" else batch.state
     range_scale = scales.action_range if column == "action" else scales.state_range
-    last = finite_or_nan(values[batch.offsets[1:] - 1])
+    last = final_steps(batch, column)
     if reference_final is None:
-        reference_final = np.array([_finite_median(last[:, d]) for d in range(last.shape[1])])
-    distance = np.sqrt(np.mean(((last - reference_final) / range_scale) ** 2, axis=1))
+        reference_final = _median_final(last)
+    distance = _final_distance(last, reference_final, range_scale)
     if distance_threshold is None:
-        finite = distance[np.isfinite(distance)]
-        q1, q3 = np.percentile(finite, [25, 75]) if finite.size else (np.nan, np.nan)
-        distance_threshold = float(q3 + 1.5 * (q3 - q1))
+        distance_threshold = _distance_fence(distance)
     with np.errstate(invalid="ignore"):
         is_far = distance > distance_threshold
     return Truncation(
@@ -274,6 +193,36 @@ def tukey_upper_fence(values: NDArray[np.float64]) -> float:
     if finite.size == 0:
         return float("inf")
     q1, q3 = np.percentile(finite, [25, 75])
+    return float(q3 + 1.5 * (q3 - q1))
+
+
+def final_steps(batch: EpisodeBatch, column: str = "action") -> NDArray[np.float64]:
+    """Every episode's last step of ``column``, non-finite values as NaN: (n_episodes, d)."""
+    values = batch.action if column == "action" else batch.state
+    return finite_or_nan(values[batch.offsets[1:] - 1])
+
+
+def final_references(
+    last: NDArray[np.float64], range_scale: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float]:
+    """(reference final step, distance fence) of episodes whose last steps are ``last``."""
+    reference = _median_final(last)
+    return reference, _distance_fence(_final_distance(last, reference, range_scale))
+
+
+def _median_final(last: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.array([_finite_median(last[:, d]) for d in range(last.shape[1])])
+
+
+def _final_distance(
+    last: NDArray[np.float64], reference: NDArray[np.float64], range_scale: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    return np.sqrt(np.mean(((last - reference) / range_scale) ** 2, axis=1))
+
+
+def _distance_fence(distance: NDArray[np.float64]) -> float:
+    finite = distance[np.isfinite(distance)]
+    q1, q3 = np.percentile(finite, [25, 75]) if finite.size else (np.nan, np.nan)
     return float(q3 + 1.5 * (q3 - q1))
 
 

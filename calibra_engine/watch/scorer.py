@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.audit.duplicates import DuplicateAssignment, near_radius
-from calibra_engine.audit.episode_metrics import AuditReference, with_length_fence
+from calibra_engine.audit.reference import AuditReference, with_length_fence
 from calibra_engine.batch import EpisodeBatch, concat_batches
 from calibra_engine.claims import ClaimSet, load_claims
 from calibra_engine.reports import EpisodeResult

@@ -124,7 +124,8 @@ def test_connected_labels_partition_like_scipy(n_nodes, edges):
 
 def test_verdicts_made_before_the_duplicate_search_change_only_for_the_duplicates():
     from calibra_engine.audit.duplicates import batch_links
-    from calibra_engine.audit.episode_metrics import compute_episode_metrics, measure_reference
+    from calibra_engine.audit.episode_metrics import compute_episode_metrics
+    from calibra_engine.audit.reference import measure_reference
     from calibra_engine.audit.scoring import score_before_duplicates, score_episodes
 
     batch = load_dataset(DEMO)

@@ -10,7 +10,8 @@ from calibra_engine.audit import audit_batch
 from calibra_engine.audit.streaming import BatchSource, audit_streaming
 from calibra_engine.formats.detect import load_dataset
 from calibra_engine.formats.lerobot.write import write_lerobot_v3
-from calibra_engine.metrics.task import TASK_FENCE_EPISODES, episode_length_flags, length_fences
+from calibra_engine.metrics.task import episode_length_flags
+from calibra_engine.metrics.tasks import TASK_FENCE_EPISODES, length_fences
 from tests.audit.test_drivers import assert_same_per_episode
 from tests.strategies import batch_from_episodes
 
@@ -115,3 +116,22 @@ def test_a_task_that_never_uses_a_dim_is_judged_by_its_own_episodes():
     again = audit_batch(replace(batch, action=held), n_resamples=20)
     assert [f.kind for f in again.episodes[0].flags] == ["dead_dimension"]
     assert_same_per_episode(one_arm)
+
+
+def test_a_short_episode_is_truncated_by_where_its_own_task_ends():
+    batch = _two_tasks(n_long=40, n_short=8)
+    rng = np.random.default_rng(5)
+    episodes = [
+        batch.action[s:e] for s, e in zip(batch.offsets[:-1], batch.offsets[1:], strict=True)
+    ]
+    fast = _reach(20, rng, np.array([-0.4, 0.8, 0.1]))  # quicker, and it gets there and rests
+    episodes[-1] = np.r_[fast, fast[-1] + rng.normal(0, 1e-3, (3, 3))]
+    episodes[-2] = episodes[-2][:16]  # cut off mid-reach
+    cut = replace(batch_from_episodes(episodes, fps_hz=30.0), task_index=batch.task_index)
+    report = audit_batch(cut, n_resamples=20)
+    kinds = [{f.kind for f in e.flags} for e in report.episodes]
+    assert kinds[-1] == {"short_episode"}  # short within its task, ends where its task ends
+    assert "truncated" in kinds[-2]
+    assert not any(k & {"short_episode", "truncated"} for k in kinds[:-2])
+    pooled = audit_batch(replace(cut, task_index=None), n_resamples=20)
+    assert "truncated" in {f.kind for f in pooled.episodes[-1].flags}  # task 0's end state

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from calibra_engine.audit.episode_metrics import measure_reference
+from calibra_engine.audit.reference import measure_reference
 from calibra_engine.batch import EpisodeBatch, offsets_from_lengths
 from calibra_engine.metrics import _order_stats, _segments
 from calibra_engine.metrics._segments import (
