@@ -125,20 +125,20 @@ def hold_warnings(batch: EpisodeBatch, scales: DatasetScales) -> list[str]:
 
 _CUTS = {"rad": "±π (radians)", "deg": "±180° or 0/360° (degrees)"}
 _SWITCHES = {
-    "rotation_vector": "a rotation vector switching name at a half turn",
-    "quaternion": "a unit quaternion switching sign",
+    "rotation_vector": "is a rotation vector that switches name at a half turn",
+    "quaternion": "is a unit quaternion that switches sign",
 }
 
 
 def angle_warnings(batch: EpisodeBatch) -> list[str]:
-    """A dataset warning naming the action dims read as angles or rotations that change name.
+    """A dataset warning naming the action dims whose stored angle or rotation jumps in place.
 
     :func:`~calibra_engine.metrics.rotations.rotation_flips` (a rotation vector or quaternion
     group that switches to the other name of the same rotation) and
     :func:`~calibra_engine.metrics.angles.angle_wraps` (a step of over half a turn that is an
-    ordinary step the short way round). The smoothness and idle checks read them on one
-    name, unwrapped, so the switch is not a jump; the note says which dims and how often, so
-    a real half-turn jump is not hidden silently.
+    ordinary step the short way round). The smoothness and idle checks read them
+    continuously, so the jump is not a fault; the note says which dims and how often, so a
+    real half-turn jump is not hidden silently.
     """
     if batch.source.control not in (None, "position"):
         return []  # delta and velocity commands are summed, never unwrapped
@@ -152,19 +152,19 @@ def angle_warnings(batch: EpisodeBatch) -> list[str]:
         return batch.action_names[dim] if dim < len(batch.action_names) else f"action_{dim}"
 
     parts = [
-        f"{name(first)}..{name(first + KINDS[kind] - 1)} as {_SWITCHES[kind]} "
+        f"{name(first)}..{name(first + KINDS[kind] - 1)} {_SWITCHES[kind]} "
         f"in {n_episodes} of {n_total} episodes"
         for (kind, first), n_episodes in zip(flips.groups, flips.n_episodes, strict=True)
     ]
     parts += [
-        f"{name(dim)} at {_CUTS[unit]} in {n_episodes} of {n_total} episodes"
+        f"{name(dim)} wraps at {_CUTS[unit]} in {n_episodes} of {n_total} episodes"
         for dim, unit, n_episodes in zip(wraps.dims, wraps.units, wraps.n_episodes, strict=True)
     ]
     return [
-        f"{wraps.dims.size + flips.dims.size} action dimension(s) are angles or rotations that "
-        f"change name along the way: {'; '.join(parts)}. Read on one name: jerk, "
-        "velocity-jump, LDLJ and idle checks take the short way round (a jump of over half "
-        "a turn in one step is read as the switch it looks like, not as a fault)"
+        f"{wraps.dims.size + flips.dims.size} action dimension(s) store an angle or rotation "
+        f"whose value jumps where the pose does not: {'; '.join(parts)}. Jerk, velocity-jump, "
+        "LDLJ and idle checks read them continuously (the short way round), so such a jump "
+        "of over half a turn in one step is not reported as a fault"
     ]
 
 

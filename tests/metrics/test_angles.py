@@ -120,6 +120,8 @@ def test_a_roll_at_the_cut_audits_like_the_same_roll_stored_unwrapped(driver):
     assert [e.verdict for e in after.episodes] == [e.verdict for e in before.episodes]
     for key in ("jerk_spike_rate", "velocity_discontinuity_rate", "idle_rate"):
         assert np.allclose(after.per_episode[key], before.per_episode[key]), key
-    notes = [w for w in after.dataset["warnings"] if "change name along the way" in w]
-    assert len(notes) == 1 and "ee_roll at ±π (radians) in 8 of 8 episodes" in notes[0]
-    assert not [w for w in before.dataset["warnings"] if "change name" in w]
+    notes = [
+        w for w in after.dataset["warnings"] if "whose value jumps where the pose does not" in w
+    ]
+    assert len(notes) == 1 and "ee_roll wraps at ±π (radians) in 8 of 8 episodes" in notes[0]
+    assert not [w for w in before.dataset["warnings"] if "value jumps" in w]

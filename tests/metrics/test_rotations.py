@@ -81,7 +81,7 @@ def test_a_down_facing_gripper_reads_as_one_continuous_rotation(store, kind, siz
     )
     assert [e.verdict for e in stored.episodes] == [e.verdict for e in smooth.episodes]
     assert stored.flag_counts() == smooth.flag_counts() == {}
-    assert any("switching" in w for w in stored.dataset["warnings"])
+    assert any("switches" in w for w in stored.dataset["warnings"])
 
 
 def test_euler_angles_at_the_cut_stay_single_angles():
