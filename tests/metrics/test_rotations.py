@@ -145,3 +145,11 @@ def test_each_episode_is_read_as_if_it_were_alone():
         alone = commanded_motion(batch.select(np.array([position]))).action
         rows = slice(batch.offsets[position], batch.offsets[position + 1])
         assert np.array_equal(together[rows], alone), position
+
+
+def test_the_three_drivers_read_angles_and_rotations_alike():
+    from tests.audit.test_drivers import assert_same_per_episode
+
+    rotvecs = _episodes(_rotvec, n_episodes=6, seed=4)
+    eulers = _episodes(lambda rotation: rotation.as_euler("xyz"), n_episodes=6, seed=5)
+    assert_same_per_episode(batch_from_episodes([*rotvecs, *eulers]))
