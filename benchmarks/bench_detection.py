@@ -255,6 +255,45 @@ def _angle_wrap(batch, rng, units):
     return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
 
 
+def _second_task(batch, rng, units):
+    """A tenth of the episodes recorded as another task: played backwards (another end
+    state), 2.5x faster (interpolated), ``task_index`` 1; the rest task 0. A multi-task
+    dataset's minority task (docs/metrics.md, "Task structure"); a task of fewer than 5
+    episodes (datasets under 50 episodes) keeps the pooled reference by design.
+    """
+    n_episodes = batch.n_episodes
+    other = set(rng.choice(n_episodes, max(1, n_episodes // 10), replace=False).tolist())
+    actions, stamps = [], []
+    for position in range(n_episodes):  # a loop over episodes: bench code
+        rows = slice(batch.offsets[position], batch.offsets[position + 1])
+        action, stamp = batch.action[rows].astype(np.float64), batch.timestamp_s[rows]
+        if position in other and len(action) > 2:
+            n_new = max(2, round((len(action) - 1) / 2.5) + 1)
+            grid = np.linspace(0, len(action) - 1, n_new)
+            reverse = action[::-1]
+            action = np.stack(
+                [
+                    np.interp(grid, np.arange(len(action)), reverse[:, d])
+                    for d in range(action.shape[1])
+                ],
+                axis=1,
+            )
+            stamp = stamp[0] + (grid / 2.5) * np.median(np.diff(stamp))
+        actions.append(action)
+        stamps.append(stamp)
+    tasks = np.array([1 if p in other else 0 for p in range(n_episodes)], np.int64)
+    out = replace(
+        batch,
+        action=np.concatenate(actions).astype(np.float32),
+        state=None,
+        timestamp_s=np.concatenate(stamps),
+        offsets=offsets_from_lengths([len(a) for a in actions]),
+        task_index=tasks,
+        extras={},
+    )
+    return Transformed(out, np.arange(n_episodes))
+
+
 CLEAN_ONLY_TRANSFORMS = {"as_deltas"}  # no fault rounds: see _as_deltas
 
 # Held out: transforms outside issue #11's list, run with --probes and never used to choose a
@@ -268,6 +307,7 @@ PROBE_TRANSFORMS: dict[str, Callable] = {
     "float16": _float16,
     "as_deltas": _as_deltas,
     "angle_wrap": _angle_wrap,
+    "second_task": _second_task,
 }
 
 TRANSFORMS: dict[str, Callable] = {

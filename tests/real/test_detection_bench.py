@@ -135,3 +135,12 @@ def test_angles_hovering_at_their_cut_keep_their_clean_verdicts(name):
     batch, units, base = _loaded(name)
     row = bench.run_cell(batch, base, "angle_wrap", units, faults=False, watch=False)
     assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
+
+
+@pytest.mark.parametrize("name", ("g1_inspire", "piper_pickplace"))
+def test_a_minority_task_keeps_its_clean_verdicts(name):
+    # held-out probe `second_task`: a tenth of the episodes another task (backwards, 2.5x
+    # faster); pooled references gave 7.0 (G1) and 9.1 (Piper) points of clean change
+    batch, units, base = _loaded(name)
+    row = bench.run_cell(batch, base, "second_task", units, faults=False, watch=False)
+    assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
