@@ -255,6 +255,26 @@ def _angle_wrap(batch, rng, units):
     return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
 
 
+def _rotation_vector(batch, rng, units):
+    """Three joint dims read as Euler angles of a gripper pointing down, stored as rotation vectors.
+
+    The rotation is a half turn about x composed with the dims' own motion (in radians), and
+    scipy's ``as_rotvec`` keeps its angle in [0, π], so the stored vector switches to its
+    other name whenever the wobble passes the half turn: robomimic's absolute axis-angle
+    actions of a top-down grasp, with real teleop motion.
+    """
+    from scipy.spatial.transform import Rotation
+
+    values = batch.action.astype(np.float64)
+    dims = np.setdiff1d(np.arange(values.shape[1]), gripper_dims(batch.action_names))[:3]
+    angles = values[:, dims] - np.nanmedian(values[:, dims], axis=0)
+    if units == "deg":
+        angles = np.radians(angles)
+    down = Rotation.from_rotvec([np.pi, 0.0, 0.0])
+    values[:, dims] = (down * Rotation.from_euler("xyz", np.nan_to_num(angles))).as_rotvec()
+    return Transformed(_with_action(batch, values), np.arange(batch.n_episodes))
+
+
 def _second_task(batch, rng, units):
     """A tenth of the episodes recorded as another task: played backwards (another end
     state), 2.5x faster (interpolated), ``task_index`` 1; the rest task 0. A multi-task
@@ -308,6 +328,7 @@ PROBE_TRANSFORMS: dict[str, Callable] = {
     "as_deltas": _as_deltas,
     "angle_wrap": _angle_wrap,
     "second_task": _second_task,
+    "rotation_vector": _rotation_vector,
 }
 
 TRANSFORMS: dict[str, Callable] = {
@@ -327,7 +348,7 @@ def applies(transform: str, units: str) -> bool:
     """Whether ``transform`` is meaningful for data in ``units`` (see DATASETS)."""
     if transform.startswith("quantize"):
         return units in ("deg", "rad", "ticks")
-    if transform == "angle_wrap":
+    if transform in ("angle_wrap", "rotation_vector"):
         return units in ("deg", "rad")  # angles; ticks and OSC deltas do not wrap
     if transform == "as_deltas":
         return units != "delta"  # robosuite's commands are deltas already

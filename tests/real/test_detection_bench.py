@@ -144,3 +144,11 @@ def test_a_minority_task_keeps_its_clean_verdicts(name):
     batch, units, base = _loaded(name)
     row = bench.run_cell(batch, base, "second_task", units, faults=False, watch=False)
     assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
+
+
+@pytest.mark.parametrize("name", ("g1_inspire", "piper_pickplace", "so101_record_test"))
+def test_real_motion_stored_as_switching_rotation_vectors_keeps_its_verdicts(name):
+    # held-out probe `rotation_vector`: before rotations were read on one name, 15-98 points
+    batch, units, base = _loaded(name)
+    row = bench.run_cell(batch, base, "rotation_vector", units, faults=False, watch=False)
+    assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
