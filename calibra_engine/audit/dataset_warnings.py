@@ -16,7 +16,7 @@ import numpy as np
 from calibra_engine.audit.reference import AuditReference
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics.angles import angle_wraps
-from calibra_engine.metrics.clock import clock_grid
+from calibra_engine.metrics.clock import clock_grid, repeated_stamps
 from calibra_engine.metrics.command_rate import command_hold
 from calibra_engine.metrics.rotations import KINDS, rotation_flips
 from calibra_engine.metrics.scales import DatasetScales
@@ -168,24 +168,48 @@ def angle_warnings(batch: EpisodeBatch) -> list[str]:
     ]
 
 
-def clock_warnings(batch: EpisodeBatch, scales: DatasetScales) -> list[str]:
-    """A dataset warning when every timestamp is a multiple of a coarse clock tick.
+def _repeat_notes(batch: EpisodeBatch) -> list[str]:
+    repeats = repeated_stamps(batch)
+    out = []
+    if repeats.n_frozen_episodes:
+        out.append(
+            f"the timestamps of {repeats.n_frozen_episodes} of {batch.n_episodes} episodes never "
+            "change (every frame stamped at one time): those episodes carry no timing, so "
+            "jitter and dropped frames cannot be measured there"
+        )
+    if repeats.n_intervals:
+        out.append(
+            f"{repeats.n_intervals} interval(s) in {repeats.n_episodes} episode(s) repeat the "
+            "previous timestamp (Δt = 0: two frames stamped at one time); LeRobotDataset "
+            "expects 1/fps between frames"
+        )
+    return out
 
-    :func:`~calibra_engine.metrics.clock.clock_grid`: the intervals take a few values, all
+
+def clock_warnings(batch: EpisodeBatch, scales: DatasetScales) -> list[str]:
+    """Dataset warnings about the timestamps' clock: frozen or repeated stamps, a coarse tick.
+
+    Episodes whose stamps never change and intervals of Δt = 0
+    (:func:`~calibra_engine.metrics.clock.repeated_stamps`) are said once: no temporal
+    metric flags them (a repeat is neither jitter nor a gap).
+
+    A coarse tick: :func:`~calibra_engine.metrics.clock.clock_grid`: the intervals take a few values, all
     whole multiples of q >= 1% of the step. Rounding to q moves every interval by up to q,
     so ``jitter_cv`` then measures the clock as well as the loop; the note says so, and what
     to do if the frames were in fact regular. No verdict changes.
     """
+    out = _repeat_notes(batch)
     grid = clock_grid(batch, scales.nominal_dt_s)
     if not grid.coarse:
-        return []
+        return out
     shown = ", ".join(f"{1e3 * v:.4g}" for v in grid.intervals_s[:4])
     more = ", ..." if len(grid.intervals_s) > 4 else ""
-    return [
+    note = (
         f"every timestamp is a multiple of {1e3 * grid.resolution_s:.4g} ms (the recording "
         f"clock's resolution, {grid.resolution_s / scales.nominal_dt_s:.0%} of the "
         f"{1e3 * scales.nominal_dt_s:.4g} ms step): the intervals take the values {shown}{more} "
         "ms, so timestamp jitter includes the clock's rounding; LeRobotDataset checks "
         "timestamps against 1/fps with tolerance_s = 1e-4 s by default. If the frames were "
         "captured regularly, store frame_index / fps as the timestamp"
-    ]
+    )
+    return [*out, note]

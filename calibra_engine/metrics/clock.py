@@ -12,7 +12,8 @@ Rule: over every episode's intervals between 0 and twice the nominal step, the d
 values (clustered to ``CLUSTER_TOLERANCE`` of the step: float32 timestamps differ in their
 last bits) are at least two and at most ``MAX_LEVELS``, every one lies within that tolerance
 of a whole multiple of the smallest gap between them, q, and q is at least ``MIN_RESOLUTION``
-of the step. Continuous jitter never passes (its intervals spread over many values that no
+of the step and below the step itself (levels that are whole steps are dropped frames, not a
+clock). Continuous jitter never passes (its intervals spread over many values that no
 common q divides); a clean clock has one value.
 """
 
@@ -23,9 +24,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibra_engine.batch import EpisodeBatch
-from calibra_engine.metrics._segments import step_diff
+from calibra_engine.metrics._segments import segment_count, step_diff
 
-__all__ = ["CLUSTER_TOLERANCE", "MAX_LEVELS", "MIN_RESOLUTION", "ClockGrid", "clock_grid"]
+__all__ = [
+    "CLUSTER_TOLERANCE",
+    "MAX_LEVELS",
+    "MIN_RESOLUTION",
+    "ClockGrid",
+    "RepeatedStamps",
+    "clock_grid",
+    "repeated_stamps",
+]
 
 CLUSTER_TOLERANCE = 1e-3  # of the nominal step: intervals this close are one value
 MAX_LEVELS = 16  # more distinct intervals than this is jitter, not a grid
@@ -69,9 +78,42 @@ def clock_grid(batch: EpisodeBatch, nominal_dt_s: float) -> ClockGrid:
     starts = np.flatnonzero(new_level)
     levels = np.add.reduceat(dt, starts) / np.diff(np.r_[starts, dt.size])
     resolution = float(np.diff(levels).min())
-    if resolution < MIN_RESOLUTION * nominal_dt_s:
-        return none
+    if not MIN_RESOLUTION * nominal_dt_s <= resolution < (1 - MIN_RESOLUTION) * nominal_dt_s:
+        return none  # finer than rounding shows, or whole steps (gaps, not a clock)
     off_grid = np.abs(levels - resolution * np.round(levels / resolution))
     if (off_grid > tolerance).any():
         return none
     return ClockGrid(resolution, tuple(float(v) for v in levels))
+
+
+@dataclass(frozen=True)
+class RepeatedStamps:
+    """Timestamps that do not advance.
+
+    Attributes
+    ----------
+    n_frozen_episodes : int
+        Episodes of two or more steps whose every timestamp is the same (a clock never
+        written, e.g. all 0): their temporal metrics read nothing.
+    n_intervals, n_episodes : int
+        Intervals with Δt = 0 in the other episodes (two frames stamped at one time), and the
+        episodes that hold them.
+    """
+
+    n_frozen_episodes: int
+    n_intervals: int
+    n_episodes: int
+
+
+def repeated_stamps(batch: EpisodeBatch) -> RepeatedStamps:
+    """:class:`RepeatedStamps` of ``batch`` (none for synthesized timestamps)."""
+    if batch.timestamps_synthesized or batch.n_steps == 0:
+        return RepeatedStamps(0, 0, 0)
+    with np.errstate(invalid="ignore"):
+        dt = step_diff(batch.timestamp_s, batch.offsets)
+    still = dt == 0  # NaN (episode starts, non-finite stamps) is not a repeat
+    n_still = segment_count(still, batch.offsets)
+    n_intervals = batch.lengths - 1
+    frozen = (n_intervals > 0) & (n_still == n_intervals)
+    partial = ~frozen & (n_still > 0)
+    return RepeatedStamps(int(frozen.sum()), int(n_still[partial].sum()), int(partial.sum()))

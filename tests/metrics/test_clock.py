@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,7 +11,7 @@ from hypothesis import strategies as st
 
 from calibra_engine.audit import audit_batch
 from calibra_engine.audit.streaming import BatchSource, audit_streaming
-from calibra_engine.metrics.clock import clock_grid
+from calibra_engine.metrics.clock import RepeatedStamps, clock_grid, repeated_stamps
 from tests.strategies import batch_from_episodes
 
 
@@ -65,3 +67,36 @@ def test_the_report_names_the_clock_and_keeps_the_jitter_verdict(driver):
     assert all(any(f.kind == "timestamp_jitter" for f in e.flags) for e in report.episodes)
     plain = audit(_stamped(30.0), n_resamples=20)
     assert not [w for w in plain.dataset["warnings"] if "multiple of" in w]
+
+
+def test_dropped_frames_are_whole_steps_not_a_clock():
+    batch = _stamped(30.0)
+    stamps = np.round(batch.timestamp_s * 30.0) / 30.0  # exact steps ...
+    keep = np.ones(batch.n_steps, bool)
+    keep[[20, 21, 150, 400]] = False  # ... with frames dropped: intervals of 1, 2, 3 steps
+    dropped = batch_from_episodes(
+        [
+            batch.action[s:e][keep[s:e]]
+            for s, e in zip(batch.offsets[:-1], batch.offsets[1:], strict=True)
+        ],
+        timestamps_s=[
+            stamps[s:e][keep[s:e]]
+            for s, e in zip(batch.offsets[:-1], batch.offsets[1:], strict=True)
+        ],
+    )
+    assert not clock_grid(dropped, 1 / 30).coarse
+
+
+def test_frozen_and_repeated_stamps_are_counted_and_named():
+    batch = _stamped(30.0)
+    stamps = batch.timestamp_s.copy()
+    stamps[batch.offsets[0] : batch.offsets[1]] = 0.0  # episode 0: a clock never written
+    stamps[batch.offsets[2] + 5] = stamps[batch.offsets[2] + 4]  # episode 2: one repeat
+    stamps[batch.offsets[3] + 7] = stamps[batch.offsets[3] + 6]
+    stamps[batch.offsets[3] + 9] = stamps[batch.offsets[3] + 8]
+    repeated = replace(batch, timestamp_s=stamps)
+    assert repeated_stamps(repeated) == RepeatedStamps(1, 3, 2)
+    notes = audit_batch(repeated, n_resamples=20).dataset["warnings"]
+    assert any("of 6 episodes never change" in w for w in notes)
+    assert any("3 interval(s) in 2 episode(s) repeat the previous timestamp" in w for w in notes)
+    assert repeated_stamps(_stamped(30.0)) == RepeatedStamps(0, 0, 0)
