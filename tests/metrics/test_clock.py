@@ -100,3 +100,17 @@ def test_frozen_and_repeated_stamps_are_counted_and_named():
     assert any("of 6 episodes never change" in w for w in notes)
     assert any("3 interval(s) in 2 episode(s) repeat the previous timestamp" in w for w in notes)
     assert repeated_stamps(_stamped(30.0)) == RepeatedStamps(0, 0, 0)
+
+
+def test_an_episode_whose_stamps_never_change_is_read_on_the_nominal_clock():
+    from calibra_engine.metrics.smoothness import ldlj_windowed
+
+    batch = _stamped(30.0)
+    regular = replace(batch, timestamp_s=batch.step_in_episode / 30.0)
+    frozen_stamps = regular.timestamp_s.copy()
+    frozen_stamps[batch.offsets[1] : batch.offsets[2]] = 0.0
+    frozen = replace(batch, timestamp_s=frozen_stamps)
+    expected = ldlj_windowed(regular)
+    got = ldlj_windowed(frozen)
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, expected, rtol=1e-12)

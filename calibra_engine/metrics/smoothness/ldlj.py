@@ -154,6 +154,10 @@ def ldlj_windowed(
 ) -> NDArray[np.float64]:
     """Median LDLJ over fixed non-overlapping windows of each episode (primary LDLJ value).
 
+    An episode whose timestamps never advance (every frame stamped at one time: a clock never
+    written) is read on the nominal clock, as data without timestamps is; elsewhere repeated
+    or backward stamps leave their intervals out.
+
     Windows hold ``w = round(window_s / nominal_dt_s)`` steps (at least 4); an episode with n
     steps gets ``max(n // w, 1)`` windows and the remainder joins its last window, so every
     window spans [w, 2w) steps except in episodes shorter than w. Each window is scored
@@ -195,6 +199,7 @@ def ldlj_windowed(
     window_lengths = np.full(int(window_offsets[-1]), window_steps, dtype=np.int64)
     window_lengths[window_offsets[1:] - 1] = lengths - (n_windows - 1) * window_steps
     values = Column(batch, column)
+    time_s = _clock_or_nominal(batch, scales.nominal_dt_s)
     per_window = np.empty(window_lengths.size)
     for block in values.blocks:  # windows are independent: each block gives the same values
         windows = slice(
@@ -204,7 +209,23 @@ def ldlj_windowed(
         block_values /= range_scale[:, None]
         per_window[windows] = _ldlj_rows(
             block_values,
-            batch.timestamp_s[block.rows],
+            time_s[block.rows],
             offsets_from_lengths(window_lengths[windows]),
         )
     return segment_median(per_window, window_offsets)
+
+
+def _clock_or_nominal(batch: EpisodeBatch, nominal_dt_s: float) -> NDArray[np.float64]:
+    """``batch.timestamp_s``, with every episode whose stamps never advance on a nominal clock."""
+    time_s = batch.timestamp_s
+    if batch.n_steps < 2:
+        return time_s
+    with np.errstate(invalid="ignore"):
+        advances = step_diff(time_s, batch.offsets) > 0
+    frozen = (segment_count(advances, batch.offsets) == 0) & (batch.lengths > 1)
+    if not frozen.any():
+        return time_s
+    rows = np.repeat(frozen, batch.lengths)
+    time_s = np.array(time_s, dtype=np.float64)
+    time_s[rows] = batch.step_in_episode[rows] * nominal_dt_s
+    return time_s
