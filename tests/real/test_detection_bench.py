@@ -118,37 +118,25 @@ def test_watch_agrees_with_the_full_audit(dataset):
     assert agree >= bench.TARGETS["watch"], agree
 
 
-@pytest.mark.parametrize("name", DATASETS)
-def test_positions_as_declared_deltas_keep_their_clean_verdicts(name):
-    # held-out probe `as_deltas`: the same motion recorded as per-step deltas, declared as
-    # such, is judged by the trajectory it commands (the old Δ²-as-jerk rule: 1.8-82 points)
+# held-out probes (bench_detection --probes) whose clean verdicts are pinned, with the clean
+# change measured before the rule each one exposed:
+# - as_deltas: positions as declared per-step deltas (the old Δ²-as-jerk rule: 1.8-82 points);
+# - angle_wrap: every non-gripper dim an angle crossing its cut (unwrapping: 75-100 points);
+# - rotation_vector: three joint dims as a down-facing gripper's canonical rotation vector
+#   (rotations read on one name: 15-98 points);
+# - second_task: a tenth of the episodes another task (per-task references: 7.0-9.1 points);
+#   datasets under 50 episodes keep the pooled reference by design, so only G1 and Piper.
+ANGLE_DATASETS = ("g1_inspire", "piper_pickplace", "so101_record_test")
+PINNED_PROBES = [
+    *(("as_deltas", name) for name in DATASETS),
+    *(("angle_wrap", name) for name in ANGLE_DATASETS),
+    *(("rotation_vector", name) for name in ANGLE_DATASETS),
+    *(("second_task", name) for name in ("g1_inspire", "piper_pickplace")),
+]
+
+
+@pytest.mark.parametrize(("probe", "name"), PINNED_PROBES)
+def test_held_out_probes_keep_the_clean_verdicts(probe, name):
     batch, units, base = _loaded(name)
-    row = bench.run_cell(batch, base, "as_deltas", units, faults=False, watch=False)
-    assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
-
-
-@pytest.mark.parametrize("name", ("g1_inspire", "piper_pickplace", "so101_record_test"))
-def test_angles_hovering_at_their_cut_keep_their_clean_verdicts(name):
-    # held-out probe `angle_wrap`: every non-gripper dim stored as an angle that crosses ±π
-    # (±180° for degree data) at each excursion; before angles were read unwrapped: 75-100
-    # points of clean change (a whole-turn jump read as a velocity jump and a jerk spike)
-    batch, units, base = _loaded(name)
-    row = bench.run_cell(batch, base, "angle_wrap", units, faults=False, watch=False)
-    assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
-
-
-@pytest.mark.parametrize("name", ("g1_inspire", "piper_pickplace"))
-def test_a_minority_task_keeps_its_clean_verdicts(name):
-    # held-out probe `second_task`: a tenth of the episodes another task (backwards, 2.5x
-    # faster); pooled references gave 7.0 (G1) and 9.1 (Piper) points of clean change
-    batch, units, base = _loaded(name)
-    row = bench.run_cell(batch, base, "second_task", units, faults=False, watch=False)
-    assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
-
-
-@pytest.mark.parametrize("name", ("g1_inspire", "piper_pickplace", "so101_record_test"))
-def test_real_motion_stored_as_switching_rotation_vectors_keeps_its_verdicts(name):
-    # held-out probe `rotation_vector`: before rotations were read on one name, 15-98 points
-    batch, units, base = _loaded(name)
-    row = bench.run_cell(batch, base, "rotation_vector", units, faults=False, watch=False)
+    row = bench.run_cell(batch, base, probe, units, faults=False, watch=False)
     assert row["clean_change_pp"] <= bench.TARGETS["clean_change_pp"]  # measured: 0.0
