@@ -150,9 +150,9 @@ def _reference(
     # reuses it when scoring this batch
     ranges = dead.episode_range if dead.episode_range is not None else _episode_ranges(batch)
     moves = _moves(ranges, scales)
-    n_moving, n_eligible = moves.sum(axis=0), (moves | dead.is_constant).sum(axis=0)
-    task_motion = tasks.task_motion(batch.task_index, moves, moves | dead.is_constant)
-
+    eligible = moves | dead.is_constant
+    n_moving, n_eligible = moves.sum(axis=0), eligible.sum(axis=0)
+    task_motion = tasks.task_motion(batch.task_index, moves, eligible)
     typical = nan_median_rows(np.where(moves, ranges, np.nan))
     final_speed = task.final_speed(motion, scales=motion_scales)
     final_speed_threshold = task.tukey_upper_fence(final_speed)

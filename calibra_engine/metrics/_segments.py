@@ -93,6 +93,33 @@ def step_diff(values: NDArray, offsets: NDArray[np.int64]) -> NDArray[np.float64
     return out
 
 
+_CUMSUM_CHUNK_ROWS = 1 << 16  # rows per subtraction: a few MB of temporaries whatever the data
+
+
+def episode_cumsum(values: NDArray, offsets: NDArray[np.int64]) -> NDArray:
+    """Running sum within each episode, computed in ``values`` (changed in place, returned).
+
+    One cumulative sum over all rows, then each episode's total before its first step is
+    subtracted, chunk by chunk of rows (no second copy of ``values``).
+
+    Parameters
+    ----------
+    values : ndarray of shape (n_steps,) or (n_steps, d)
+        Writable, of the dtype the sums are kept in.
+    offsets : ndarray of shape (n_episodes + 1,)
+    """
+    np.cumsum(values, axis=0, out=values)
+    starts = offsets[:-1]
+    later = starts > 0
+    before = np.zeros((starts.size, *values.shape[1:]), dtype=values.dtype)
+    before[later] = values[starts[later] - 1]
+    episode = step_episode(offsets)
+    for start in range(0, values.shape[0], _CUMSUM_CHUNK_ROWS):  # chunks of rows, not episodes
+        rows = slice(start, start + _CUMSUM_CHUNK_ROWS)
+        values[rows] -= before[episode[rows]]
+    return values
+
+
 def step_speed(
     values: NDArray, offsets: NDArray[np.int64], step: NDArray[np.float64]
 ) -> NDArray[np.float64]:

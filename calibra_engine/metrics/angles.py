@@ -35,7 +35,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.metrics._order_stats import segment_extent
-from calibra_engine.metrics._segments import memo, offsets_key, step_diff, step_episode
+from calibra_engine.metrics._segments import (
+    episode_cumsum,
+    memo,
+    offsets_key,
+    step_diff,
+    step_episode,
+)
 from calibra_engine.metrics.rotations import rotation_flips
 
 __all__ = ["ANGLE_PERIODS", "WINDOW_TOLERANCE", "AngleWraps", "angle_wraps", "unwrapped_angles"]
@@ -153,14 +159,7 @@ def unwrapped_angles(
     Continuous within each episode: each keeps its first value, and a later step lies the
     short way round from the one before it.
     """
-    out = values
     correction = np.zeros((values.shape[0], wraps.dims.size))
-    slot = np.searchsorted(wraps.dims, wraps.columns)
-    correction[wraps.rows, slot] = wraps.turns
-    np.cumsum(correction, axis=0, out=correction)  # turns so far, over all rows ...
-    starts = offsets[:-1]
-    before = np.zeros((offsets.size - 1, wraps.dims.size))
-    before[starts > 0] = correction[starts[starts > 0] - 1]
-    correction -= before[step_episode(offsets)]  # ... less those of earlier episodes
-    out[:, wraps.dims] -= correction
-    return out
+    correction[wraps.rows, np.searchsorted(wraps.dims, wraps.columns)] = wraps.turns
+    values[:, wraps.dims] -= episode_cumsum(correction, offsets)  # the turns so far
+    return values

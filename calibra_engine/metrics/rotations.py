@@ -32,7 +32,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.metrics._order_stats import segment_extent
-from calibra_engine.metrics._segments import memo, offsets_key, step_episode
+from calibra_engine.metrics._segments import (
+    episode_cumsum,
+    memo,
+    offsets_key,
+    step_diff,
+    step_episode,
+)
 
 __all__ = ["KINDS", "RotationFlips", "rotation_flips", "unflipped"]
 
@@ -99,9 +105,7 @@ def _group_flips(
     episode = step_episode(offsets)
     bad_episode = np.zeros(offsets.size - 1, bool)
     bad_episode[episode[invalid]] = True
-    change = np.full(group.shape, np.nan)
-    change[1:] = group[1:] - group[:-1]
-    change[offsets[:-1]] = np.nan
+    change = step_diff(group, offsets)
     with np.errstate(invalid="ignore"):
         big = np.linalg.norm(change, axis=1) > BIG[kind]
     rows = np.flatnonzero(big & ~bad_episode[episode])
@@ -123,9 +127,10 @@ def rotation_flips(values: NDArray, offsets: NDArray[np.int64]) -> RotationFlips
 
     Within an episode groups do not overlap: the one with the most flips there wins (on a
     tie, the one the other name fits best: a quaternion's neighbour dim of about zero also
-    makes a unit 4-vector), then the next among the rest. Ordinary data costs one pass over its steps: a flip needs
-    a change of over BIG/√size on some dim (no joint or command of the shared datasets but
-    servo ticks moves that far), and only then are the groups' norms read, all at once.
+    makes a unit 4-vector), then the next among the rest. Ordinary data costs one pass over
+    its steps: a flip needs a change of over BIG/√size on some dim (no joint or command of
+    the shared datasets but servo ticks moves that far), and only then are the groups'
+    norms read, all at once.
     """
     return memo(values, ("rotation_flips", offsets_key(offsets)), lambda: _flips(values, offsets))
 
@@ -230,14 +235,10 @@ def unflipped(
 
     A step after an odd number of flips in its episode takes the other name of its value.
     """
-    episode = step_episode(offsets)
     for (kind, first), rows in zip(flips.groups, flips.rows, strict=True):
-        marks = np.zeros(values.shape[0], np.int64)
-        marks[rows] = 1
-        count = np.cumsum(marks)
-        starts = offsets[:-1]
-        before = np.where(starts > 0, count[np.maximum(starts - 1, 0)], 0)
-        odd = ((count - before[episode]) % 2 == 1).nonzero()[0]
+        flips_so_far = np.zeros(values.shape[0], np.int64)
+        flips_so_far[rows] = 1
+        odd = np.flatnonzero(episode_cumsum(flips_so_far, offsets) % 2 == 1)
         dims = slice(first, first + KINDS[kind])
         values[odd, dims] = _other_name(kind, values[odd, dims])
     return values

@@ -60,10 +60,7 @@ class LengthFences:
 
     def of(self, task_index: NDArray[np.integer] | None, n_episodes: int) -> NDArray[np.float64]:
         """The fence each of ``n_episodes`` episodes of tasks ``task_index`` is judged by."""
-        out = np.full(n_episodes, self.pooled_steps)
-        row = task_rows(self.tasks, task_index, n_episodes)
-        out[row >= 0] = self.task_steps[row[row >= 0]]
-        return out
+        return per_episode(self.pooled_steps, self.task_steps, self.tasks, task_index, n_episodes)
 
 
 def own_tasks(task_index: NDArray[np.integer] | None) -> NDArray[np.int64]:

@@ -26,14 +26,13 @@ from dataclasses import replace
 import numpy as np
 
 from calibra_engine.batch import EpisodeBatch, gripper_dims
-from calibra_engine.metrics._segments import memo, offsets_key
+from calibra_engine.metrics._segments import episode_cumsum, memo, offsets_key
 from calibra_engine.metrics.angles import angle_wraps, unwrapped_angles
 from calibra_engine.metrics.rotations import rotation_flips, unflipped
 
 __all__ = ["VELOCITY_CONTROLS", "commanded_motion"]
 
 VELOCITY_CONTROLS = ("delta", "velocity")  # DatasetSource.control values that are a motion's step
-_CHUNK_ROWS = 1 << 16  # rows per subtraction: a few MB of temporaries whatever the dataset
 
 
 def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
@@ -66,15 +65,7 @@ def commanded_motion(batch: EpisodeBatch) -> EpisodeBatch:
     position = np.array(batch.action, dtype=np.float64)  # the one float64 copy, summed in place
     finite = np.isfinite(position)
     position[~finite] = 0.0
-    np.cumsum(position, axis=0, out=position)
-    # subtract each episode's sum before its first step, chunk by chunk (no second copy)
-    before = np.zeros((batch.n_episodes, position.shape[1]))
-    later = batch.offsets[:-1] > 0
-    before[later] = position[batch.offsets[:-1][later] - 1]
-    episode = batch.step_episode_position
-    for start in range(0, batch.n_steps, _CHUNK_ROWS):  # chunks of rows, not episodes
-        rows = slice(start, start + _CHUNK_ROWS)
-        position[rows] -= before[episode[rows]]
+    episode_cumsum(position, batch.offsets)
     position[~finite] = np.nan
     gripper = gripper_dims(batch.action_names)
     position[:, gripper] = batch.action[:, gripper]  # an open/close target under any arm control
