@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calibra_engine.batch import EpisodeBatch
 from calibra_engine.metrics._segments import segment_count, step_diff
@@ -33,6 +34,7 @@ __all__ = [
     "ClockGrid",
     "RepeatedStamps",
     "clock_grid",
+    "frozen_clock",
     "repeated_stamps",
 ]
 
@@ -105,15 +107,26 @@ class RepeatedStamps:
     n_episodes: int
 
 
+def _repeats(batch: EpisodeBatch) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Per episode: intervals with Δt = 0, and whether that is every interval (two or more)."""
+    with np.errstate(invalid="ignore"):
+        dt = step_diff(batch.timestamp_s, batch.offsets)
+    n_still = segment_count(dt == 0, batch.offsets)  # NaN (first steps, non-finite) is none
+    n_intervals = batch.lengths - 1
+    return n_still, (n_intervals > 0) & (n_still == n_intervals)
+
+
+def frozen_clock(batch: EpisodeBatch) -> NDArray[np.bool_]:
+    """(n_episodes,): every frame of the episode carries one timestamp (two or more steps)."""
+    if batch.n_steps < 2:
+        return np.zeros(batch.n_episodes, bool)
+    return _repeats(batch)[1]
+
+
 def repeated_stamps(batch: EpisodeBatch) -> RepeatedStamps:
     """:class:`RepeatedStamps` of ``batch`` (none for synthesized timestamps)."""
     if batch.timestamps_synthesized or batch.n_steps == 0:
         return RepeatedStamps(0, 0, 0)
-    with np.errstate(invalid="ignore"):
-        dt = step_diff(batch.timestamp_s, batch.offsets)
-    still = dt == 0  # NaN (episode starts, non-finite stamps) is not a repeat
-    n_still = segment_count(still, batch.offsets)
-    n_intervals = batch.lengths - 1
-    frozen = (n_intervals > 0) & (n_still == n_intervals)
+    n_still, frozen = _repeats(batch)
     partial = ~frozen & (n_still > 0)
     return RepeatedStamps(int(frozen.sum()), int(n_still[partial].sum()), int(partial.sum()))

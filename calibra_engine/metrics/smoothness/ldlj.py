@@ -19,6 +19,7 @@ from calibra_engine.metrics._segments import (
     segment_sum,
     step_diff,
 )
+from calibra_engine.metrics.clock import frozen_clock
 from calibra_engine.metrics.scales import (
     DatasetScales,
     dataset_scales,
@@ -154,9 +155,10 @@ def ldlj_windowed(
 ) -> NDArray[np.float64]:
     """Median LDLJ over fixed non-overlapping windows of each episode (primary LDLJ value).
 
-    An episode whose timestamps never advance (every frame stamped at one time: a clock never
-    written) is read on the nominal clock, as data without timestamps is; elsewhere repeated
-    or backward stamps leave their intervals out.
+    An episode whose timestamps never change (every frame stamped at one time: a clock never
+    written, :func:`~calibra_engine.metrics.clock.frozen_clock`) is read on the nominal
+    clock, as data without timestamps is; elsewhere repeated or backward stamps leave their
+    intervals out.
 
     Windows hold ``w = round(window_s / nominal_dt_s)`` steps (at least 4); an episode with n
     steps gets ``max(n // w, 1)`` windows and the remainder joins its last window, so every
@@ -216,16 +218,11 @@ def ldlj_windowed(
 
 
 def _clock_or_nominal(batch: EpisodeBatch, nominal_dt_s: float) -> NDArray[np.float64]:
-    """``batch.timestamp_s``, with every episode whose stamps never advance on a nominal clock."""
-    time_s = batch.timestamp_s
-    if batch.n_steps < 2:
-        return time_s
-    with np.errstate(invalid="ignore"):
-        advances = step_diff(time_s, batch.offsets) > 0
-    frozen = (segment_count(advances, batch.offsets) == 0) & (batch.lengths > 1)
+    """``batch.timestamp_s``, with every episode whose stamps never change on a nominal clock."""
+    frozen = frozen_clock(batch)
     if not frozen.any():
-        return time_s
+        return batch.timestamp_s
     rows = np.repeat(frozen, batch.lengths)
-    time_s = np.array(time_s, dtype=np.float64)
+    time_s = np.array(batch.timestamp_s, dtype=np.float64)
     time_s[rows] = batch.step_in_episode[rows] * nominal_dt_s
     return time_s
