@@ -65,6 +65,9 @@ class LeRobotChunks:
         Resolved column names, ``meta/info.json``, plan-time warnings.
     control : str or None
         ``DatasetSource.control`` of every chunk (LeRobot declares none; ``--control``).
+    episode_task_index : ndarray of shape (n_episodes,), int64, or None
+        ``task_index`` of each episode's first row (as the loader reads it); None when the
+        files have no such column.
     """
 
     root: str
@@ -78,18 +81,13 @@ class LeRobotChunks:
     info: dict[str, Any]
     warnings: tuple[str, ...] = ()
     control: str | None = None
-    episode_tasks: NDArray[np.int64] | None = None
+    episode_task_index: NDArray[np.int64] | None = None
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def episode_lengths(self) -> NDArray[np.int64]:
         """Steps per episode, shape (n_episodes,)."""
         return np.diff(self.episode_offsets)
-
-    @property
-    def episode_task_index(self) -> NDArray[np.int64] | None:
-        """``task_index`` of each episode's first row (as the loader reads it), or None."""
-        return self.episode_tasks
 
     @property
     def source(self) -> DatasetSource:
@@ -361,5 +359,5 @@ def plan_lerobot(
         keys=keys,
         info=info,
         warnings=tuple(warnings),
-        episode_tasks=_episode_tasks(root, files, keys, offsets),
+        episode_task_index=_episode_tasks(root, files, keys, offsets),
     )
