@@ -4,7 +4,8 @@ Each builder returns a list of sentences (empty when there is nothing to say) an
 verdict: static dimensions and too few episodes (:func:`reference_warnings`), frozen or
 zeroed blocks judged under an undeclared control mode (:func:`control_warnings`), commands
 held between slower updates (:func:`hold_warnings`), angles that wrap around their circle
-(:func:`angle_warnings`), timestamps from a coarse clock (:func:`clock_warnings`). The in-memory and the streamed audit both call them.
+(:func:`angle_warnings`), timestamps that do not advance or come from a coarse clock
+(:func:`clock_warnings`). The in-memory and the streamed audit both call them.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from calibra_engine.metrics.clock import clock_grid, repeated_stamps
 from calibra_engine.metrics.command_rate import command_hold
 from calibra_engine.metrics.rotations import KINDS, rotation_flips
 from calibra_engine.metrics.scales import DatasetScales
+from calibra_engine.metrics.task import STABLE_REFERENCE_EPISODES
 from calibra_engine.reports.report import EpisodeResult
 
 __all__ = [
@@ -33,7 +35,10 @@ __all__ = [
     "reference_warnings",
 ]
 
-STABLE_REFERENCE_EPISODES = 5  # from here a length fence's Q1 is not the shortest episode alone
+
+def _dim_name(names: Sequence[str], dim: int) -> str:
+    """An action dim's name, ``action_<dim>`` when the source names fewer dims."""
+    return names[dim] if dim < len(names) else f"action_{dim}"
 
 
 def reference_warnings(
@@ -49,7 +54,7 @@ def reference_warnings(
     out = []
     static = np.flatnonzero(reference.static_dims)
     if static.size:
-        names = [action_names[d] if d < len(action_names) else f"action_{d}" for d in static]
+        names = [_dim_name(action_names, d) for d in static]
         out.append(
             f"{static.size} static action dimension(s) never move beyond float32 rounding: "
             f"{', '.join(names)} (reported here once, not as a per-episode fault)"
@@ -146,18 +151,15 @@ def angle_warnings(batch: EpisodeBatch) -> list[str]:
     wraps = angle_wraps(batch.action, batch.offsets)
     if not wraps.any and not flips.groups:
         return []
-    n_total = batch.n_episodes
-
-    def name(dim: int) -> str:
-        return batch.action_names[dim] if dim < len(batch.action_names) else f"action_{dim}"
-
+    n_total, names = batch.n_episodes, batch.action_names
     parts = [
-        f"{name(first)}..{name(first + KINDS[kind] - 1)} {_SWITCHES[kind]} "
+        f"{_dim_name(names, first)}..{_dim_name(names, first + KINDS[kind] - 1)} "
+        f"{_SWITCHES[kind]} "
         f"in {n_episodes} of {n_total} episodes"
         for (kind, first), n_episodes in zip(flips.groups, flips.n_episodes, strict=True)
     ]
     parts += [
-        f"{name(dim)} wraps at {_CUTS[unit]} in {n_episodes} of {n_total} episodes"
+        f"{_dim_name(names, dim)} wraps at {_CUTS[unit]} in {n_episodes} of {n_total} episodes"
         for dim, unit, n_episodes in zip(wraps.dims, wraps.units, wraps.n_episodes, strict=True)
     ]
     return [

@@ -27,6 +27,7 @@ from calibra_engine.metrics.gripper import (
 from calibra_engine.metrics.scales import DatasetScales, dataset_scales
 
 __all__ = [
+    "STABLE_REFERENCE_EPISODES",
     "GripperEvents",
     "GripperScale",
     "IdleSegments",
@@ -45,6 +46,9 @@ __all__ = [
 
 
 # -- episode length and truncation ------------------------------------------------------------
+STABLE_REFERENCE_EPISODES = 5  # from here a length fence's Q1 is not the shortest episode alone
+
+
 def episode_length_flags(
     lengths: NDArray[np.integer],
 ) -> tuple[NDArray[np.bool_], float]:

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibra_engine.metrics.task import (
+    STABLE_REFERENCE_EPISODES,
     episode_length_flags,
     final_references,
     tukey_upper_fence,
@@ -37,7 +38,8 @@ __all__ = [
     "task_rows",
 ]
 
-TASK_FENCE_EPISODES = 5  # from here a task's lengths fence its own episodes (Q1 is not one)
+# a task is a reference of its own from the count where a whole dataset's fence is stable
+TASK_FENCE_EPISODES = STABLE_REFERENCE_EPISODES
 
 
 @dataclass(frozen=True)
